@@ -254,6 +254,35 @@ def compare_cmd(out: Path, quick: bool, workers: int | None, controllers: tuple[
         sys.exit(EXIT_PARTIAL)
 
 
+@main.command("sweep")
+@click.argument("spec", type=click.Path(exists=True, dir_okay=False, path_type=Path))
+@click.option(
+    "--out",
+    type=click.Path(file_okay=False, path_type=Path),
+    default=Path("runs/sweep"),
+    show_default=True,
+)
+@click.option(
+    "--workers", type=click.IntRange(1, 256), default=None, help="Local workers (default: cores)."
+)
+@click.option("--scheduler", default=None, help="An existing Dask scheduler, tcp://HOST:PORT.")
+@click.option("--dry-run", is_flag=True, help="Check the spec, count the runs; run nothing.")
+@click.option("--quiet", "-q", is_flag=True, help="No progress output.")
+def sweep_cmd(**options: Any) -> None:
+    """Run the grid / Monte Carlo sweep SPEC (TOML, docs/sweeps.md) on Dask; write sweep.csv
+    and plots to OUT. Runs already finished in OUT are skipped (resumable)."""
+    from .sweep_cli import sweep_command
+
+    previous = signal.signal(signal.SIGTERM, _terminate)
+    try:
+        code = sweep_command(**options)
+    except CanarmError as exc:
+        raise _CliError(str(exc)) from None
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+    sys.exit(code)
+
+
 @main.command("play")
 @click.argument("trajectory", default=DEFAULT_TRAJECTORY, metavar="[TRAJECTORY]")
 @click.option("--controller", default="ctpd", show_default=True, help="Controller name.")

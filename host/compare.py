@@ -15,9 +15,10 @@ drive is a result (``status`` unstable / drive-fault), not a crash.
 from __future__ import annotations
 
 import csv
+import json
 import math
 import os
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -31,7 +32,7 @@ from .controllers import CONTROLLERS, make_controller
 from .errors import CanarmError
 from .metrics import compute_metrics, hf_power_fraction
 from .runner import RunRecord, RunSettings
-from .session import BusChoice, run_session
+from .session import BusChoice, SessionResult, run_session
 from .trajectories import load_trajectory
 
 __all__ = [
@@ -42,7 +43,10 @@ __all__ = [
     "matrix",
     "scenario_toml",
     "execute",
+    "record_metrics",
+    "run_through_bench",
     "run_compare",
+    "write_csv",
     "RESULT_COLUMNS",
 ]
 
@@ -178,13 +182,20 @@ def matrix(quick: bool = False, controllers: Sequence[str] | None = None) -> lis
 
 
 def scenario_toml(case: int, amplitude: float, base: str = "default") -> str:
-    """The emulator world for one cell: the base drives plus the paper's disturbance."""
-    lines = [
-        f'base = "{base}"',
-        f'name = "{base}-case{case}-a{amplitude:g}"',
-        f'description = "{base} drives, disturbance case {case}, amplitude {amplitude:g}"',
-    ]
-    if case == 1:
+    """The emulator world for one cell: the base drives plus the paper's disturbance (case 0:
+    the base scenario's own disturbances, unchanged)."""
+    stem = Path(base).stem
+    lines = [f"base = {json.dumps(base)}"]  # a JSON string is a TOML one
+    if case == 0:
+        lines += [f'name = "{stem}"', f'description = "{stem}, its own disturbances"']
+    else:
+        lines += [
+            f'name = "{stem}-case{case}-a{amplitude:g}"',
+            f'description = "{stem} drives, disturbance case {case}, amplitude {amplitude:g}"',
+        ]
+    if case == 0:
+        pass
+    elif case == 1:
         for joint in (1, 2):
             lines += [
                 "[[disturbance]]",
@@ -218,17 +229,27 @@ def _combined_hf(tau: np.ndarray, fs: float) -> float:
 
 def summarise(spec: RunSpec, rec: RunRecord, arm: ArmParams, wall: float) -> dict[str, Any]:
     """One results.csv row from a run record."""
-    row: dict[str, Any] = {
+    return {
         "controller": spec.controller,
         "preset": spec.preset,
         "case": spec.case,
         "amplitude": spec.amplitude,
         "amplitude_value": AMPLITUDES[spec.amplitude],
         "model_error": spec.model_error,
+        "run_id": spec.run_id,
+        **record_metrics(rec, arm, wall),
+    }
+
+
+def record_metrics(
+    rec: RunRecord, arm: ArmParams, wall: float, window: tuple[float, float] = WINDOW_S
+) -> dict[str, Any]:
+    """A run's status and metric columns: over the whole run (``*_full_m``) and, when the run
+    covered all of it, over ``window`` (s). Shared by ``compare`` and ``sweep``."""
+    row: dict[str, Any] = {
         "cycles": rec.cycles,
         "wall_time_s": round(wall, 3),
         "stop_reason": rec.stop_reason,
-        "run_id": spec.run_id,
         "step_time_us_median": float(np.median(rec.step_time_us)) if rec.cycles else math.nan,
     }
     finite = rec.cycles >= 2 and bool(np.isfinite(rec.q).all() and np.isfinite(rec.tau).all())
@@ -238,9 +259,9 @@ def summarise(spec: RunSpec, rec: RunRecord, arm: ArmParams, wall: float) -> dic
             rms_cartesian_error_full_m=full.rms_cartesian_error_m,
             max_cartesian_error_full_m=full.max_cartesian_error_m,
         )
-        if not rec.partial and rec.t[-1] > WINDOW_S[1] - 0.01:  # the whole window ran
-            w = compute_metrics(rec.t, rec.q_ref, rec.q, rec.tau, arm, window=WINDOW_S)
-            mask = (rec.t >= WINDOW_S[0]) & (rec.t <= WINDOW_S[1])
+        if not rec.partial and rec.t[-1] > window[1] - 0.01:  # the whole window ran
+            w = compute_metrics(rec.t, rec.q_ref, rec.q, rec.tau, arm, window=window)
+            mask = (rec.t >= window[0]) & (rec.t <= window[1])
             tau_w = rec.tau[mask]
             row.update(
                 rms_cartesian_error_m=w.rms_cartesian_error_m,
@@ -266,31 +287,60 @@ def summarise(spec: RunSpec, rec: RunRecord, arm: ArmParams, wall: float) -> dic
     return row
 
 
+def run_through_bench(
+    controller: str,
+    preset: str,
+    overrides: Mapping[str, str],
+    model_error: float,
+    trajectory: str,
+    settings: RunSettings,
+    scenario: str,
+    work: Path,
+    initial_error: tuple[float, float],
+    seed: int = 0,
+    host: HostConfig | None = None,
+) -> SessionResult:
+    """One full bench session (emulator process on a private udp_multicast bus, lockstep)
+    with controller diagnostics recorded; ``work`` gets the emulator's log. Raises
+    CanarmError when the run cannot start. Shared by ``compare`` and ``sweep``."""
+    host = host or HostConfig()
+    model = host.arm.scaled(1.0 - model_error) if model_error else host.arm
+    ctrl = make_controller(controller, preset, model, dict(overrides))
+    traj = load_trajectory(trajectory, host.arm)
+    ref = traj.sample(np.arange(settings.cycles) / settings.rate_hz)
+    work.mkdir(parents=True, exist_ok=True)
+    return run_session(
+        ctrl,
+        ref,
+        settings,
+        host,
+        BusChoice(scenario=scenario, seed=seed),
+        work,
+        initial_error=initial_error,
+        record_diagnostics=True,
+        log_bus=False,
+    )
+
+
 def execute(spec: RunSpec, out: Path) -> dict[str, Any]:
     """Run one cell through the bench (in a worker process); never raises for run failures."""
     host = HostConfig()
     runs = out / "runs"
     scenario = out / "scenarios" / f"case{spec.case}-{spec.amplitude}.toml"
     try:
-        model = host.arm.scaled(1.0 - spec.model_error) if spec.model_error else host.arm
-        ctrl = make_controller(spec.controller, spec.preset, model, dict(spec.overrides))
-        settings = RunSettings(duration_s=spec.duration_s)
-        traj = load_trajectory(spec.trajectory, host.arm)
-        ref = traj.sample(np.arange(settings.cycles) / settings.rate_hz)
-        work = runs / spec.run_id
-        work.mkdir(parents=True, exist_ok=True)
-        result = run_session(
-            ctrl,
-            ref,
-            settings,
-            host,
-            BusChoice(scenario=str(scenario)),
-            work,
+        result = run_through_bench(
+            spec.controller,
+            spec.preset,
+            dict(spec.overrides),
+            spec.model_error,
+            spec.trajectory,
+            RunSettings(duration_s=spec.duration_s),
+            str(scenario),
+            runs / spec.run_id,
             # The paper's initial error (spec §2) for the tracking runs; the closed curves
             # start on the curve, so every lap measures tracking, not the initial transient.
-            initial_error=(0.0, 0.0) if spec.kind == "closed" else (0.05, -0.05),
-            record_diagnostics=True,
-            log_bus=False,
+            (0.0, 0.0) if spec.kind == "closed" else (0.05, -0.05),
+            host=host,
         )
     except CanarmError as exc:
         return {
@@ -321,7 +371,8 @@ def execute(spec: RunSpec, out: Path) -> dict[str, Any]:
     return row
 
 
-def _write_csv(path: Path, rows: Iterable[dict[str, Any]], columns: Sequence[str]) -> None:
+def write_csv(path: Path, rows: Iterable[dict[str, Any]], columns: Sequence[str]) -> None:
+    """``rows`` as CSV with these columns (None and NaN as empty cells)."""
     with open(path, "w", newline="", encoding="utf-8") as fh:
         w = csv.DictWriter(fh, fieldnames=list(columns), extrasaction="ignore")
         w.writeheader()
@@ -358,7 +409,7 @@ def run_compare(
     order = {s.run_id: i for i, s in enumerate(specs)}
     rows.sort(key=lambda r: order.get(r["run_id"], 0))
     matrix_rows = [r for r in rows if r.get("kind", "matrix") == "matrix"]
-    _write_csv(out / "results.csv", matrix_rows, RESULT_COLUMNS)
+    write_csv(out / "results.csv", matrix_rows, RESULT_COLUMNS)
     laps = [
         {
             "controller": r["controller"],
@@ -371,7 +422,7 @@ def run_compare(
         if r.get("kind") == "closed"
         for lap in r.get("laps", [])
     ]
-    _write_csv(
+    write_csv(
         out / "closed_curve.csv",
         laps,
         (
