@@ -25,8 +25,13 @@ Schema (all keys optional unless marked)::
     [drive.firmware]  any field of firmware_model.AxisConfig, by its name
     [[disturbance]]   kind = "joint_torque" (joint = 1|2) or "tip_force" (axis = "x"|"y");
                       amplitude, frequency_hz, phase_rad, offset
-    [faults]    drop, drop_in, duplicate, reorder, corrupt, short_dlc (per-frame rates,
-                seeded; see faults.py)
+    [faults]    seeded faults (see faults.py for each one's syntax and what it counts):
+                frame faults drop, drop_in, duplicate, reorder, corrupt, short_dlc (per-frame
+                rates); delay_s, jitter_s; bus_off ("START:DURATION", "RATE/s:DURATION", or a
+                list); a babbling node babble_hz, babble_id, babble_start_s,
+                babble_duration_s, babble_count; drive faults encoder_noise_counts,
+                stuck_encoder ("T[@NODE]"), encoder_dropout and feedback_dropout
+                ("T[:DURATION][@NODE]"), torque_limit ("T:NM[@NODE]"), payload ("T:KG")
 """
 
 from __future__ import annotations
@@ -445,6 +450,9 @@ def parse_scenario(data: Mapping[str, Any], source: str = "scenario") -> Scenari
         faults = parse_faults(_table(data, "faults", source), f"{source}: faults")
     except ValueError as exc:
         raise ScenarioError(str(exc)) from None
+    problem = faults.node_problem(nodes)
+    if problem is not None:
+        raise ScenarioError(f"{source}: faults: {problem}")
     name = data.get("name", Path(source).stem)
     description = data.get("description", "")
     if not isinstance(name, str) or not isinstance(description, str):

@@ -2,13 +2,28 @@
 
 from __future__ import annotations
 
+import re
+import time
+
+import can
 import numpy as np
 import pytest
 from bench_helpers import bench, play
 
 from dbc import Codec, EncoderEstimates, Frame
 from drive_emulator import load_scenario
-from drive_emulator.faults import FaultInjector, FaultSpec, parse_faults
+from drive_emulator.babble import Babbler
+from drive_emulator.faults import (
+    COUNT_NAMES,
+    BusOffSchedule,
+    DelayLine,
+    DriveEvent,
+    FaultInjector,
+    FaultSpec,
+    FeedbackDelay,
+    Window,
+    parse_faults,
+)
 
 CODEC = Codec()
 
@@ -22,7 +37,7 @@ def test_parse_faults_names_what_is_wrong() -> None:
     assert parse_faults({"reorder": 0.5}) == FaultSpec(reorder=0.5)
     for bad, fragment in (
         ("bogus=1", "unknown fault 'bogus'"),
-        ("drop", "expected NAME=RATE"),
+        ("drop", "expected NAME=VALUE"),
         ("drop=2", "probability in [0, 1]"),
         ("drop=lots", "must be a number"),
     ):
@@ -95,3 +110,168 @@ def test_corrupted_feedback_is_survived_or_stopped_safely(virtual_channel: str) 
         assert b.runner.faults is not None and b.runner.faults.counts["corrupt"] > 0
     assert rec.cycles > 0
     assert rec.partial or rec.cycles == 500
+
+
+# --- the fault options beyond frame faults --------------------------------------------------
+
+
+def test_every_fault_option_parses_and_prints_back() -> None:
+    text = (
+        "drop=0.05,delay_s=0.002,jitter_s=0.001,bus_off=2:0.3+0.5/s:0.05,babble_hz=2000,"
+        "babble_id=0x10,babble_count=500,encoder_noise_counts=2,stuck_encoder=2@1,"
+        "encoder_dropout=1.5:0.1,feedback_dropout=3@0,torque_limit=3:20@0,payload=4:5"
+    )
+    spec = parse_faults(text)
+    assert spec.bus_off == (Window(2.0, 0.3),)
+    assert (spec.bus_off_rate_hz, spec.bus_off_rate_duration_s) == (0.5, 0.05)
+    assert spec.babble_id == 0x10 and spec.babble_count == 500
+    assert spec.stuck_encoder == DriveEvent(2.0, node=1)
+    assert spec.encoder_dropout == DriveEvent(1.5, duration_s=0.1)
+    assert spec.feedback_dropout == DriveEvent(3.0, node=0)
+    assert spec.torque_limit == DriveEvent(3.0, value=20.0, node=0)
+    assert spec.payload == DriveEvent(4.0, value=5.0)
+    assert parse_faults(spec.as_text()) == spec
+    assert spec.as_text() == text
+    assert FaultSpec(drop=0.1).as_text() == "drop=0.1"
+
+
+def test_bad_fault_values_are_named() -> None:
+    for bad, fragment in (
+        ("bus_off=2", "expects START:DURATION"),
+        ("bus_off=2:0", "duration must be in (0, 3600] s"),
+        ("bus_off=-1:0.1", "bus_off start must be a time >= 0 s"),
+        ("delay_s=2", "delay_s must be in [0, 1] s"),
+        ("babble_hz=1e6", "babble_hz must be in [0, 20000]"),
+        ("babble_count=2.5", "babble_count must be an integer"),
+        ("babble_id=0x800", "11-bit identifier"),
+        ("stuck_encoder=2:1", "expects T[@NODE]"),
+        ("stuck_encoder=2@x", "node after '@' must be an integer"),
+        ("torque_limit=3", "expects T:NM"),
+        ("payload=1:2@0", "whole arm: no '@NODE'"),
+        ("encoder_dropout=nan", "must be finite"),
+    ):
+        with pytest.raises(ValueError, match=re.escape(fragment)):
+            parse_faults(bad)
+    assert parse_faults("stuck_encoder=1@7").node_problem([0, 1]) == (
+        "stuck_encoder names node 7, but the drives are [0, 1]"
+    )
+
+
+def test_a_command_line_overrides_only_what_it_names() -> None:
+    scenario = parse_faults({"drop": 0.1, "bus_off": ["1:0.1", "2:0.2"]})
+    merged = scenario.merged(parse_faults("drop=0,delay_s=0.003"))
+    assert merged.drop == 0.0 and merged.delay_s == 0.003
+    assert merged.bus_off == (Window(1.0, 0.1), Window(2.0, 0.2))
+    assert merged.merged(FaultSpec()) == merged
+
+
+def test_a_scenario_can_carry_every_kind_of_fault(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    p = tmp_path / "faulty.toml"
+    p.write_text(
+        'base = "default"\n[faults]\nbus_off = ["0.5:0.1"]\nstuck_encoder = 1.5\n'
+        'torque_limit = "1:50@0"\nbabble_hz = 100\n'
+    )
+    faults = load_scenario(str(p)).faults
+    assert faults.bus_off == (Window(0.5, 0.1),) and faults.stuck_encoder == DriveEvent(1.5)
+    assert faults.torque_limit == DriveEvent(1.0, 50.0, node=0) and faults.babble_hz == 100.0
+    p.write_text('base = "default"\n[faults]\nstuck_encoder = "1@5"\n')
+    with pytest.raises(ValueError, match="stuck_encoder names node 5"):
+        load_scenario(str(p))
+
+
+def test_delay_line_holds_every_frame_delay_plus_minus_jitter_in_order() -> None:
+    counts = dict.fromkeys(COUNT_NAMES, 0)
+    line = DelayLine(0.004, 0.002, seed=3, counts=counts)
+    frames = _frames(200)
+    released: list[tuple[float, Frame]] = []
+    for i, frame in enumerate(frames):
+        now = i * 1e-4
+        line.push([frame], now)
+        released += [(now, f) for f in line.due(now)]
+    t = 1.0
+    released += [(t, f) for f in line.due(t)]
+    assert [f for _, f in released] == frames  # first in, first out
+    assert counts["delay"] == 200 and len(line) == 0
+    # Each frame waits at least delay - jitter, and at most delay + jitter plus the 0.1 ms
+    # polling step (FIFO can only make a frame wait for its predecessor, itself in bounds).
+    waits = [t_out - frames.index(f) * 1e-4 for t_out, f in released[:-1] if t_out < t]
+    assert min(waits) >= 0.002 - 1e-12 and max(waits) <= 0.006 + 1e-4 + 1e-12
+
+
+def test_feedback_delay_publishes_the_sample_of_delay_earlier() -> None:
+    counts = dict.fromkeys(COUNT_NAMES, 0)
+    delay = FeedbackDelay(0.003, 0.0, seed=1, counts=counts)
+    frames = _frames(10)
+    got = [delay.select(k * 1000, [frames[k]]) for k in range(10)]
+    assert got == [[frames[max(0, k - 3)]] for k in range(10)]
+    assert counts["delay"] == 9  # every step after the first published an older sample
+    jittery = FeedbackDelay(0.003, 0.002, seed=1, counts=counts)
+    picks = [frames.index(jittery.select(k * 1000, [frames[k]])[0]) for k in range(10)]
+    assert picks == sorted(picks)  # never older than the previous step's
+    assert all(k - 5 <= p <= k - 1 or p == 0 for k, p in enumerate(picks) if k)
+
+
+def test_bus_off_windows_fixed_and_random() -> None:
+    counts = dict.fromkeys(COUNT_NAMES, 0)
+    sched = BusOffSchedule(parse_faults("bus_off=0.002:0.003"), 1, counts)
+    assert [sched.active(t) for t in range(0, 7000, 1000)] == [
+        False,
+        False,
+        True,
+        True,
+        True,
+        False,
+        False,
+    ]
+    assert counts["bus_off_windows"] == 1
+    spec = parse_faults("bus_off=0.5/s:0.01")
+    a = dict.fromkeys(COUNT_NAMES, 0)
+    b = dict.fromkeys(COUNT_NAMES, 0)
+    sa, sb = BusOffSchedule(spec, 9, a), BusOffSchedule(spec, 9, b)
+    ticks = range(0, 1000 * 10**6, 1000)  # 1000 s at 1 ms
+    on_a = [t for t in ticks if sa.active(t)]
+    assert on_a == [t for t in ticks if sb.active(t)]  # seeded: the same windows
+    # Poisson at 0.5/s over ~1000 s: 500 +- 5 sigma (sqrt(500) = 22.4).
+    assert 388 < a["bus_off_windows"] < 612
+    assert len(on_a) == pytest.approx(10 * a["bus_off_windows"], abs=a["bus_off_windows"])
+    sa.reset()
+    assert [t for t in range(0, 10**8, 1000) if sa.active(t)] == [t for t in on_a if t < 10**8]
+
+
+def test_a_babbling_node_is_bounded_in_count(virtual_channel: str) -> None:
+    listener = can.Bus(interface="virtual", channel=virtual_channel)
+    spec = parse_faults("babble_hz=20000,babble_count=300,babble_id=0x7,babble_duration_s=5")
+    try:
+        with Babbler(
+            lambda: can.Bus(interface="virtual", channel=virtual_channel), spec, 1, lambda: 0
+        ) as babbler:
+            deadline = time.monotonic() + 5
+            while babbler.sent < 300 and time.monotonic() < deadline:
+                time.sleep(0.01)
+        got = []
+        while (msg := listener.recv(0.0)) is not None:
+            got.append(msg)
+    finally:
+        listener.shutdown()
+    assert babbler.sent == 300 and len(got) == 300
+    assert {(m.arbitration_id, m.dlc, m.is_extended_id) for m in got} == {(0x7, 8, False)}
+
+
+def test_a_babbling_node_waits_for_its_start_and_stops_at_its_duration(
+    virtual_channel: str,
+) -> None:
+    spec = parse_faults("babble_hz=1000,babble_count=100000,babble_duration_s=0.2,babble_start_s=1")
+    sim_us = [0]
+    babbler = Babbler(
+        lambda: can.Bus(interface="virtual", channel=virtual_channel), spec, 1, lambda: sim_us[0]
+    )
+    with babbler:
+        time.sleep(0.1)
+        assert babbler.sent == 0 and babbler.started_at is None
+        sim_us[0] = 1_000_000
+        deadline = time.monotonic() + 5
+        while babbler._thread is not None and babbler._thread.is_alive():
+            assert time.monotonic() < deadline
+            time.sleep(0.01)
+    # At most rate x duration (+1 for the frame due at the start), whatever the scheduler did.
+    assert 0 < babbler.sent <= 201
