@@ -21,7 +21,9 @@ import json
 import logging
 import os
 import platform
+import signal
 import tempfile
+import threading
 import time
 import uuid
 from collections.abc import Callable, Iterator, Mapping, Sequence
@@ -71,6 +73,8 @@ class SweepResult:
     errors: int
     interrupted: bool
     wall_s: float
+    run_phase_s: float
+    """From the cluster being ready to the last result (throughput without start-up)."""
     csv_path: Path
     parquet_path: Path | None
     plots: list[Path]
@@ -119,6 +123,7 @@ def _write_atomic(path: Path, text: str) -> None:
     """Write ``text`` to ``path`` so that a reader (or a later run) sees all of it or none."""
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
     try:
+        os.fchmod(fd, 0o644)  # mkstemp's 0600 is for secrets; these are results
         with os.fdopen(fd, "w", encoding="utf-8") as fh:
             fh.write(text)
             fh.flush()
@@ -184,15 +189,24 @@ def dask_client(workers: int | None, scheduler: str | None) -> Iterator[Any]:
         finally:
             client.close()
         return
-    cluster = LocalCluster(
-        n_workers=workers or os.cpu_count() or 1,
-        threads_per_worker=1,
-        processes=True,
-        host="127.0.0.1",
-        scheduler_port=0,
-        dashboard_address=None,
-        silence_logs=logging.ERROR,
-    )
+    # The workers start with SIGINT ignored (inherited; Python then installs no handler of
+    # its own), so a terminal's Ctrl-C reaches only this process, which then stops them in
+    # order instead of each dying with a traceback.
+    main_thread = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN) if main_thread else None
+    try:
+        cluster = LocalCluster(
+            n_workers=workers or os.cpu_count() or 1,
+            threads_per_worker=1,
+            processes=True,
+            host="127.0.0.1",  # scheduler, workers and nannies listen on loopback only
+            scheduler_port=0,
+            dashboard_address=None,
+            silence_logs=logging.ERROR,
+        )
+    finally:
+        if main_thread:
+            signal.signal(signal.SIGINT, previous)
     try:
         client = Client(cluster)
         try:
@@ -302,9 +316,9 @@ def run_sweep(
     """Run every run of ``spec`` not yet finished in ``out``, then assemble the results.
     A KeyboardInterrupt stops it: what finished is kept and assembled, ``interrupted`` set."""
     started = time.monotonic()
+    runs, pending = plan(spec, out)  # a bad spec stops here, before anything is written
     (out / RUNS_DIR).mkdir(parents=True, exist_ok=True)
     (out / "scenarios").mkdir(exist_ok=True)
-    runs, pending = plan(spec, out)
     if on_start is not None:
         on_start(len(runs), len(runs) - len(pending))
     ran = errors = 0
@@ -317,10 +331,15 @@ def run_sweep(
         if progress is not None:
             progress(len(runs) - len(pending) + ran, len(runs), run, row)
 
+    run_phase_s = 0.0
     if pending:
         try:
             with dask_client(workers, scheduler) as client:
-                _execute(out, spec, pending, client, on_row)
+                ready = time.monotonic()
+                try:
+                    _execute(out, spec, pending, client, on_row)
+                finally:
+                    run_phase_s = time.monotonic() - ready
         except KeyboardInterrupt:
             interrupted = True
     rows, parquet, plots = assemble(out, spec, runs)
@@ -332,6 +351,7 @@ def run_sweep(
         errors=errors,
         interrupted=interrupted,
         wall_s=time.monotonic() - started,
+        run_phase_s=run_phase_s,
         csv_path=out / "sweep.csv",
         parquet_path=parquet,
         plots=plots,
