@@ -24,6 +24,11 @@ from dataclasses import dataclass
 
 import pymunk
 
+try:  # pymunk's own cffi binding of Chipmunk, for the per-substep hot path (see _Fast)
+    from pymunk._chipmunk import lib as _cp
+except ImportError:  # pragma: no cover - a pymunk without it takes the public API path
+    _cp = None
+
 __all__ = ["LinkSpec", "ArmSpec", "ArmState", "PymunkArm"]
 
 
@@ -120,6 +125,7 @@ class PymunkArm:
             self._holds.append(motor)
         self._space = space
         self._apply_holds()
+        self._fast = _Fast.bind(space, self._b1, self._b2)
 
     def _apply_holds(self) -> None:
         for motor, link, brake in zip(
@@ -185,3 +191,63 @@ class PymunkArm:
             tip = b2.local_to_world((self.spec.link2.length_m, 0.0))
             b2.apply_force_at_world_point(tip_force_n, tip)
         self._space.step(dt)
+
+    def advance(
+        self,
+        tau1_nm: float,
+        tau2_nm: float,
+        dt: float,
+        tip_force_n: tuple[float, float] | None = None,
+    ) -> tuple[float, float, float, float]:
+        """``step`` then ``state``, as a plain (q1, q2, dq1, dq2) tuple: the emulator's hot path.
+
+        Bit-identical to ``step`` followed by ``state()`` (tests/test_physics.py checks it);
+        without the tip force it calls Chipmunk through pymunk's cffi binding directly,
+        skipping the ~3 us of Python property and bookkeeping wrappers per substep.
+        """
+        fast = self._fast
+        if fast is None or tip_force_n is not None:
+            self.step(tau1_nm, tau2_nm, dt, tip_force_n)
+            s = self.state()
+            return (s.q1_rad, s.q2_rad, s.dq1_rad_s, s.dq2_rad_s)
+        return fast.advance(tau1_nm, tau2_nm, dt, self._visc1, self._visc2)
+
+
+class _Fast:
+    """Direct Chipmunk calls for one built space (pymunk internals, checked at bind time).
+
+    ``Space.step``'s wrapper only adds bookkeeping for bodies and shapes added or removed
+    during a step, post-step callbacks and a validity check of new bodies; the arm does none
+    of that between ``_build`` calls, so calling ``cpSpaceStep`` directly is the same step.
+    It holds pymunk's own objects, never their raw handles alone, so the handles live and
+    die exactly as pymunk arranges (a raw space handle outliving its bodies' wrappers, or
+    the reverse, frees them in the wrong order).
+    """
+
+    __slots__ = ("_space", "_b1", "_b2")
+
+    def __init__(self, space: pymunk.Space, b1: pymunk.Body, b2: pymunk.Body) -> None:
+        self._space, self._b1, self._b2 = space, b1, b2
+
+    @classmethod
+    def bind(cls, space: pymunk.Space, b1: pymunk.Body, b2: pymunk.Body) -> _Fast | None:
+        if _cp is None or not all(hasattr(o, "_body") for o in (b1, b2)):
+            return None
+        if not hasattr(space, "_space"):
+            return None
+        space.step(0.0)  # let pymunk run its one-time checks of the new bodies
+        return cls(space, b1, b2)
+
+    def advance(
+        self, tau1: float, tau2: float, dt: float, visc1: float, visc2: float
+    ) -> tuple[float, float, float, float]:
+        cp = _cp
+        b1, b2 = self._b1._body, self._b2._body
+        w1 = cp.cpBodyGetAngularVelocity(b1)
+        t2 = tau2 - visc2 * (cp.cpBodyGetAngularVelocity(b2) - w1)
+        cp.cpBodySetTorque(b1, tau1 - visc1 * w1 - t2)
+        cp.cpBodySetTorque(b2, t2)
+        cp.cpSpaceStep(self._space._space, dt)
+        a1 = cp.cpBodyGetAngle(b1)
+        w1 = cp.cpBodyGetAngularVelocity(b1)
+        return (a1, cp.cpBodyGetAngle(b2) - a1, w1, cp.cpBodyGetAngularVelocity(b2) - w1)

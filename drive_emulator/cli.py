@@ -13,6 +13,7 @@ from dbc import Codec
 from .bus import BusSettingsError, open_bus
 from .core import EmulatorCore, TimeMode
 from .faults import parse_faults
+from .pacing import WirePacer
 from .runner import EmulatorRunner, RunnerConfig
 from .scenario import ScenarioError, load_scenario
 
@@ -29,6 +30,14 @@ def _parse_nodes(text: str | None) -> list[int] | None:
     if not nodes or any(not 0 <= n <= 0x3F for n in nodes) or len(set(nodes)) != len(nodes):
         raise click.BadParameter(f"{text!r}: node IDs must be distinct, in 0..63")
     return nodes
+
+
+def _wire_summary(pacer: WirePacer) -> str:
+    w = pacer.stats
+    return (
+        f", wire at {pacer.bitrate} bit/s: {w.frames} frames, {w.bits} bits, "
+        f"busy {w.busy_s:.3f} s, frames held {w.waited_s:.3f} s"
+    )
 
 
 @click.command(context_settings={"help_option_names": ["-h", "--help"]})
@@ -82,6 +91,12 @@ def _parse_nodes(text: str | None) -> list[int] | None:
     metavar="NAME=RATE,...",
     help="Inject seeded bus faults: drop, drop_in, duplicate, reorder, corrupt, short_dlc.",
 )
+@click.option(
+    "--pace-bitrate",
+    type=click.IntRange(10_000, 1_000_000),
+    metavar="BIT/S",
+    help="Hold every frame for its exact wire time on a real bus of this bitrate.",
+)
 def main(
     interface: str | None,
     channel: str | None,
@@ -97,6 +112,7 @@ def main(
     once: bool,
     parent_pid: int | None,
     fault: str | None,
+    pace_bitrate: int | None,
 ) -> None:
     """Emulate ODrive-like servo drives (CANSimple 0.6) on a pymunk 2-link arm."""
     try:
@@ -137,6 +153,7 @@ def main(
             parent_pid=parent_pid,
             record_path=record,
             faults=faults,
+            pace_bitrate=pace_bitrate,
         ),
     )
     runner.install_signal_handlers()
@@ -158,7 +175,8 @@ def main(
         f"canarm-drive: exit ({reason}); steps {s.steps}, frames in {s.frames_in} "
         f"out {s.frames_out}, retries {s.step_retries}, malformed {s.malformed_frames}, "
         f"send errors {runner.send_errors}, overruns {runner.overruns}"
-        + (f", faults injected {runner.faults.counts}" if runner.faults is not None else ""),
+        + (f", faults injected {runner.faults.counts}" if runner.faults is not None else "")
+        + (_wire_summary(runner.pacer) if runner.pacer is not None else ""),
         file=sys.stderr,
         flush=True,
     )

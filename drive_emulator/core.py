@@ -342,15 +342,10 @@ class EmulatorCore:
                 self.time_us, state.q1_rad, state.q2_rad, state.dq1_rad_s, state.dq2_rad_s
             )
         frames = []
+        encode = self.codec.encode
         for slot in self._slot_list:
-            status = slot.axis.status
-            frames.append(
-                self.codec.encode(
-                    EncoderEstimates(
-                        slot.spec.node_id, status.pos_estimate_rad, status.vel_estimate_rad_s
-                    )
-                )
-            )
+            pos, vel = slot.axis.estimates()
+            frames.append(encode(EncoderEstimates(slot.spec.node_id, pos, vel)))
             frames.append(self._truth(slot, state))
         return frames
 
@@ -376,23 +371,23 @@ class EmulatorCore:
         disturbances = self.scenario.disturbances
         slots = self._slot_list
         tau = self._joint_torques
+        s = self._arm.state()
+        joints = [s.q1_rad, s.q2_rad]
         for i in range(n):
-            state = arm.state()
-            joints = (state.q1_rad, state.q2_rad)
             tau[0] = tau[1] = 0.0
             for slot in slots:
                 spec = slot.spec
+                j = slot.joint_index
                 noise = (
                     float(rng.normal(0.0, spec.encoder_noise_counts_rms))
                     if spec.encoder_noise_counts_rms > 0.0
                     else 0.0
                 )
-                out = slot.axis.step(
-                    SensorInputs(spec.motor_angle_rad(joints[slot.joint_index]), noise), h
-                )
-                tau[slot.joint_index] += spec.joint_torque_nm(out.motor_torque_nm)
+                axis = slot.axis
+                torque = axis.tick(spec.motor_angle_rad(joints[j]), noise, h)
+                tau[j] += spec.joint_torque_nm(torque)
                 if spec.brake_torque_nm:
-                    arm.set_brake(slot.joint_index, 0.0 if out.armed else spec.brake_torque_nm)
+                    arm.set_brake(j, 0.0 if axis.armed else spec.brake_torque_nm)
             force: tuple[float, float] | None = None
             if disturbances:
                 t = t0 + i * h
@@ -407,5 +402,5 @@ class EmulatorCore:
                         fy += v
                 if fx or fy:
                     force = (fx, fy)
-            arm.step(tau[0], tau[1], h, force)
+            joints[0], joints[1], _, _ = arm.advance(tau[0], tau[1], h, force)
         self.time_us += dt_us

@@ -30,6 +30,7 @@ from dbc import EchoFilter, Frame
 
 from .core import EmulatorCore, TimeMode
 from .faults import FaultInjector, FaultSpec
+from .pacing import WirePacer
 
 __all__ = ["EmulatorRunner", "RunnerConfig", "frame_from_message", "message_from_frame"]
 
@@ -63,6 +64,8 @@ class RunnerConfig:
     parent_pid: int | None = None
     record_path: Path | None = None
     faults: FaultSpec = FaultSpec()
+    pace_bitrate: int | None = None
+    """Pace every frame at its wire time on a bus of this bitrate (see pacing.py)."""
 
 
 class EmulatorRunner:
@@ -80,6 +83,7 @@ class EmulatorRunner:
         # and skipped, before decoding (and before any fault draws, so faults stay seeded).
         self._echo = EchoFilter()
         self.faults = FaultInjector(config.faults, core.seed) if config.faults.any else None
+        self.pacer = WirePacer(config.pace_bitrate) if config.pace_bitrate else None
 
     # --- lifecycle ----------------------------------------------------------------------
 
@@ -98,7 +102,7 @@ class EmulatorRunner:
             self._record.writerow(["t", "q1", "q2", "dq1", "dq2"])
             self.core.on_feedback = self._write_record
         try:
-            self._send(self.core.announce())
+            self.announce()
             if self.core.mode == TimeMode.LOCKSTEP:
                 return self._run_lockstep()
             return self._run_realtime()
@@ -107,12 +111,30 @@ class EmulatorRunner:
             if self._record_file is not None:
                 self._record_file.close()
 
+    def announce(self) -> None:
+        """Send the power-on heartbeats (``run`` does it first)."""
+        self._send(self.core.announce())
+
+    def drain(self) -> int:
+        """Handle every frame already received, without waiting; return how many.
+
+        For a driver that runs host and emulator in one thread: instead of ``run`` in a
+        thread of its own, the emulator takes its turn whenever the host waits for a frame,
+        so no cycle pays for a thread hand-off.
+        """
+        n = 0
+        while self._receive(0.0):
+            n += 1
+        return n
+
     def _write_record(self, time_us: int, q1: float, q2: float, dq1: float, dq2: float) -> None:
         self._record.writerow([f"{time_us * 1e-6:.6f}", repr(q1), repr(q2), repr(dq1), repr(dq2)])
 
     def _send(self, frames: Iterable[Frame]) -> None:
         if self.faults is not None:
             frames = self.faults.outgoing(list(frames)) + self.faults.flush()
+        if self.pacer is not None:
+            frames = self.pacer.paced(frames)
         for frame in frames:
             try:
                 self.bus.send(message_from_frame(frame))
@@ -153,6 +175,10 @@ class EmulatorRunner:
         frame = frame_from_message(msg)
         if self.faults is not None and not self.faults.accept(frame):
             return True
+        if self.pacer is not None:
+            # The bus stamps arrival on the wall clock; the pacer runs on the monotonic one.
+            age = time.time() - msg.timestamp if msg.timestamp else 0.0
+            self.pacer.received(frame, time.monotonic() - min(max(age, 0.0), 1.0))
         before = self.core.host_frames
         self._send(self.core.handle(frame))
         if self.core.host_frames != before:

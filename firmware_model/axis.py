@@ -213,6 +213,8 @@ class Axis:
         self._alpha_dt = -1.0
         self._alpha = 0.0
         self._startup_pending = cfg.startup_closed_loop
+        self.current_limited = False
+        """The last tick's current setpoint was saturated at the current limit."""
         self._pll.reset()
 
     # --- commands (one per decoded frame) --------------------------------------------------
@@ -330,12 +332,25 @@ class Axis:
 
     def step(self, inputs: SensorInputs, dt: float) -> AxisOutputs:
         """One firmware tick of length ``dt`` seconds. Never raises on any input value."""
+        torque = self.tick(inputs.shaft_angle_rad, inputs.encoder_noise_counts, dt)
+        if not self.armed:
+            return _IDLE_OUTPUTS
+        return AxisOutputs(torque, True, self.current_limited)
+
+    def tick(self, shaft_angle_rad: float, encoder_noise_counts: float, dt: float) -> float:
+        """``step`` without the value objects, the emulator's per-substep hot path.
+
+        Returns the motor torque; right after it, ``armed`` says whether the tick drove the
+        motor (any fault raised in it has disarmed the axis) and ``current_limited`` whether
+        its current setpoint was saturated.
+        """
+        self.current_limited = False
         if not (0.0 < dt < math.inf):
             dt = 0.0
         pll = self._pll
 
         # 1. encoder + estimator
-        x = inputs.shaft_angle_rad * self._counts_per_rad + inputs.encoder_noise_counts
+        x = shaft_angle_rad * self._counts_per_rad + encoder_noise_counts
         if x - x == 0.0:  # finite
             if dt * pll.kp < 1.0:
                 pll.update(math.floor(x), dt)
@@ -351,7 +366,7 @@ class Axis:
             self._arm()
 
         if self._state != _CLOSED_LOOP:
-            return _IDLE_OUTPUTS
+            return 0.0
 
         # 2. supervision
         if self._wd_enabled:
@@ -359,7 +374,7 @@ class Axis:
             self._wd_elapsed = elapsed
             if elapsed >= self._wd_limit:
                 self._raise(_E_WATCHDOG)
-                return _IDLE_OUTPUTS
+                return 0.0
 
         # 3. controller (ODrive Controller::update, in SI units)
         pos_est = pll.pos_counts * self._rad_per_count
@@ -409,10 +424,10 @@ class Axis:
 
         if abs(vel_est) > self._vel_tolerance * vel_limit:
             self._raise(_E_VELOCITY_LIMIT)
-            return _IDLE_OUTPUTS
+            return 0.0
         if not self._pos_min <= pos_est <= self._pos_max:
             self._raise(_E_POSITION_LIMIT)
-            return _IDLE_OUTPUTS
+            return 0.0
 
         torque = self._torque_sp
         v_err = 0.0
@@ -474,11 +489,18 @@ class Axis:
         self._iq = iq
         if abs(iq) > current_limit + self._current_margin:
             self._raise(_E_CURRENT_LIMIT)
-            return _IDLE_OUTPUTS
+            return 0.0
 
-        return AxisOutputs(self._kt * iq, True, current_limited)
+        self.current_limited = current_limited
+        return self._kt * iq
 
     # --- status --------------------------------------------------------------------------
+
+    def estimates(self) -> tuple[float, float]:
+        """(position, velocity) estimates in rad and rad/s: ``status``'s two, without the
+        snapshot (the emulator's per-cycle encoder frames)."""
+        pll = self._pll
+        return pll.pos_counts * self._rad_per_count, pll.vel_counts * self._rad_per_count
 
     @property
     def status(self) -> AxisStatus:

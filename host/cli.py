@@ -373,6 +373,13 @@ def sweep_cmd(**options: Any) -> None:
     help="Inject seeded bus faults at the emulator (drop, drop_in, duplicate, reorder, corrupt, "
     "short_dlc).",
 )
+@click.option(
+    "--pace-bitrate",
+    type=click.IntRange(10_000, 1_000_000),
+    default=None,
+    metavar="BIT/S",
+    help="The emulator holds every frame for its wire time on a real bus of this bitrate.",
+)
 @click.option("--quiet", "-q", is_flag=True, help="No progress bar or table.")
 def play_cmd(**options: Any) -> None:
     """Play TRAJECTORY (a built-in name or a CSV file) through the bench and record the run.
@@ -419,6 +426,7 @@ class PlayOptions:
     gains: tuple[str, ...]
     feedback_timeout: float | None
     fault: str | None
+    pace_bitrate: int | None
     quiet: bool
 
 
@@ -439,6 +447,11 @@ def _play(o: PlayOptions) -> int:
         raise CanarmError("real drives run in real time: use --mode realtime with --hardware")
     if o.fault and o.attach:
         raise CanarmError("--fault is injected by the emulator canarm starts: drop --attach")
+    if o.pace_bitrate and o.attach:
+        raise CanarmError(
+            "--pace-bitrate paces the emulator canarm starts: drop --attach (or give "
+            "canarm-drive --pace-bitrate)"
+        )
     if not o.attach and (o.interface or o.channel or o.bitrate or o.port):
         raise CanarmError(
             "--interface/--channel/--bitrate/--port pick an existing bus: add --attach"
@@ -466,6 +479,7 @@ def _play(o: PlayOptions) -> int:
         hardware=o.hardware,
         approach_s=o.approach,
         faults=o.fault,
+        pace_bitrate=o.pace_bitrate,
     )
     try:
         with _progress(len(ref.t), o.quiet) as tick:

@@ -44,6 +44,8 @@ class BusChoice:
     approach_s: float = 3.0
     faults: str | None = None
     """Passed to the spawned emulator's --fault (its syntax, checked by it)."""
+    pace_bitrate: int | None = None
+    """Passed to the spawned emulator's --pace-bitrate: frames held for their wire time."""
 
 
 @dataclass(slots=True)
@@ -116,6 +118,7 @@ def run_session(
             args = [*local.cli_args(), "--scenario", b.scenario, "--mode", settings.mode]
             args += ["--idle-timeout", "30", *(["--seed", str(b.seed)] if b.seed else [])]
             args += ["--fault", b.faults] if b.faults else []
+            args += ["--pace-bitrate", str(b.pace_bitrate)] if b.pace_bitrate else []
             emulator = stack.enter_context(EmulatorProcess(args, out / "emulator.log"))
             bus = open_bus("udp_multicast", local.group, None, local.port)
         stack.callback(bus.shutdown)

@@ -13,23 +13,39 @@ real_time_factor in metrics.json.
 from __future__ import annotations
 
 import argparse
+import io
+import os
 import platform
 import statistics
-import threading
+import tempfile
 import time
+from pathlib import Path
 
+import bench_inprocess  # scripts/, beside this file
 import can
 import numpy as np
 
-from dbc import Codec, SetInputTorque, SimStep
+from dbc import Codec, EncoderEstimates, SetInputTorque, SimStep
 from drive_emulator import EmulatorCore, load_scenario
-from drive_emulator.runner import EmulatorRunner, RunnerConfig
 from host.client import ArmClient
 from host.config import HostConfig
 from host.controllers import make_controller
 from host.controllers.base import JointState, Reference
-from host.runner import RunSettings, run_loop
 from host.trajectories import load_trajectory
+
+
+class _Sink(can.BusABC):
+    """A bus that swallows what is sent and hands out what a test queues."""
+
+    def __init__(self) -> None:
+        super().__init__(channel="sink")
+        self.queue: list[can.Message] = []
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        pass
+
+    def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+        return (self.queue.pop() if self.queue else None), False
 
 
 def _median_us(fn, n: int) -> float:  # type: ignore[no-untyped-def]
@@ -80,25 +96,33 @@ def main() -> None:
 
     rows.append(("python-can virtual: 8 send+recv", _median_us(virtual_io, n)))
 
-    runner = EmulatorRunner(bus_a, EmulatorCore(world, codec, "lockstep"), RunnerConfig(host_timeout_s=10, once=True))
-    th = threading.Thread(target=runner.run, daemon=True)
-    th.start()
-    client = ArmClient(bus_b, cfg.joints, codec)
-    client.wait_present(5)
-    client.sim_reset(ref.q[0], ref.dq[0])
-    client.bring_up()
-    rec = run_loop(client, make_controller("ctpd", "default", cfg.arm), ref, RunSettings(duration_s=n / 1000))
-    client.idle_all()
-    runner.request_stop()
-    th.join(5)
-    bus_a.shutdown()
-    bus_b.shutdown()
-    per_cycle = rec.wall_time_s / rec.cycles * 1e6
-    rows.append(("whole cycle, in-process virtual bus (two threads)", per_cycle))
-    print(f"machine: {platform.machine()}, {platform.processor() or 'cpu'}, Python {platform.python_version()}; {n} cycles")
+    sink = _Sink()
+    log = can.CanutilsLogWriter(io.StringIO(), channel="can0")
+    host = ArmClient(sink, cfg.joints, codec, log=log.on_message_received, channel_name="can0")
+    three = [SetInputTorque(0, 1.0), SetInputTorque(1, -1.0), SimStep(1, 1000, 2, 0)]
+    reply = codec.encode(EncoderEstimates(0, 0.5, -0.25))
+    reply_msg = can.Message(arbitration_id=reply.arbitration_id, data=reply.data, is_extended_id=False)
+    client_send = host.send
+
+    def client_poll() -> None:
+        sink.queue.append(reply_msg)
+        host.poll(0.0)
+
+    rows.append(("host: client send, 3 frames (encode, can.Message, echo record, bus.log line)", _median_us(lambda k: [client_send(m) for m in three], n)))
+    rows.append(("host: client poll, 5 frames (can.Message in, bus.log line, decode, dispatch)", _median_us(lambda k: [client_poll() for _ in range(5)], n)))
+    for bus in (bus_a, bus_b, sink):
+        bus.shutdown()
+    whole = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for threaded in (False, True):
+            row = bench_inprocess.measure(n / 1000, Path(tmp) / str(threaded), threaded=threaded)
+            whole[threaded] = row["us_per_cycle"]
+    rows.append(("whole cycle, in-process virtual bus, one thread (scripts/bench_inprocess.py)", whole[False]))
+    rows.append(("whole cycle, in-process virtual bus, emulator in its own thread", whole[True]))
+    print(f"machine: {platform.machine()}, {platform.processor() or 'cpu'}, Python {platform.python_version()}; {n} cycles; load average {os.getloadavg()[0]:.2f}")
     for name, us in rows:
-        print(f"{name:<66} {us:8.1f} us")
-    print(f"in-process real-time factor: {1000.0 / per_cycle:.2f}")
+        print(f"{name:<80} {us:8.1f} us")
+    print(f"in-process real-time factor: {1000.0 / whole[False]:.2f} (one thread), {1000.0 / whole[True]:.2f} (two threads)")
 
 
 if __name__ == "__main__":

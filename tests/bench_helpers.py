@@ -62,6 +62,7 @@ def bench(
     drop_host_every: int = 0,
     drop_emulator_every: int = 0,
     faults: FaultSpec | None = None,
+    pace_bitrate: int | None = None,
 ) -> Iterator[Bench]:
     ebus: can.BusABC = can.Bus(interface="virtual", channel=channel)
     hbus: can.BusABC = can.Bus(interface="virtual", channel=channel)
@@ -71,7 +72,14 @@ def bench(
         hbus = LossyBus(hbus, drop_host_every)
     core = EmulatorCore(scenario, Codec(), "lockstep")
     runner = EmulatorRunner(
-        ebus, core, RunnerConfig(host_timeout_s=10.0, once=True, faults=faults or FaultSpec())
+        ebus,
+        core,
+        RunnerConfig(
+            host_timeout_s=10.0,
+            once=True,
+            faults=faults or FaultSpec(),
+            pace_bitrate=pace_bitrate,
+        ),
     )
     thread = threading.Thread(target=runner.run, daemon=True)
     thread.start()

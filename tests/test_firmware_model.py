@@ -1000,3 +1000,38 @@ def test_firmware_model_imports_only_the_standard_library_and_numpy() -> None:
             else:
                 continue
             assert set(names) <= allowed, (path.name, names)
+
+
+def test_tick_and_step_are_the_same_firmware() -> None:
+    """The emulator's hot path (``tick``) against the value-object API (``step``): same torque,
+    same flags, same state, through current limiting, a watchdog trip and a velocity fault."""
+    kw: dict[str, Any] = {
+        "current_limit_a": 5.0,
+        "current_bandwidth_rad_s": 2000.0,
+        "enable_watchdog": True,
+        "watchdog_timeout_s": 0.01,
+        "vel_limit_rad_s": 30.0,
+        "vel_limit_tolerance": 1.2,
+    }
+    a, b = make_axis(**kw), make_axis(**kw)
+    angle = 0.0
+    seen = AxisError(0)
+    for k in range(400):
+        if k % 50 == 0 and k < 300:  # feed the watchdog until tick 300, then starve it
+            for axis in (a, b):
+                axis.set_input_torque(0.2 * (k % 150) - 8.0)
+        if k == 380:  # re-arm after the watchdog trip, then overspeed
+            for axis in (a, b):
+                axis.clear_errors()
+                axis.request_state(CLOSED)
+        angle += (5.0 if k < 380 else 1.0) * DT * (k % 7)
+        out = a.step(SensorInputs(angle, 0.3), DT)
+        tau = b.tick(angle, 0.3, DT)
+        assert (out.motor_torque_nm, out.armed, out.current_limited) == (
+            tau,
+            b.armed,
+            b.current_limited,
+        ), f"tick {k}"
+        assert a.status == b.status, f"tick {k}"
+        seen |= a.status.active_errors
+    assert seen & AxisError.WATCHDOG_TIMER_EXPIRED and a.status.current_limit_hits > 0

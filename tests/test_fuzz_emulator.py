@@ -23,7 +23,7 @@ docstrings):
 
 * ``handle()`` / ``advance()`` never raise; every frame they return decodes with the codec
   (no CodecError, an emulator->host message for one of our nodes, finite floats);
-* every firmware tick (``Axis.step`` wrapped per instance, no source touched) gives a motor
+* every firmware tick (``Axis.tick`` wrapped per instance, no source touched) gives a motor
   torque that is not NaN, within ``min(torque_limit_nm, Kt * current_limit_a)`` of the
   drive's firmware config, and exactly 0.0 while the axis is not armed; the status agrees
   (``torque_estimate_nm``, ``torque_target_nm``, ``iq_measured_a``);
@@ -107,7 +107,6 @@ from dbc import (
 from drive_emulator import EmulatorCore, TimeMode, load_scenario
 from drive_emulator import core as core_module
 from drive_emulator.scenario import Scenario
-from firmware_model import AxisOutputs, SensorInputs
 from firmware_model.axis import AxisStatus
 
 CODEC = Codec()
@@ -625,21 +624,19 @@ class Harness:
             self._instrument(node)
         self.check_invariants()
 
-    # --- per-tick torque property, through a per-instance wrapper of Axis.step -------------
+    # --- per-tick torque property, through a per-instance wrapper of Axis.tick -------------
 
     def _instrument(self, node: int) -> None:
         axis = self.core.axis(node)
-        original = axis.step
+        original = axis.tick
         limit = self.limit[node]
         bound = limit * (1.0 + TORQUE_REL_TOL)
         key = f"{self.scenario_name}/node{node}"
 
-        def step(inputs: SensorInputs, dt: float) -> AxisOutputs:
-            out = original(inputs, dt)
-            tau = out.motor_torque_nm
+        def tick(shaft_angle_rad: float, noise_counts: float, dt: float) -> float:
+            tau = original(shaft_angle_rad, noise_counts, dt)
             assert tau == tau, f"node {node}: NaN motor torque"
             assert abs(tau) <= bound, f"node {node}: |{tau}| Nm exceeds the {limit} Nm limit"
-            assert out.armed == axis.armed, f"node {node}: outputs.armed disagrees with the axis"
             if not axis.armed:
                 assert tau == 0.0, f"node {node}: {tau} Nm while not armed"
                 EXTRA["ticks idle"] += 1
@@ -649,9 +646,9 @@ class Harness:
                     EXTRA["ticks at the torque limit"] += 1
             if abs(tau) > MAX_TORQUE.get(key, 0.0):
                 MAX_TORQUE[key] = abs(tau)
-            return out
+            return tau
 
-        axis.step = step  # type: ignore[method-assign]
+        axis.tick = tick  # type: ignore[method-assign]
 
     # --- helpers -----------------------------------------------------------------------------
 
@@ -1132,14 +1129,14 @@ def test_regression_set_limits_never_lifts_the_torque_cap() -> None:
     core = EmulatorCore(SCENARIOS["default-inf-torque-limit"], CODEC, TimeMode.LOCKSTEP)
     seen: list[float] = []
     axis = core.axis(0)
-    original = axis.step
+    original = axis.tick
 
-    def step(inputs: SensorInputs, dt: float) -> AxisOutputs:
-        out = original(inputs, dt)
-        seen.append(abs(out.motor_torque_nm))
-        return out
+    def tick(shaft_angle_rad: float, noise_counts: float, dt: float) -> float:
+        tau = original(shaft_angle_rad, noise_counts, dt)
+        seen.append(abs(tau))
+        return tau
 
-    axis.step = step  # type: ignore[method-assign]
+    axis.tick = tick  # type: ignore[method-assign]
     msgs = [
         SetControllerMode(0, 1, 1),
         SetAxisState(0, AxisState.CLOSED_LOOP_CONTROL),

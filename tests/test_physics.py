@@ -137,3 +137,29 @@ def test_tip_force_acts_as_jacobian_transpose_torque() -> None:
         got = (np.array([s.dq1_rad_s, s.dq2_rad_s]) - dq) / 1e-5
         want = model.forward_dynamics(q, dq, tau + model.jacobian(q).T @ force)
         assert np.linalg.norm(got - want) <= 0.01 * np.linalg.norm(want)
+
+
+def test_the_fast_substep_is_bit_identical_to_the_public_pymunk_path() -> None:
+    """``advance`` (direct Chipmunk calls) against ``step`` + ``state`` (pymunk's public API),
+    with friction, a brake engaged half way and a tip force on some substeps."""
+    spec = ArmSpec(
+        LinkSpec(15.0, 1.0, 0.5, 15.0 / 12.0, 0.8, 2.0),
+        LinkSpec(6.0, 1.0, 0.5, 0.5, 0.3, 1.0),
+        payload_kg=1.5,
+    )
+    fast, public = PymunkArm(spec), PymunkArm(spec)
+    start = ArmState(0.3, -0.7, 0.4, -1.1)
+    fast.set_state(start)
+    public.set_state(start)
+    assert fast._fast is not None  # the fast path is in use on this pymunk
+    rng = np.random.default_rng(7)
+    for k in range(4000):
+        tau1, tau2 = rng.uniform(-200, 200), rng.uniform(-60, 60)
+        force = (float(rng.normal()), float(rng.normal())) if k % 7 == 0 else None
+        if k == 2000:
+            for arm in (fast, public):
+                arm.set_brake(1, 50.0)
+        got = fast.advance(tau1, tau2, 1.25e-4, force)
+        public.step(tau1, tau2, 1.25e-4, force)
+        s = public.state()
+        assert got == (s.q1_rad, s.q2_rad, s.dq1_rad_s, s.dq2_rad_s), f"substep {k}"
