@@ -54,11 +54,13 @@ A non-finite input ``x`` raises ``ValueError``; non-finite consequents propagate
 
 from __future__ import annotations
 
+import functools
 import itertools
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
-from typing import Any, Final, cast
+from dataclasses import dataclass
+from types import ModuleType
+from typing import Any, Final, NamedTuple, cast
 
 import numpy as np
 import numpy.typing as npt
@@ -87,6 +89,8 @@ FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.intp]
 
 REDUCERS: Final[tuple[str, ...]] = ("eiasc", "km", "ekm", "nie-tan", "exhaustive")
+# Reducers the compiled kernel (host.it2fls_fast) serves; the others run on numpy.
+_COMPILED_REDUCERS: Final[tuple[str, ...]] = ("eiasc", "exhaustive")
 
 PAPER_LABELS: Final[tuple[str, ...]] = ("NB", "NS", "ZE", "PS", "PB")
 PAPER_LABEL_VALUES: Final[tuple[float, ...]] = (-1.0, -0.5, 0.0, 0.5, 1.0)
@@ -642,8 +646,7 @@ _SIDES: Final[dict[str, tuple[_Side, _Side]]] = {
 # --------------------------------------------------------------------------------------------
 
 
-@dataclass(frozen=True, slots=True)
-class FLSOutput:
+class FLSOutput(NamedTuple):
     """Result of one batched evaluation; every array has B rows.
 
     ``y = (y_l + y_r) / 2``. ``basis`` (B, R) is the fuzzy basis ``xi = (xi_l + xi_r) / 2``
@@ -653,14 +656,17 @@ class FLSOutput:
     c_right)``; they are computed by ``evaluate_interval`` and by ``evaluate(...,
     side_bases=True)``, else None. For Nie-Tan ``y_l == y_r == y`` and every basis is
     ``(f_lo + f_hi) / sum(f_lo + f_hi)``. A row where nothing fires has ``y = y_l = y_r = 0``.
+
+    A NamedTuple (immutable like a frozen dataclass, but built in a quarter of the time,
+    which matters at ~2 us per compiled evaluation).
     """
 
     y: FloatArray
     y_l: FloatArray
     y_r: FloatArray
     basis: FloatArray
-    basis_l: FloatArray | None = field(default=None, repr=False)
-    basis_r: FloatArray | None = field(default=None, repr=False)
+    basis_l: FloatArray | None = None
+    basis_r: FloatArray | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -721,6 +727,10 @@ class IT2FLS:
         "_rev2",
         "_lohi2",
         "_cache",
+        "compiled",
+        "_kernel",
+        "_tab",
+        "_itab",
     )
 
     def __init__(
@@ -728,6 +738,8 @@ class IT2FLS:
         partitions: Sequence[InputPartition],
         antecedents: npt.ArrayLike,
         reducer: str = "eiasc",
+        *,
+        compiled: bool = True,
     ) -> None:
         if reducer not in REDUCERS:
             raise ValueError(f"unknown reducer {reducer!r}; choose one of {REDUCERS}")
@@ -782,8 +794,19 @@ class IT2FLS:
         self._lohi2: IntArray = np.repeat(np.array([0, n], dtype=np.intp), n)
         self._cache: dict[int, _BatchIndex] = {}
 
+        # The compiled kernel (host.it2fls_fast), where it applies and numba is installed.
+        fast = _fast_module() if compiled and n >= 2 and reducer in _COMPILED_REDUCERS else None
+        self.compiled: bool = fast is not None
+        self._kernel: Callable[..., int] | None = None
+        if fast is not None:
+            self._tab, self._itab = fast.tables(self)
+            self._kernel = fast.evaluate_rows
+
     def __repr__(self) -> str:
-        return f"IT2FLS({self.n_inputs} inputs, {self.n_rules} rules, reducer={self.reducer!r})"
+        return (
+            f"IT2FLS({self.n_inputs} inputs, {self.n_rules} rules, reducer={self.reducer!r}, "
+            f"compiled={self.compiled})"
+        )
 
     # ---- index bookkeeping --------------------------------------------------------------
 
@@ -854,8 +877,62 @@ class IT2FLS:
     ) -> FLSOutput:
         """``x`` (B, n_inputs), crisp consequents (B, R) or (R,) (shared) -> ``FLSOutput``.
 
-        ``side_bases`` also fills ``basis_l`` / ``basis_r``.
+        ``side_bases`` also fills ``basis_l`` / ``basis_r``. Runs the compiled kernel when
+        ``self.compiled`` (and not ``side_bases``), else (or for a batch the kernel hands
+        back) the numpy path, :meth:`evaluate_reference`; both give the same numbers.
         """
+        kernel = self._kernel
+        if kernel is not None and not side_bases:
+            xa = np.asarray(x, dtype=np.float64)
+            ca = np.asarray(consequents, dtype=np.float64)
+            if xa.ndim == 2 and ca.ndim <= 2:
+                b = xa.shape[0]
+                y, y_l, y_r = np.empty(b), np.empty(b), np.empty(b)
+                basis = np.empty((b, self.n_rules))
+                if kernel(xa, ca, self._tab, self._itab, y, y_l, y_r, basis) == 0:
+                    return FLSOutput(y, y_l, y_r, basis)
+            return self.evaluate_reference(xa, ca)
+        return self.evaluate_reference(x, consequents, side_bases=side_bases)
+
+    def evaluate_adapt(
+        self,
+        x: FloatArray,
+        q: FloatArray,
+        gain: FloatArray,
+        q_max: FloatArray,
+        y: FloatArray,
+        basis: FloatArray,
+        k_bar: FloatArray,
+    ) -> bool:
+        """One step of an adaptive fuzzy system, in one compiled call, into caller-owned
+        float64 arrays: ``y`` (B,) and ``basis`` (B, R) as ``evaluate(x, q)`` with per-row
+        consequents ``q`` (B, R); then the projected gradient step, in place, ``q = clip(q +
+        gain[:, None] * basis, -q_max[:, None], q_max[:, None])`` (the AT2FSMC's spec 7.1
+        with ``gain = eta * dt * s_delta``; ``q_max = inf`` and ``gain = 0`` leave ``q``
+        as it is); then ``k_bar = max(|q|, axis=1)``.
+
+        Returns False, touching nothing, when not ``self.compiled`` or when the batch needs
+        the numpy path (see ``host.it2fls_fast``): the caller then does the same with
+        :meth:`evaluate_reference` and numpy.
+        """
+        fast = _fast_module() if self._kernel is not None else None
+        if fast is None:
+            return False
+        status = fast.evaluate_adapt(x, q, self._tab, self._itab, y, basis, gain, q_max, k_bar)
+        return bool(status == 0)
+
+    def warm_up(self) -> None:
+        """Compile the kernels (or load them from numba's on-disk cache) now, for the
+        argument types of a two-row :meth:`evaluate` and :meth:`evaluate_adapt`, rather than
+        in the first call (a real-time loop's first cycle). A no-op when not compiled."""
+        fast = _fast_module() if self._kernel is not None else None
+        if fast is not None:
+            fast.warm_up(self._tab, self._itab, self.n_inputs)
+
+    def evaluate_reference(
+        self, x: npt.ArrayLike, consequents: npt.ArrayLike, *, side_bases: bool = False
+    ) -> FLSOutput:
+        """:meth:`evaluate` on the numpy path, whatever ``self.compiled`` says."""
         f, idx = self._firing_flat(x)
         q = self._consequents(consequents, f.shape[0])
         return self._type_reduce(f, idx, q, q, side_bases)
@@ -1011,13 +1088,25 @@ def paper_fls(
     half_width: float = 0.5,
     blur: float = 0.2,
     lower_height: float = 1.0,
+    compiled: bool = True,
 ) -> IT2FLS:
     """The spec's system: inputs (x1, x2) = (sat(s/psi), sat(sdot/(beta psi))), each with
     ``blurred_triangle_sets(...)``, and ``paper_rule_base()``'s rules in its order.
     Evaluate with ``consequents = k_mu * paper_rule_base()[1]`` for the initial surface.
+    ``compiled=False``: the numpy path only (the reference).
     """
     part = InputPartition(
         blurred_triangle_sets(half_width=half_width, blur=blur, lower_height=lower_height)
     )
     ante, _ = paper_rule_base()
-    return IT2FLS((part, part), ante, reducer=reducer)
+    return IT2FLS((part, part), ante, reducer=reducer, compiled=compiled)
+
+
+@functools.cache
+def _fast_module() -> ModuleType | None:
+    """``host.it2fls_fast``, imported on first use (it loads numba); None without numba."""
+    try:
+        from . import it2fls_fast
+    except ImportError:  # numba is a main dependency; without it the numpy path serves all
+        return None
+    return it2fls_fast

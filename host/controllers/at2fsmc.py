@@ -26,12 +26,13 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+import numpy.typing as npt
 
-from ..arm_model import ArmParams
+from ..arm_model import ArmParams, FloatArray
 from ..errors import ConfigError
 from ..it2fls import IT2FLS, InputPartition, blurred_triangle_sets, paper_rule_base
 from .base import JointState, Reference
-from .sliding import acceleration_law, sat, sliding_variable, torque_level_law
+from .sliding import acceleration_law, torque_level_law
 
 __all__ = ["AT2FSMCConfig", "AT2FSMC", "PRESETS"]
 
@@ -81,16 +82,30 @@ class AT2FSMCConfig:
 
 
 class AT2FSMC:
-    """The controller; ``step`` runs the whole §4-7 pipeline once per control period."""
+    """The controller; ``step`` runs the whole §4-7 pipeline once per control period.
 
-    def __init__(self, config: AT2FSMCConfig, model: ArmParams) -> None:
+    Per-joint arithmetic runs on Python floats, elementwise the same operations as numpy
+    on (2,) arrays (so the same numbers); the fuzzy system, the adaptation and K̄ run in
+    one compiled call for both joints (``IT2FLS.evaluate_adapt``) when the system is
+    compiled (reducers eiasc and exhaustive), else on numpy (``compiled=False`` forces
+    that: the reference the tests compare against).
+
+    State: ``q_hat`` (2, 25) is the live consequent array, updated in place (copy it to
+    keep a snapshot; assigning it copies the value in); ``psi``, ``s``, ``u_r`` and
+    ``in_boundary_layer`` are fresh (2,) arrays on every read.
+    """
+
+    def __init__(self, config: AT2FSMCConfig, model: ArmParams, *, compiled: bool = True) -> None:
         self.config = config
         self.model = model
         partition = InputPartition(
             blurred_triangle_sets(blur=config.blur, lower_height=config.lower_height)
         )
         antecedents, self._labels = paper_rule_base()
-        self.fls = IT2FLS([partition, partition], antecedents, reducer=config.reducer)
+        self.fls = IT2FLS(
+            [partition, partition], antecedents, reducer=config.reducer, compiled=compiled
+        )
+        self.fls.warm_up()  # compile now, not in the first control cycle
         self._lam = np.array(config.lambda_per_s)
         self._kv = np.array(config.kv_per_s)
         self._k_mu = np.array(config.k_mu_rad_s2)
@@ -98,46 +113,134 @@ class AT2FSMC:
         self._a = np.array(config.a_psi)
         self._b = np.array(config.b_psi_per_s)
         self._q_max = config.q_max_factor * self._k_mu
+        # Buffers of the compiled step (owned here, never handed out).
+        n = self.fls.n_rules
+        self._x = np.zeros((2, 2))
+        self._xf = self._x.reshape(-1)  # a view: writes go into _x
+        self._gain = np.zeros(2)
+        self._bound = self._q_max.copy() if config.adapt else np.full(2, math.inf)
+        self._y = np.zeros(2)
+        self._basis = np.zeros((2, n))
+        self._k_bar = np.zeros(2)
         self.reset()
 
     @property
     def name(self) -> str:
         return "at2fsmc"
 
+    @property
+    def q_hat(self) -> FloatArray:
+        """The adaptive consequents (2, 25), live (updated in place by ``step``)."""
+        return self._q_hat
+
+    @q_hat.setter
+    def q_hat(self, value: npt.ArrayLike) -> None:
+        q = np.array(value, dtype=np.float64, order="C")  # a private, writable copy
+        if q.shape != (2, self.fls.n_rules):
+            raise ValueError(f"q_hat must be (2, {self.fls.n_rules}), got {q.shape}")
+        self._q_hat = q
+
+    @property
+    def psi(self) -> FloatArray:
+        """Boundary layer ψ (2,) in rad/s."""
+        return np.array(self._psi)
+
+    @property
+    def s(self) -> FloatArray:
+        """The last cycle's sliding variable s (2,)."""
+        return np.array(self._s)
+
+    @property
+    def u_r(self) -> FloatArray:
+        """The last cycle's robust term (after Q(s) when ``filter == "robust"``)."""
+        return np.array(self._u)
+
+    @property
+    def in_boundary_layer(self) -> npt.NDArray[np.bool_]:
+        """Whether |s| <= ψ held in the last cycle (ψ before its update)."""
+        return np.array(self._layer)
+
     def reset(self) -> None:
-        self.q_hat = self._k_mu[:, None] * self._labels[None, :]
-        self.psi = self._a * np.max(np.abs(self.q_hat), axis=1) / self._b
-        self._s_prev: np.ndarray | None = None
-        self._sdot_f = np.zeros(2)
-        self._u_f = np.zeros(2)
-        self._tau_f: np.ndarray | None = None
-        self.u_r = np.zeros(2)
-        self.s = np.zeros(2)
-        self.in_boundary_layer = np.ones(2, dtype=bool)
+        self._q_hat = self._k_mu[:, None] * self._labels[None, :]
+        a1, a2 = self._a.tolist()
+        b1, b2 = self._b.tolist()
+        k1, k2 = np.max(np.abs(self._q_hat), axis=1).tolist()
+        self._psi = (a1 * k1 / b1, a2 * k2 / b2)
+        self._s_prev: tuple[float, float] | None = None
+        self._sdot_f = (0.0, 0.0)
+        self._u_f = (0.0, 0.0)
+        self._tau_f: FloatArray | None = None
+        self._u = (0.0, 0.0)
+        self._s = (0.0, 0.0)
+        self._layer = (True, True)
         self._dt: float | None = None
 
     def _coefficients(self, dt: float) -> None:
         self._dt = dt
         self._a_d = math.exp(-self.config.omega_d_rad_s * dt)
         self._alpha = math.exp(-self.config.lambda_f_rad_s * dt)
-        self._psi_min = 5.0 * self._k_mu * dt
+        self._psi_min = tuple((5.0 * self._k_mu * dt).tolist())
+        self._eta_dt = tuple((dt * self._eta).tolist())
 
-    def step(self, ref: Reference, meas: JointState, dt: float) -> np.ndarray:
+    def step(self, ref: Reference, meas: JointState, dt: float) -> FloatArray:
         if dt != self._dt:
             self._coefficients(dt)
         cfg = self.config
-        _, de, s = sliding_variable(ref, meas, self._lam)
-        s_prev = s if self._s_prev is None else self._s_prev
-        self._sdot_f = self._a_d * self._sdot_f + (1.0 - self._a_d) * (s - s_prev) / dt
-        self._s_prev = s
-        psi = self.psi
-        x1 = sat(s / psi)
-        x = np.column_stack((x1, sat(self._sdot_f / (cfg.beta_per_s * psi))))
-        out = self.fls.evaluate(x, self.q_hat)
-        u = out.y
+        # s = ė + Λe (spec §4), as host.controllers.sliding.sliding_variable, in floats
+        qd1, qd2 = ref.q.tolist()
+        vd1, vd2 = ref.dq.tolist()
+        q1, q2 = meas.q.tolist()
+        w1, w2 = meas.dq.tolist()
+        l1, l2 = self._lam.tolist()
+        d1 = w1 - vd1
+        d2 = w2 - vd2
+        s1 = d1 + l1 * (q1 - qd1)
+        s2 = d2 + l2 * (q2 - qd2)
+        p1, p2 = (s1, s2) if self._s_prev is None else self._s_prev
+        a_d = self._a_d
+        f1, f2 = self._sdot_f
+        f1 = a_d * f1 + (1.0 - a_d) * (s1 - p1) / dt
+        f2 = a_d * f2 + (1.0 - a_d) * (s2 - p2) / dt
+        self._sdot_f = (f1, f2)
+        self._s_prev = (s1, s2)
+        psi1, psi2 = self._psi
+        beta = cfg.beta_per_s
+        x11 = min(max(s1 / psi1, -1.0), 1.0)  # sat, as sliding.sat
+        x21 = min(max(s2 / psi2, -1.0), 1.0)
+        x12 = min(max(f1 / (beta * psi1), -1.0), 1.0)
+        x22 = min(max(f2 / (beta * psi2), -1.0), 1.0)
+        # adaptation gain outside the boundary layer only (s_delta = 0 inside it)
+        e1, e2 = self._eta_dt
+        g1 = e1 * (s1 - psi1 * x11) if cfg.adapt else 0.0
+        g2 = e2 * (s2 - psi2 * x21) if cfg.adapt else 0.0
+        xf = self._xf
+        xf[0], xf[1], xf[2], xf[3] = x11, x12, x21, x22
+        gain = self._gain
+        gain[0], gain[1] = g1, g2
+        if self.fls.evaluate_adapt(
+            self._x, self._q_hat, gain, self._bound, self._y, self._basis, self._k_bar
+        ):
+            u1, u2 = self._y.tolist()
+            k_bar = self._k_bar
+        else:  # numpy: the reference, and every reducer the kernel does not serve
+            out = self.fls.evaluate_reference(self._x, self._q_hat)
+            u1, u2 = out.y.tolist()
+            if cfg.adapt:
+                self._q_hat = np.clip(
+                    self._q_hat + gain[:, None] * out.basis,
+                    -self._q_max[:, None],
+                    self._q_max[:, None],
+                )
+            k_bar = np.max(np.abs(self._q_hat), axis=1)
         if cfg.filter == "robust":
-            self._u_f = self._alpha * self._u_f + (1.0 - self._alpha) * u
-            u = self._u_f
+            alpha = self._alpha
+            uf1, uf2 = self._u_f
+            u1 = alpha * uf1 + (1.0 - alpha) * u1
+            u2 = alpha * uf2 + (1.0 - alpha) * u2
+            self._u_f = (u1, u2)
+        de = np.array((d1, d2))
+        s = np.array((s1, s2))
+        u = np.array((u1, u2))
         if cfg.law == "acceleration":
             tau = acceleration_law(self.model, ref, meas, self._lam, de, self._kv, s, u)
         else:
@@ -149,28 +252,26 @@ class AT2FSMC:
                 else self._alpha * self._tau_f + (1.0 - self._alpha) * tau
             )
             self._tau_f = tau = tf
-        # Adaptation outside the boundary layer only (s_delta = 0 inside it), with projection.
-        s_delta = s - psi * x1
-        if cfg.adapt:
-            self.q_hat = np.clip(
-                self.q_hat + (dt * self._eta * s_delta)[:, None] * out.basis,
-                -self._q_max[:, None],
-                self._q_max[:, None],
-            )
         if cfg.adaptive_psi:
-            k_bar = np.max(np.abs(self.q_hat), axis=1)
-            self.psi = np.maximum(psi + dt * (self._a * k_bar - self._b * psi), self._psi_min)
-        self.u_r = u
-        self.s = s
-        self.in_boundary_layer = np.abs(s) <= psi
+            kb1, kb2 = k_bar.tolist()
+            a1, a2 = self._a.tolist()
+            b1, b2 = self._b.tolist()
+            m1, m2 = self._psi_min
+            self._psi = (
+                max(psi1 + dt * (a1 * kb1 - b1 * psi1), m1),
+                max(psi2 + dt * (a2 * kb2 - b2 * psi2), m2),
+            )
+        self._u = (u1, u2)
+        self._s = (s1, s2)
+        self._layer = (abs(s1) <= psi1, abs(s2) <= psi2)
         return tau
 
     def diagnostics(self) -> dict[str, np.ndarray]:
         return {
-            "psi": self.psi.copy(),
-            "k_bar": np.max(np.abs(self.q_hat), axis=1),
-            "u_r": self.u_r.copy(),
-            "s": self.s.copy(),
+            "psi": self.psi,
+            "k_bar": np.max(np.abs(self._q_hat), axis=1),
+            "u_r": self.u_r,
+            "s": self.s,
         }
 
 
