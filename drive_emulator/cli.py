@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import sys
 from dataclasses import asdict, replace
 from pathlib import Path
@@ -97,6 +98,12 @@ def _wire_summary(pacer: WirePacer) -> str:
     metavar="BIT/S",
     help="Hold every frame for its exact wire time on a real bus of this bitrate.",
 )
+@click.option(
+    "--rt-priority",
+    type=click.IntRange(1, 99),
+    metavar="1-99",
+    help="Run under SCHED_FIFO at this priority (real-time mode on a busy machine).",
+)
 def main(
     interface: str | None,
     channel: str | None,
@@ -113,8 +120,17 @@ def main(
     parent_pid: int | None,
     fault: str | None,
     pace_bitrate: int | None,
+    rt_priority: int | None,
 ) -> None:
     """Emulate ODrive-like servo drives (CANSimple 0.6) on a pymunk 2-link arm."""
+    if rt_priority is not None:
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(rt_priority))
+        except (AttributeError, PermissionError) as exc:
+            raise click.UsageError(
+                f"--rt-priority: cannot use SCHED_FIFO here ({exc.__class__.__name__}); it "
+                "needs root, CAP_SYS_NICE or an rtprio limit"
+            ) from None
     try:
         world = load_scenario(scenario)
     except ScenarioError as exc:

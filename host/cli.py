@@ -19,6 +19,7 @@ from .controllers import CONTROLLERS, make_controller
 from .controllers.overrides import parse_assignments
 from .errors import CanarmError
 from .output import plot_tracking, write_metrics, write_trace
+from .rtsched import use_fifo
 from .runner import RunSettings
 from .session import BusChoice, run_session
 from .summary import print_summary, run_metrics
@@ -37,7 +38,28 @@ class _CliError(click.ClickException):
         click.echo(f"canarm: error: {self.message}", err=True)
 
 
-@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+class _OneLineErrors(click.Group):
+    """Click's usage errors (a bad option value, a missing argument) as one line, exit 2.
+
+    Click prints usage, a hint and the error on three lines; a bench's logs and CI output
+    read better with the one line that names the problem, like every other canarm error.
+    """
+
+    def main(self, *args: Any, **kwargs: Any) -> Any:
+        kwargs.pop("standalone_mode", None)
+        try:
+            return super().main(*args, standalone_mode=False, **kwargs)
+        except click.exceptions.Exit as exc:
+            sys.exit(exc.exit_code)
+        except click.Abort:
+            click.echo("canarm: aborted", err=True)
+            sys.exit(EXIT_PARTIAL)
+        except click.ClickException as exc:
+            click.echo(f"canarm: error: {exc.format_message()}", err=True)
+            sys.exit(exc.exit_code if isinstance(exc, _CliError) else EXIT_BAD_INPUT)
+
+
+@click.group(cls=_OneLineErrors, context_settings={"help_option_names": ["-h", "--help"]})
 @click.version_option(package_name="canarm")
 def main() -> None:
     """canarm: a drive firmware-in-the-loop bench over CAN for robot-arm controllers."""
@@ -380,6 +402,14 @@ def sweep_cmd(**options: Any) -> None:
     metavar="BIT/S",
     help="The emulator holds every frame for its wire time on a real bus of this bitrate.",
 )
+@click.option(
+    "--rt-priority",
+    type=int,
+    default=None,
+    metavar="1-99",
+    help="Real time: run host and emulator under SCHED_FIFO at this priority (needs root or "
+    "CAP_SYS_NICE).",
+)
 @click.option("--quiet", "-q", is_flag=True, help="No progress bar or table.")
 def play_cmd(**options: Any) -> None:
     """Play TRAJECTORY (a built-in name or a CSV file) through the bench and record the run.
@@ -427,6 +457,7 @@ class PlayOptions:
     feedback_timeout: float | None
     fault: str | None
     pace_bitrate: int | None
+    rt_priority: int | None
     quiet: bool
 
 
@@ -452,6 +483,8 @@ def _play(o: PlayOptions) -> int:
             "--pace-bitrate paces the emulator canarm starts: drop --attach (or give "
             "canarm-drive --pace-bitrate)"
         )
+    if o.rt_priority is not None and o.mode != "realtime":
+        raise CanarmError("--rt-priority is for real-time runs: add --mode realtime")
     if not o.attach and (o.interface or o.channel or o.bitrate or o.port):
         raise CanarmError(
             "--interface/--channel/--bitrate/--port pick an existing bus: add --attach"
@@ -468,6 +501,8 @@ def _play(o: PlayOptions) -> int:
     ref = traj.sample(np.arange(settings.cycles) / o.rate)
     check_joint_limits(config, ref.t, ref.q + np.asarray(o.initial_error))
     _prepare_out(o.out)
+    if o.rt_priority is not None:
+        use_fifo(o.rt_priority)  # before the emulator starts: it inherits the policy
     bus_choice = BusChoice(
         attach=o.attach,
         interface=o.interface,

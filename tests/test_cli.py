@@ -43,6 +43,10 @@ def test_trajectories_lists_the_builtins() -> None:
         (["play", "--hardware"], "needs --attach"),
         (["play", "--channel", "vcan0"], "add --attach"),
         (["play", "--host-config", "missing.toml"], "missing.toml does not exist"),
+        (["play", "--rt-priority", "50"], "add --mode realtime"),
+        (["play", "--mode", "realtime", "--rt-priority", "0"], "priorities are 1..99"),
+        (["play", "--attach", "--pace-bitrate", "500000"], "drop --attach"),
+        (["play", "--pace-bitrate", "5000000"], "--pace-bitrate"),
     ],
 )
 def test_bad_input_is_one_line_and_exit_2(args: list[str], fragment: str, tmp_path: Path) -> None:
