@@ -35,6 +35,13 @@ watchdog, so a host that sends only garbage is disarmed by the watchdog:
 * ``request_state``: see :mod:`firmware_model.states`; a refused request drops to IDLE with
   ``procedure_result = INVALID_STATE``.
 
+No stale commands: a disarm (a fault, Estop, or a request for IDLE) drops the torque and
+velocity inputs, so an axis re-armed after a fault stays quiet until the host commands it
+afresh, instead of firing the torque it was given before the fault. (ODrive keeps
+``input_torque`` across a disarm; a bench that finds what breaks before hardware does takes
+the safe side.) Inputs given while idle, before arming, are kept: that is how a host arms
+with a setpoint in place.
+
 Watchdog (``enable_watchdog``): fed by every accepted ``set_input_*``,
 ``set_controller_mode``, ``set_limits``, ``request_state`` and ``clear_errors`` (and by
 :meth:`Axis.feed_watchdog`, for an emulator that wants ODrive's rule that *any* frame to the
@@ -554,6 +561,12 @@ class Axis:
         self._iq = 0.0
         self._iq_sp = 0.0
         self._integrator = 0.0
+        # Commands given before the disarm die with it: re-armed after a fault, an axis must
+        # not fire a torque or speed the host sent before the fault (a stale command). The
+        # host commands afresh after arming (position targets restart at the estimate anyway).
+        self._input_torque = 0.0
+        self._input_vel = 0.0
+        self._torque_sp = 0.0
 
     def _arm(self) -> None:
         """Enter CLOSED_LOOP_CONTROL if no error forbids it (ODrive start_closed_loop_control)."""

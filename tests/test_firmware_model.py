@@ -324,8 +324,9 @@ def test_idle_produces_exactly_zero_torque() -> None:
     assert out == AxisOutputs(0.0, False, False)
     assert axis.status.iq_measured_a == 0.0 and axis.status.iq_setpoint_a == 0.0
     assert axis.status.bus_current_a == 0.0
-    # re-arming starts the current from zero again
+    # re-arming starts the current from zero again (and the host commands afresh)
     axis.request_state(CLOSED)
+    axis.set_input_torque(1.0)
     out = run(axis, 1)
     assert axis.status.iq_measured_a == pytest.approx(10.0 * -math.expm1(-500.0 * DT), abs=1e-12)
 
@@ -605,6 +606,8 @@ def test_watchdog_counts_only_while_armed_and_recovery() -> None:
     assert axis.status.disarm_reason == AxisError.NONE
     axis.request_state(CLOSED)
     assert axis.armed
+    assert run(axis, 1).motor_torque_nm == 0.0  # the pre-trip command died with the trip
+    axis.set_input_torque(0.2)  # feeds the watchdog: 80 ticks from here
     assert run(axis, 79).motor_torque_nm == pytest.approx(0.2, abs=1e-12)
     assert not run(axis, 1).armed
 
@@ -634,7 +637,7 @@ def test_estop_disarms_and_latches_until_clear_errors() -> None:
     axis.clear_errors()
     axis.request_state(CLOSED)
     assert axis.armed
-    assert run(axis, 1).motor_torque_nm == pytest.approx(0.5, abs=1e-12)  # inputs persist
+    assert run(axis, 1).motor_torque_nm == 0.0  # the pre-estop command is not fired late
 
 
 def test_estop_while_idle_latches_the_error() -> None:
@@ -1035,3 +1038,31 @@ def test_tick_and_step_are_the_same_firmware() -> None:
         assert a.status == b.status, f"tick {k}"
         seen |= a.status.active_errors
     assert seen & AxisError.WATCHDOG_TIMER_EXPIRED and a.status.current_limit_hits > 0
+
+
+@pytest.mark.parametrize("how", ["watchdog", "estop", "idle"])
+def test_a_command_from_before_a_disarm_is_never_fired_after_re_arming(how: str) -> None:
+    """No stale commands: whatever ended the armed period, the torque (and speed) the host
+    gave before it is dropped; after recovery the motor is quiet until the host commands
+    afresh."""
+    for mode in (TORQUE, VELOCITY):
+        axis = make_axis(mode, enable_watchdog=True, watchdog_timeout_s=0.005)
+        if mode == TORQUE:
+            axis.set_input_torque(1.5)
+        else:
+            axis.set_input_vel(10.0, 0.5)
+        assert run(axis, 2).motor_torque_nm != 0.0
+        if how == "watchdog":
+            run(axis, 80)  # 10 ms unfed
+        elif how == "estop":
+            axis.estop()
+        else:
+            axis.request_state(IDLE)
+        assert not axis.armed
+        axis.clear_errors()
+        axis.request_state(CLOSED)
+        assert axis.armed
+        assert run(axis, 5).motor_torque_nm == 0.0, (how, mode)
+        axis.set_input_torque(0.7)  # a fresh command is obeyed at once
+        if mode == TORQUE:
+            assert run(axis, 1).motor_torque_nm == pytest.approx(0.7, rel=1e-12)
