@@ -27,8 +27,8 @@ spec that grows keeps the runs it had. Each run's key is a hash of its resolved 
 the same run in another spec, or after an interruption, has the same key.
 
 Bad input is a :class:`SweepSpecError` naming the key; :func:`check_runs` also builds every
-controller, trajectory and (through the emulator, as a program) one scenario of each shape
-before anything runs.
+distinct controller and trajectory, and has the emulator (as a program) read the worlds that
+carry values only it can judge, before anything runs.
 """
 
 from __future__ import annotations
@@ -44,13 +44,14 @@ import tempfile
 import tomllib
 import zlib
 from collections.abc import Mapping, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from .compare import AMPLITUDES, scenario_toml
+from .compare import AMPLITUDES, RESULT_COLUMNS, scenario_toml
 from .config import HostConfig
 from .controllers import CONTROLLERS, make_controller
 from .errors import CanarmError
@@ -70,6 +71,11 @@ __all__ = [
     "check_runs",
     "gain_overrides",
     "world_toml",
+    "worlds_to_check",
+    "emulator_check",
+    "resolve_path",
+    "varied_columns",
+    "check_value",
 ]
 
 KEY_VERSION = 1
@@ -115,22 +121,10 @@ PARAMS: Mapping[str, Param] = {
 PREFIXES = ("gain.", "fault.", "scenario.")
 WORLD_PARAMS = ("payload_kg", "viscous_friction_nm_s_per_rad", "coulomb_friction_nm")
 
+_CELL_COLUMNS = ("controller", "preset", "case", "amplitude", "amplitude_value", "model_error")
 METRIC_COLUMNS = (
-    "rms_cartesian_error_m",
-    "max_cartesian_error_m",
-    "rms_cartesian_error_full_m",
-    "max_cartesian_error_full_m",
-    "rms_joint_error_rad",
-    "max_joint_error_rad",
-    "torque_tv_rate_nm_s",
-    "hf_torque_power_fraction",
-    "rms_torque_nm",
-    "peak_torque_nm",
-    "in_boundary_layer_fraction",
-    "step_time_us_median",
+    *(c for c in RESULT_COLUMNS if c not in (*_CELL_COLUMNS, "status", "stop_reason", "run_id")),
     "step_retries",
-    "cycles",
-    "wall_time_s",
 )
 """Numeric result columns of a run (from host.compare.record_metrics, plus retries)."""
 
@@ -205,8 +199,16 @@ def _check_param(name: str, where: str) -> None:
 def check_value(name: str, value: Any, where: str) -> Any:
     """``value`` for parameter ``name``, normalised (floats as floats, pairs as lists)."""
     p = PARAMS.get(name)
-    if name.startswith("fault."):
-        return _number(name, value, where, Param("float", 0.0, "", 0.0, 1.0))
+    if name.startswith("fault."):  # the emulator's [faults] table checks names and ranges
+        if _is_number(value):
+            return _number(name, value, where)
+        if isinstance(value, str) or (
+            isinstance(value, list) and value and all(isinstance(v, str) for v in value)
+        ):
+            return value
+        raise SweepSpecError(
+            f"{where}: {name} must be a number, a string or a list of strings, got {value!r}"
+        )
     if name.startswith("gain."):
         ok = isinstance(value, str | bool) or _is_number(value)
         ok = ok or (isinstance(value, list) and bool(value) and all(map(_is_number, value)))
@@ -538,11 +540,32 @@ def world_toml(params: Mapping[str, Any], folder: Path) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _shape(params: Mapping[str, Any]) -> tuple[Any, ...]:
-    """What decides whether the emulator accepts a run's world: which keys it sets."""
-    keys = tuple(sorted(k for k in params if k.startswith(("fault.", "scenario."))))
-    world = tuple(k for k in WORLD_PARAMS if params.get(k) is not None)
-    return params["scenario"], params["case"], keys, world
+def _emulator_checks(name: str) -> bool:
+    """Values only the emulator can judge (the named world parameters are checked here)."""
+    return name == "scenario" or name.startswith(("fault.", "scenario."))
+
+
+def worlds_to_check(spec: SweepSpec, runs: Sequence[SweepRun]) -> list[tuple[str, dict[str, Any]]]:
+    """Few worlds that between them hold every value only the emulator can judge: the first
+    run, each later run that brings such a value (from [fixed] or the grid) no earlier pick
+    had, and the first run with each end of a drawn one's range (or each of its choices)."""
+    drawn = {n: (kind, args) for n, kind, args in spec.random if _emulator_checks(n)}
+    seen: set[str] = set()
+    picks: list[tuple[str, dict[str, Any]]] = []
+    for run in runs:
+        pairs = {
+            json.dumps([k, v])
+            for k, v in run.params.items()
+            if _emulator_checks(k) and k not in drawn
+        }
+        if not picks or not pairs <= seen:
+            seen |= pairs
+            picks.append((f"run {run.index}", dict(run.params)))
+    first = dict(runs[0].params)
+    for name, (kind, args) in drawn.items():
+        for value in args if kind == "choice" else (args[0], args[-1]):
+            picks.append((f"{name} = {value!r}", {**first, name: value}))
+    return picks
 
 
 def emulator_check(scenario_text: str) -> str | None:
@@ -568,8 +591,8 @@ def emulator_check(scenario_text: str) -> str | None:
 
 
 def check_runs(spec: SweepSpec, runs: Sequence[SweepRun], world: bool = True) -> None:
-    """Build every distinct controller and trajectory, and have the emulator read one scenario
-    of each shape, so a bad spec fails before anything runs (SweepSpecError)."""
+    """Build every distinct controller and trajectory and (``world``) have the emulator read
+    the worlds of :func:`worlds_to_check`, so a bad spec fails before anything runs."""
     if not runs:
         raise SweepSpecError(f"{spec.source}: the spec makes no runs")
     host = HostConfig()
@@ -593,17 +616,14 @@ def check_runs(spec: SweepSpec, runs: Sequence[SweepRun], world: bool = True) ->
                 raise SweepSpecError(f"{spec.source}: trajectory: {exc}") from None
     if not world:
         return
-    shapes: set[tuple[Any, ...]] = set()
-    for run in runs:
-        shape = _shape(run.params)
-        if shape in shapes:
-            continue
-        shapes.add(shape)
-        complaint = emulator_check(world_toml(run.params, spec.folder))
-        if complaint is not None:
-            raise SweepSpecError(
-                f"{spec.source}: the emulator refuses run {run.index}'s scenario: {complaint}"
-            )
+    picks = worlds_to_check(spec, runs)
+    with ThreadPoolExecutor(max_workers=min(4, os.cpu_count() or 1)) as pool:
+        texts = [world_toml(params, spec.folder) for _, params in picks]
+        for (what, _), complaint in zip(picks, pool.map(emulator_check, texts), strict=True):
+            if complaint is not None:
+                raise SweepSpecError(
+                    f"{spec.source}: the emulator refuses the scenario of {what}: {complaint}"
+                )
 
 
 def varied_columns(spec: SweepSpec, runs: Sequence[SweepRun]) -> list[str]:

@@ -135,7 +135,7 @@ def test_gain_overrides_are_set_style_text() -> None:
         ({"fixed": {"duration_s": "long"}}, "fixed.duration_s: duration_s must be a number"),
         ({"fixed": {"case": 3}}, "fixed.case: case must be one of 0, 1, 2"),
         ({"fixed": {"model_error": 2.0}}, "model_error = 2.0 is outside [0, 0.9]"),
-        ({"fixed": {"fault.drop": 1.5}}, "fixed.fault.drop: fault.drop = 1.5 is outside [0, 1]"),
+        ({"fixed": {"fault.drop": [0.1]}}, "fixed.fault.drop: fault.drop must be a number"),
         ({"fixed": {"scenario.seed": 3}}, "scenario.seed: a scenario key needs its table"),
         ({"sweep": {"sample": 3}}, "sweep.sample: unknown key"),
         ({"sweep": {"metrics": ["rms"]}}, "unknown metric 'rms'"),
@@ -172,6 +172,7 @@ def test_unknown_gain_is_refused_before_anything_runs() -> None:
         ("[grid\n", "not valid TOML"),
         # a scenario key only the emulator knows is wrong: it is asked before anything runs
         ("[fixed]\n'scenario.arm.link1.colour' = 1\n", "unknown key 'colour'"),
+        ("[grid]\n'fault.drop' = [0.0, 1.5]\n", "drop"),
     ],
 )
 def test_cli_bad_spec_is_one_line_and_exit_2(text: str, fragment: str, tmp_path: Path) -> None:
