@@ -913,12 +913,17 @@ class IT2FLS:
 
         Returns False, touching nothing, when not ``self.compiled`` or when the batch needs
         the numpy path (see ``host.it2fls_fast``): the caller then does the same with
-        :meth:`evaluate_reference` and numpy.
+        :meth:`evaluate_reference` and numpy. Raises ValueError on mismatched shapes.
         """
         fast = _fast_module() if self._kernel is not None else None
         if fast is None:
             return False
         status = fast.evaluate_adapt(x, q, self._tab, self._itab, y, basis, gain, q_max, k_bar)
+        if status == 2:
+            raise ValueError(
+                f"evaluate_adapt: x must be (B, {self.n_inputs}), q and basis (B, "
+                f"{self.n_rules}), y, gain, q_max and k_bar (B,), all float64"
+            )
         return bool(status == 0)
 
     def warm_up(self) -> None:
@@ -927,7 +932,7 @@ class IT2FLS:
         in the first call (a real-time loop's first cycle). A no-op when not compiled."""
         fast = _fast_module() if self._kernel is not None else None
         if fast is not None:
-            fast.warm_up(self._tab, self._itab, self.n_inputs)
+            fast.warm_up(self._tab, self._itab)
 
     def evaluate_reference(
         self, x: npt.ArrayLike, consequents: npt.ArrayLike, *, side_bases: bool = False

@@ -41,9 +41,10 @@ Tables (built once per system by :func:`tables`)
 ------------------------------------------------
 ``tab`` (K, 9) float: per MF, its rising edge ``(off, width, step)``, falling edge ``(off,
 width, step)``, ``height``, support ``a``, ``d`` (as ``host.it2fls._MFCoeffs``; steps are
-+-inf where an MF has none). ``itab`` int: ``[S, has_step, mode, idx (I*2*S), ante (R*I)]``
-with ``idx[i, 0, s]`` / ``idx[i, 1, s]`` the row of input i's lower / upper MF of set s (-1
-past the input's last set), ``mode`` 0 = EIASC, 1 = exhaustive.
++-inf where an MF has none). ``itab`` int: ``[I, S, R, has_step, mode, idx (I*2*S), ante
+(R*I)]`` with ``idx[i, 0, s]`` / ``idx[i, 1, s]`` the row of input i's lower / upper MF of set
+s (-1 past the input's last set), S the most sets of any input, ``mode`` 0 = EIASC, 1 =
+exhaustive.
 """
 
 from __future__ import annotations
@@ -63,6 +64,7 @@ __all__ = ["MODES", "evaluate_adapt", "evaluate_rows", "tables", "warm_up"]
 MODES: Final[dict[str, int]] = {"eiasc": 0, "exhaustive": 1}
 
 _TAB_COLS: Final = 9
+_HEAD: Final = 5  # itab's header: I, S, R, has_step, mode
 
 
 def tables(fls: IT2FLS) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.intp]]:
@@ -89,7 +91,7 @@ def tables(fls: IT2FLS) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.intp]]:
         idx[i, 0, :s] = off + np.arange(s)
         idx[i, 1, :s] = off + s + np.arange(s)
         off += 2 * s
-    head = [s_max, int(c.step is not None), MODES[fls.reducer]]
+    head = [fls.n_inputs, s_max, fls.n_rules, int(c.step is not None), MODES[fls.reducer]]
     itab = np.concatenate([np.array(head, dtype=np.intp), idx.ravel(), fls.antecedents.ravel()])
     return tab, itab.astype(np.intp)
 
@@ -115,14 +117,23 @@ def evaluate_rows(x, q, tab, itab, y, y_l, y_r, basis):
     """``x`` (B, I), ``q`` (R,) shared or (B, R) -> ``y``, ``y_l``, ``y_r`` (B,), ``basis``
     (B, R) in the original rule order, written in place; returns the status code."""
     n_b = x.shape[0]
-    n_in = x.shape[1]
-    n_s = itab[0]
-    has_step = itab[1] != 0
-    mode = itab[2]
-    a0 = 3 + n_in * 2 * n_s  # start of the antecedents in itab
-    n_r = (itab.shape[0] - a0) // n_in
-    if n_b == 0 or n_r < 2 or q.shape[q.ndim - 1] != n_r or (q.ndim == 2 and q.shape[0] != n_b):
+    n_in = itab[0]
+    n_s = itab[1]
+    n_r = itab[2]
+    has_step = itab[3] != 0
+    mode = itab[4]
+    m0 = _HEAD  # start of idx in itab
+    a0 = m0 + n_in * 2 * n_s  # start of the antecedents
+    if n_b == 0 or x.shape[1] != n_in or q.shape[q.ndim - 1] != n_r:
         return 2
+    if q.ndim == 2 and q.shape[0] != n_b:
+        return 2
+    if y.shape[0] != n_b or y_l.shape[0] != n_b or y_r.shape[0] != n_b:
+        return 2
+    if basis.shape[0] != n_b or basis.shape[1] != n_r:
+        return 2
+    if n_r < 2:
+        return 1
     # scratch: mu (I*2*S: per input its S lower then S upper memberships) | f_lo (R) |
     # f_hi (R) | one side's active rules in order: y, f_lo, f_hi (R each)
     o_lo = n_in * 2 * n_s
@@ -139,7 +150,7 @@ def evaluate_rows(x, q, tab, itab, y, y_l, y_r, basis):
             if not xv - xv == 0.0:  # inf or nan
                 return 1
             for h in range(2 * n_s):
-                k = itab[3 + i * 2 * n_s + h]
+                k = itab[m0 + i * 2 * n_s + h]
                 if k < 0:
                     continue
                 if xv < tab[k, 7] or xv > tab[k, 8]:
@@ -239,12 +250,15 @@ def evaluate_rows(x, q, tab, itab, y, y_l, y_r, basis):
 
 @njit(cache=True, nogil=True)
 def evaluate_adapt(x, q, tab, itab, y, basis, gain, q_max, k_bar):
-    """:func:`evaluate_rows` with per-row consequents ``q`` (B, R), then the projected
+    """:func:`evaluate_rows` with per-row consequents ``q`` (B, R) (``gain``, ``q_max``,
+    ``k_bar`` (B,): status 2 otherwise), then the projected
     gradient step ``q[b] = clip(q[b] + gain[b] * basis[b], -q_max[b], q_max[b])`` in place
     (``np.clip`` of ``q + gain[:, None] * basis``, elementwise the same operations; a zero
     gain still clips) and ``k_bar[b] = max_j |q[b, j]|`` afterwards. Returns the status;
     ``q`` and ``k_bar`` are untouched unless it is 0."""
     n_b = x.shape[0]
+    if q.ndim != 2 or gain.shape[0] != n_b or q_max.shape[0] != n_b or k_bar.shape[0] != n_b:
+        return 2
     y_l = np.empty(n_b)
     y_r = np.empty(n_b)
     status = evaluate_rows(x, q, tab, itab, y, y_l, y_r, basis)
@@ -269,11 +283,11 @@ def evaluate_adapt(x, q, tab, itab, y, basis, gain, q_max, k_bar):
     return 0
 
 
-def warm_up(tab: npt.NDArray[np.float64], itab: npt.NDArray[np.intp], n_inputs: int) -> None:
+def warm_up(tab: npt.NDArray[np.float64], itab: npt.NDArray[np.intp]) -> None:
     """Compile (or load from numba's cache) the kernels for the argument types of a
     two-row evaluation with per-row consequents and of the controllers' adaptive step."""
-    n_r = (itab.shape[0] - 3 - n_inputs * 2 * int(itab[0])) // n_inputs
-    x = np.zeros((2, n_inputs))
+    n_r = int(itab[2])
+    x = np.zeros((2, int(itab[0])))
     q = np.zeros((2, n_r))
     y, y_l, y_r, basis = np.empty(2), np.empty(2), np.empty(2), np.empty((2, n_r))
     evaluate_rows(x, q, tab, itab, y, y_l, y_r, basis)

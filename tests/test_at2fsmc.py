@@ -82,9 +82,11 @@ def test_with_zero_error_the_torque_is_the_models_gravity() -> None:
     np.testing.assert_allclose(c.step(ref, meas, DT), ROD.gravity(Q0), atol=1e-9)
 
 
-def _closed_loop(cfg: AT2FSMCConfig, seconds: float = 2.0) -> tuple[np.ndarray, np.ndarray]:
+def _closed_loop(
+    cfg: AT2FSMCConfig, seconds: float = 2.0, *, compiled: bool = True
+) -> tuple[np.ndarray, np.ndarray]:
     """RK4 of the exact ROD arm at 0.1 ms, the controller at 1 ms with ZOH, from e0."""
-    c = AT2FSMC(cfg, ROD)
+    c = AT2FSMC(cfg, ROD, compiled=compiled)
     q = Q0 + np.array([0.05, -0.05])
     dq = np.zeros(2)
     h = DT / 10
@@ -146,3 +148,71 @@ def test_bad_options_are_config_errors() -> None:
     for bad in ({"filter": "sometimes"}, {"law": "x"}, {"reducer": "magic"}, {"blur": "1.5"}):
         with pytest.raises(ConfigError):
             make_controller("at2fsmc", "tuned", ROD, bad)
+
+
+# --------------------------------------------------------------------------------------------
+# The compiled step (one fused fuzzy + adaptation call) against the numpy step
+# --------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    "changes",
+    [
+        {},
+        {"eta": (4.0, 4.0)},
+        {"eta": (1e3, 1e3)},  # the projection bound is hit
+        {"reducer": "exhaustive"},
+        {"blur": 0.0},
+        {"filter": "torque", "law": "torque"},
+        {"adapt": False, "adaptive_psi": False},
+    ],
+)
+def test_compiled_step_equals_the_numpy_step(changes: dict[str, object]) -> None:
+    cfg = dataclasses.replace(PRESETS["tuned"], **changes)
+    assert AT2FSMC(cfg, ROD).fls.compiled and not AT2FSMC(cfg, ROD, compiled=False).fls.compiled
+    e_fast, tau_fast = _closed_loop(cfg, 0.5)
+    e_ref, tau_ref = _closed_loop(cfg, 0.5, compiled=False)
+    np.testing.assert_allclose(tau_fast, tau_ref, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(e_fast, e_ref, rtol=0, atol=1e-14)
+    # and the state, on a noisy open-loop stream that leaves the layer often
+    fast, ref = AT2FSMC(cfg, ROD), AT2FSMC(cfg, ROD, compiled=False)
+    rng = np.random.default_rng(4)
+    for k in range(300):
+        r, m = _still(Q0 + rng.normal(0, 0.2 if k % 5 == 0 else 0.01, 2), rng.normal(0, 0.5, 2))
+        np.testing.assert_allclose(fast.step(r, m, DT), ref.step(r, m, DT), rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(fast.q_hat, ref.q_hat, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(fast.psi, ref.psi, rtol=0, atol=1e-15)
+        np.testing.assert_array_equal(fast.in_boundary_layer, ref.in_boundary_layer)
+
+
+def test_numbers_of_the_previous_implementation() -> None:
+    """Pinned from the numpy-array controller before the compiled step (commit bd7ba84):
+    the same closed loop gives the same torques to 1e-12."""
+    _, tau = _closed_loop(dataclasses.replace(PRESETS["tuned"], eta=(4.0, 4.0)), 1.0)
+    want = {
+        (0, 0): -120.7792484856715,
+        (0, 1): -22.703870683087988,
+        (37, 0): 111.96787819415367,
+        (37, 1): 0.8588813660021106,
+        (999, 0): 128.61964497841132,
+        (999, 1): 2.0836991647410783,
+    }
+    for (k, j), v in want.items():
+        assert tau[k, j] == pytest.approx(v, rel=1e-12, abs=1e-12)
+    assert np.abs(tau).sum() == pytest.approx(132470.70528848507, rel=1e-12)
+
+
+def test_state_views() -> None:
+    c = AT2FSMC(PRESETS["tuned"], ROD)
+    live = c.q_hat
+    c.step(*_still(Q0 + np.array([0.01, 0.01])), DT)  # outside the layer: q_hat adapts
+    assert live is c.q_hat  # updated in place
+    c.q_hat = np.zeros((2, 25), dtype=np.float32)  # assignment copies into float64
+    assert c.q_hat.dtype == np.float64 and c.q_hat.flags.c_contiguous
+    with pytest.raises(ValueError):
+        c.q_hat = np.zeros(25)
+    psi = c.psi
+    psi[:] = 99.0  # a fresh array: the controller's psi is not changed through it
+    assert (c.psi != 99.0).all()
+    d = c.diagnostics()
+    assert set(d) == {"psi", "k_bar", "u_r", "s"} and all(v.shape == (2,) for v in d.values())

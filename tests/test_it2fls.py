@@ -10,6 +10,8 @@ from typing import Any
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as hs
 
 from host.it2fls import (
     IT2FLS,
@@ -601,6 +603,242 @@ def test_bad_arguments() -> None:
 
 
 # --------------------------------------------------------------------------------------------
+# The compiled fast path (host.it2fls_fast) against the numpy path, the reference
+# --------------------------------------------------------------------------------------------
+
+
+def fast_and_reference(
+    reducer: str = "eiasc", parts: tuple[InputPartition, ...] | None = None, **kw: Any
+) -> tuple[IT2FLS, IT2FLS]:
+    if parts is None:
+        fast, ref = paper_fls(reducer, **kw), paper_fls(reducer, compiled=False, **kw)
+    else:
+        ante, _ = paper_rule_base()
+        fast = IT2FLS(parts, ante, reducer=reducer)
+        ref = IT2FLS(parts, ante, reducer=reducer, compiled=False)
+    assert fast.compiled and not ref.compiled
+    return fast, ref
+
+
+def assert_same_output(fast: IT2FLS, ref: IT2FLS, x: Any, q: Any, atol: float = 1e-12) -> None:
+    a, b = fast.evaluate(x, q), ref.evaluate(x, q)
+    for name in ("y", "y_l", "y_r", "basis"):
+        np.testing.assert_allclose(getattr(a, name), getattr(b, name), rtol=0, atol=atol)
+    assert a.basis_l is None and a.basis_r is None
+
+
+def vertices(fls: IT2FLS) -> np.ndarray:
+    """Every finite breakpoint of the system's MFs, their float neighbours, and points
+    outside the sets' universe [-1, 1]."""
+    mfs = [mf for p in fls.partitions for s in p.sets for mf in (s.lower, s.upper)]
+    pts = {v for mf in mfs for v in mf.breakpoints()}
+    pts |= {0.0, 1.5, -1.5, 2.0, -2.0, 3.0, -3.0, 1e6, -1e6}
+    near = [np.nextafter(v, d) for v in pts for d in (-math.inf, math.inf)]
+    return np.array(sorted(pts | set(near)))
+
+
+def consequent_cases(rng: np.random.Generator, b: int) -> list[np.ndarray]:
+    """Shared and per-row consequents with many ties (the paper's five values, the
+    projection bound, one constant, zeros) and without."""
+    q = paper_q()
+    bumped = np.tile(q, (b, 1)) + rng.choice([0.0, 0.0, 0.5, -0.25], size=(b, 25))
+    at_bound = np.clip(np.tile(q, (b, 1)) * rng.choice([1.0, 5.0], size=(b, 25)), -20, 20)
+    return [
+        q,
+        -q,
+        np.full(25, 2.5),
+        np.zeros(25),
+        bumped,
+        at_bound,
+        np.round(rng.normal(scale=3.0, size=(b, 25))),
+        rng.normal(scale=4.0, size=(b, 25)),
+    ]
+
+
+def test_compiled_where_it_applies() -> None:
+    for reducer in REDUCERS:
+        assert paper_fls(reducer).compiled == (reducer in ("eiasc", "exhaustive"))
+        assert not paper_fls(reducer, compiled=False).compiled
+    part = InputPartition(blurred_triangle_sets((-1.0, 1.0), ("N", "P")))
+    assert not IT2FLS((part,), np.array([[1]])).compiled  # one rule: numpy's special case
+    assert "compiled=True" in repr(paper_fls())
+
+
+@pytest.mark.parametrize("reducer", ["eiasc", "exhaustive"])
+@pytest.mark.parametrize("kw", [{}, {"blur": 0.0}, {"blur": 0.45}, {"lower_height": 0.6}])
+def test_compiled_equals_reference_on_vertices_and_outside(
+    reducer: str, kw: dict[str, Any]
+) -> None:
+    fast, ref = fast_and_reference(reducer, **kw)
+    v = vertices(fast)
+    x = np.array(list(itertools.product(v, v)))  # every pair of vertices, also far outside
+    rng = np.random.default_rng(21)
+    for lo in range(0, len(x), 97):
+        rows = x[lo : lo + 97]
+        for q in consequent_cases(rng, len(rows)):
+            assert_same_output(fast, ref, rows, q)
+
+
+@pytest.mark.parametrize("reducer", ["eiasc", "exhaustive"])
+def test_compiled_equals_reference_on_random_batches(reducer: str) -> None:
+    fast, ref = fast_and_reference(reducer)
+    rng = np.random.default_rng(22)
+    for trial in range(300):
+        b = int(rng.integers(1, 9))
+        lim = (1.0, 1.2, 3.0)[trial % 3]
+        x = rng.uniform(-lim, lim, size=(b, 2))
+        if trial % 4 == 0:  # saturated inputs, as outside the boundary layer
+            x[:, 0] = np.sign(x[:, 0])
+        for q in consequent_cases(rng, b):
+            assert_same_output(fast, ref, x, q)
+
+
+@pytest.mark.parametrize("reducer", ["eiasc", "exhaustive"])
+def test_compiled_type_reduction_equals_the_scalar_reducers(reducer: str) -> None:
+    # independent of how the numpy path sums: the scalar reducers on the sorted rules
+    fls = paper_fls(reducer)
+    scalar = SCALAR[reducer]
+    rng = np.random.default_rng(23)
+    x = np.vstack([grid(9), rng.uniform(-1.5, 1.5, size=(60, 2))])
+    for q in (paper_q(), np.round(rng.normal(scale=3.0, size=25)), rng.normal(size=25)):
+        out = fls.evaluate(x, q)
+        f_lo, f_hi = fls.firing(x)
+        for r in range(len(x)):
+            y_l, y_r, _, _ = scalar(*sorted_row(q, f_lo[r], f_hi[r]))
+            assert abs(out.y_l[r] - y_l) <= 1e-12 and abs(out.y_r[r] - y_r) <= 1e-12
+        np.testing.assert_allclose((out.basis * q).sum(axis=1), out.y, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(out.basis.sum(axis=1), 1.0, rtol=0, atol=1e-12)
+
+
+def test_compiled_zero_firing_and_zero_lower_sums_take_the_numpy_path() -> None:
+    from host import it2fls_fast
+
+    no_shoulders = InputPartition(blurred_triangle_sets(shoulders=False))
+    fast, ref = fast_and_reference(parts=(no_shoulders, no_shoulders))
+    q = paper_q()
+    far = np.array([[0.3, 0.2], [5.0, 0.0]])  # row 1: nothing fires
+    assert_same_output(fast, ref, far, q)
+    out = fast.evaluate(far, q)
+    assert out.y[1] == out.y_l[1] == out.y_r[1] == 0.0 and not out.basis[1].any()
+
+    def status(fls: IT2FLS, x: np.ndarray) -> int:
+        y, basis = np.empty(len(x)), np.empty((len(x), 25))
+        return int(
+            it2fls_fast.evaluate_rows(x, q, fls._tab, fls._itab, y, y.copy(), y.copy(), basis)
+        )
+
+    assert status(fast, far[:1]) == 0 and status(fast, far) == 1
+    for parts in (
+        (InputPartition(blurred_triangle_sets(lower_height=0.0)),) * 2,  # no lower firing
+        (InputPartition(blurred_triangle_sets(blur=0.6)),) * 2,  # gaps between lower sets
+    ):
+        fast, ref = fast_and_reference(parts=parts)
+        x = np.vstack([grid(15), vertices(fast)[:, None].repeat(2, axis=1)])
+        for qq in (q, np.round(np.random.default_rng(24).normal(scale=3, size=25))):
+            assert_same_output(fast, ref, x, qq)
+    assert status(fast, np.array([[0.25, 0.25]])) == 1  # blur 0.6: no lower set fires there
+
+
+def test_compiled_non_finite_values_and_bad_shapes_behave_as_numpy() -> None:
+    fast, ref = fast_and_reference()
+    q = paper_q()
+    for fls in (fast, ref):
+        with pytest.raises(ValueError, match="non-finite"):
+            fls.evaluate(np.array([[0.1, math.nan]]), q)
+        for bad_x, bad_q in (
+            (np.zeros(2), q),
+            (np.zeros((2, 3)), q),
+            (np.zeros((0, 2)), q),
+            (np.zeros((2, 2)), np.zeros(24)),
+            (np.zeros((2, 2)), np.zeros((3, 25))),
+            (np.zeros((2, 2)), np.zeros((2, 2, 25))),
+        ):
+            with pytest.raises(ValueError):
+                fls.evaluate(bad_x, bad_q)
+        with pytest.raises(ValueError, match="non-finite"), np.errstate(invalid="ignore"):
+            fls.evaluate(np.array([[0.2, 0.0], [-math.inf, 0.3]]), q)
+    nan_q = q.copy()
+    nan_q[12] = math.nan
+    x = np.array([[0.0, 0.0], [0.9, -0.9]])
+    np.testing.assert_array_equal(fast.evaluate(x, nan_q).y, ref.evaluate(x, nan_q).y)
+
+
+def test_compiled_accepts_any_array_like() -> None:
+    fast, ref = fast_and_reference()
+    rng = np.random.default_rng(25)
+    x = rng.uniform(-1, 1, size=(5, 2))
+    q = rng.normal(size=(5, 25))
+    frozen = q.copy()
+    frozen.setflags(write=False)
+    for xx, qq in (
+        (np.asfortranarray(x), q),
+        (x[::-1], q[:, ::-1]),  # negative strides
+        (x.tolist(), q.tolist()),
+        ((x * 10).astype(int), frozen),
+        (x, q[0]),
+    ):
+        assert_same_output(fast, ref, xx, qq)
+
+
+def test_evaluate_adapt_is_evaluate_then_a_projected_step() -> None:
+    fast, ref = fast_and_reference()
+    rng = np.random.default_rng(26)
+    for _ in range(50):
+        x = rng.uniform(-1.2, 1.2, size=(2, 2))
+        q = np.clip(rng.normal(scale=8.0, size=(2, 25)), -25, 25)
+        gain = rng.normal(scale=30.0, size=2) * rng.choice([0.0, 1.0], size=2)
+        q_max = np.array([20.0, math.inf])
+        want = ref.evaluate(x, q)
+        q_want = np.clip(q + gain[:, None] * want.basis, -q_max[:, None], q_max[:, None])
+        y, basis, k_bar = np.empty(2), np.empty((2, 25)), np.empty(2)
+        q_live = q.copy()
+        assert fast.evaluate_adapt(x, q_live, gain, q_max, y, basis, k_bar)
+        np.testing.assert_allclose(y, want.y, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(basis, want.basis, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(q_live, q_want, rtol=0, atol=1e-12)
+        np.testing.assert_array_equal(k_bar, np.abs(q_live).max(axis=1))
+    q = paper_q()[None].repeat(2, axis=0)
+    before = q.copy()
+    bufs = (np.ones(2), np.array([20.0, 20.0]), np.empty(2), np.empty((2, 25)), np.empty(2))
+    assert not ref.evaluate_adapt(np.zeros((2, 2)), q, *bufs)  # not compiled: nothing done
+    assert not fast.evaluate_adapt(np.array([[0.0, math.nan], [0.0, 0.0]]), q, *bufs)
+    np.testing.assert_array_equal(q, before)
+    with pytest.raises(ValueError, match="evaluate_adapt"):
+        fast.evaluate_adapt(np.zeros((3, 2)), q, *bufs)
+
+
+HYPOTHESIS_SYSTEMS = {r: fast_and_reference(r) for r in ("eiasc", "exhaustive")}
+VERTEX_SAMPLE = tuple(float(v) for v in vertices(HYPOTHESIS_SYSTEMS["eiasc"][1]) if abs(v) < 4)
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    rows=hs.lists(
+        hs.tuples(
+            hs.one_of(hs.sampled_from(VERTEX_SAMPLE), hs.floats(-3.0, 3.0)),
+            hs.one_of(hs.sampled_from(VERTEX_SAMPLE), hs.floats(-3.0, 3.0)),
+        ),
+        min_size=1,
+        max_size=4,
+    ),
+    q=hs.lists(
+        hs.one_of(hs.sampled_from((-20.0, -5.0, -2.5, 0.0, 2.5, 5.0, 20.0)), hs.floats(-25, 25)),
+        min_size=25,
+        max_size=25,
+    ),
+    exhaustive=hs.booleans(),
+)
+def test_compiled_equals_reference_hypothesis(
+    rows: list[tuple[float, float]], q: list[float], exhaustive: bool
+) -> None:
+    fast, ref = HYPOTHESIS_SYSTEMS["exhaustive" if exhaustive else "eiasc"]
+    x = np.array(rows)
+    assert_same_output(fast, ref, x, np.array(q))
+    out = fast.evaluate(x, q)
+    np.testing.assert_allclose((out.basis * np.array(q)).sum(axis=1), out.y, atol=1e-9)
+
+
+# --------------------------------------------------------------------------------------------
 # The paper's fuzzy surface
 # --------------------------------------------------------------------------------------------
 
@@ -800,3 +1038,27 @@ def test_pyit2fls_ekm_is_wrong_on_the_spec_case(pyit2fls: ModuleType) -> None:
     theirs = pyit2fls.EKM_algorithm(intervals)[1]
     assert abs(theirs - 39.0 / 19.0) < 1e-12  # 2.0526: it stops one rule short
     assert abs(theirs - exact) > 0.03
+
+
+def test_compiled_and_numpy_paths_match_pyit2fls_on_vertices_and_beyond(
+    pyit2fls: ModuleType,
+) -> None:
+    # Pairs of MF vertices (and their float neighbours), inside the reach of the snippet's
+    # shoulders (|x| < 2, beyond our universe [-1, 1]), with the paper's tied consequents
+    # (EIASC and KM), rounded (tied) ones and distinct ones (EIASC).
+    fast, ref = fast_and_reference()
+    v = [p for p in vertices(ref) if abs(p) < 1.9]
+    x = np.array(list(itertools.product(v, v)))[::5]
+    rng = np.random.default_rng(27)
+    cases = [
+        (paper_q(), pyit2fls.EIASC_algorithm, "eiasc"),
+        (paper_q(), pyit2fls.KM_algorithm, "km"),
+        (np.round(rng.normal(scale=3.0, size=25)), pyit2fls.EIASC_algorithm, "exhaustive"),
+        (rng.normal(size=25), pyit2fls.EIASC_algorithm, "eiasc"),
+    ]
+    for q, algorithm, reducer in cases:
+        f = pyit2fls_tsk(pyit2fls, q)
+        f.algorithm = algorithm
+        theirs = np.array([f.evaluate({"s": s, "sd": sd})["g"] for s, sd in x])
+        for fls in (fast, ref, paper_fls(reducer)):
+            np.testing.assert_allclose(fls.evaluate(x, q).y, theirs, rtol=0, atol=1e-9)
