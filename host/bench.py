@@ -69,6 +69,8 @@ from .bus import open_bus
 from .client import ArmClient
 from .config import HostConfig
 from .controllers import CONTROLLERS, JointState, Reference, make_controller
+from .controllers.at2fsmc import AT2FSMC
+from .controllers.at2fsmc import PRESETS as AT2FSMC_PRESETS
 from .errors import CanarmError
 from .runner import RunRecord, RunSettings
 from .session import BusChoice, run_session
@@ -84,7 +86,8 @@ RATE_HZ = 1000.0
 REALTIME_S = 60.0
 QUICK_REALTIME_S = 3.0
 K_MU = 5.0  # the AT2FSMC's initial consequents q(0) = k_mu * v(label) (spec section 12)
-PACKAGES = ("numpy", "python-can", "cantools", "pymunk", "scipy", "pyit2fls")
+PACKAGES = ("numpy", "numba", "python-can", "cantools", "pymunk", "scipy", "pyit2fls")
+_AT2_NUMPY = "at2fsmc (numpy path)"
 
 Progress = Callable[[str], None]
 
@@ -224,11 +227,15 @@ def bench_controllers(steps: int, warmup: int, rounds: int) -> dict[str, Any]:
     for name, entry in CONTROLLERS.items():
         preset = "tuned" if "tuned" in entry.presets else entry.default_preset
         presets[name] = preset
-        ctrl = make_controller(name, preset, cfg.arm)
+        ctrls[name] = make_controller(name, preset, cfg.arm)
+    # The AT2FSMC on its numpy path too (the reference of its compiled step), same stream.
+    numpy_path = AT2FSMC(AT2FSMC_PRESETS["tuned"], cfg.arm, compiled=False)
+    ctrls[_AT2_NUMPY] = numpy_path
+    presets[_AT2_NUMPY] = "tuned"
+    for ctrl in ctrls.values():
         ctrl.reset()
         for i in range(warmup):
             ctrl.step(refs[i], meas[i], dt)
-        ctrls[name] = ctrl
     samples: dict[str, list[int]] = {name: [] for name in ctrls}
     bounds = np.linspace(warmup, total, rounds + 1).astype(int)
     clock = time.perf_counter_ns
@@ -247,6 +254,9 @@ def bench_controllers(steps: int, warmup: int, rounds: int) -> dict[str, Any]:
         med = float(np.median(s))
         row["median_vs_ctpd"] = _num(med / base, 2) if base else None
         result[name] = row
+    extra = result.pop(_AT2_NUMPY)
+    if "at2fsmc" in result:
+        extra["median_vs_compiled"] = _num(extra["median"] / result["at2fsmc"]["median"], 2)
     return {
         "method": (
             f"time.perf_counter_ns around each controller.step (two joints, dt = 1 ms) on the "
@@ -254,12 +264,14 @@ def bench_controllers(steps: int, warmup: int, rounds: int) -> dict[str, Any]:
             f"reference; {warmup} warm-up steps per controller, then {steps} timed steps in "
             f"{rounds} rounds with the controllers interleaved (each continues its own stream); "
             f"GC left on, as in the control loop; median_vs_ctpd = median / ctpd's median, "
-            f"same process"
+            f"same process; at2fsmc_numpy_path: the AT2FSMC (tuned) built with "
+            f"compiled=False, interleaved with the others on the same stream"
         ),
         "steps": steps,
         "warmup": warmup,
         "rounds": rounds,
         "controllers": result,
+        "at2fsmc_numpy_path": extra,
     }
 
 
@@ -296,8 +308,10 @@ def _pyit2fls_system(p: Any, q: np.ndarray) -> Any:
     return f
 
 
-def bench_it2fls(points: int, rounds: int) -> dict[str, Any]:
-    """Our IT2FLS against pyit2fls on the same inputs, timed per evaluation of one joint."""
+def bench_it2fls(points: int, rounds: int, batch_rows: int = 1000) -> dict[str, Any]:
+    """Our IT2FLS against pyit2fls on the same inputs: the headline is the latency of one
+    evaluation (one joint) per call; beside it, our numpy path (the reference), both joints
+    in one call, and the throughput of one call over a batch of rows (not a latency)."""
     from .it2fls import paper_fls, paper_rule_base
 
     base: dict[str, Any] = {
@@ -305,13 +319,21 @@ def bench_it2fls(points: int, rounds: int) -> dict[str, Any]:
         "reason": None,
         "method": (
             f"{points} points (s, sdot) uniform in [-1, 1]^2 (seed 5), consequents "
-            f"k_mu * v(label) with k_mu = {K_MU:g}; ours: host.it2fls.paper_fls('eiasc')"
-            f".evaluate(x (1, 2), q) per point = one joint; theirs: pyit2fls IT2TSK(product, "
-            f"max, EIASC) from the same sets and rules, .evaluate({{s, sd}}) per point = one "
-            f"joint; perf_counter_ns around each call, ours and theirs alternating in "
-            f"{rounds} rounds over the same points after one warm-up pass each; speedup = "
-            f"theirs' median / ours' median, same process. ours_batched_2_us_per_joint: one "
-            f"evaluate of two rows (both joints, as the AT2FSMC calls it) / 2"
+            f"k_mu * v(label) with k_mu = {K_MU:g} (the paper's initial surface: 5 distinct "
+            f"values, many ties); ours: host.it2fls.paper_fls('eiasc').evaluate(x (1, 2), q "
+            f"(25,)) per point = one joint, the compiled path (numba) returning y, y_l, y_r "
+            f"and the 25 basis functions; theirs: pyit2fls IT2TSK(product, max, EIASC) from "
+            f"the same sets and rules, .evaluate({{s, sd}}) per point = one joint (crisp "
+            f"output only); perf_counter_ns around each call; ours, ours on the numpy path "
+            f"(compiled=False), ours with both joints in one call and theirs alternate in "
+            f"{rounds} rounds over the same points, after one warm-up pass each; speedup = "
+            f"theirs' median / ours' median (per call, one joint), same process. "
+            f"ours_batched_2_us_per_joint: one evaluate of two rows (both joints, as the "
+            f"AT2FSMC calls it) / 2. batch_throughput_us_per_row: one evaluate of "
+            f"{batch_rows} rows / {batch_rows}, median of 5 calls per round: a throughput, "
+            f"not a per-call latency. max_abs_output_difference: ours (compiled) vs theirs "
+            f"over every point; compiled_vs_numpy_max_abs_difference: y, y_l, y_r and the "
+            f"basis of the compiled path vs the numpy path, over every point"
         ),
     }
     try:
@@ -322,40 +344,67 @@ def bench_it2fls(points: int, rounds: int) -> dict[str, Any]:
     base["pyit2fls_version"] = getattr(p, "__version__", None) or _versions().get("pyit2fls")
     q = K_MU * paper_rule_base()[1]
     fls = paper_fls("eiasc")
+    ref = paper_fls("eiasc", compiled=False)
+    base["compiled"] = fls.compiled
     theirs_sys = _pyit2fls_system(p, q)
     x = np.random.default_rng(5).uniform(-1.0, 1.0, size=(points, 2))
     rows = [x[i : i + 1].copy() for i in range(points)]
     pairs = [x[i : i + 2].copy() for i in range(0, points - 1, 2)]
     q2 = np.tile(q, (2, 1))
     dicts = [{"s": float(s), "sd": float(sd)} for s, sd in x]
-    ours_y = np.array([fls.evaluate(r, q).y[0] for r in rows])  # also the warm-up
+    batch = np.resize(x, (batch_rows, 2))
+    fast_out = [fls.evaluate(r, q) for r in rows]  # also the warm-up
+    ref_out = [ref.evaluate(r, q) for r in rows]
     theirs_y = np.array([theirs_sys.evaluate(d)["g"] for d in dicts])
+    fls.evaluate(batch, q)
     clock = time.perf_counter_ns
     ours_ns: list[int] = []
+    numpy_ns: list[int] = []
     theirs_ns: list[int] = []
     batched_ns: list[int] = []
+    batch_ns: list[float] = []
     bounds = np.linspace(0, points, rounds + 1).astype(int)
     for r in range(rounds):
-        for i in range(bounds[r], bounds[r + 1]):
+        lo, hi = bounds[r], bounds[r + 1]
+        for i in range(lo, hi):
             t0 = clock()
             fls.evaluate(rows[i], q)
             ours_ns.append(clock() - t0)
-        for pair in pairs[bounds[r] // 2 : bounds[r + 1] // 2]:
+        for i in range(lo, hi):
+            t0 = clock()
+            ref.evaluate(rows[i], q)
+            numpy_ns.append(clock() - t0)
+        for pair in pairs[lo // 2 : hi // 2]:
             t0 = clock()
             fls.evaluate(pair, q2)
             batched_ns.append((clock() - t0) // 2)
-        for i in range(bounds[r], bounds[r + 1]):
+        for _ in range(5):
+            t0 = clock()
+            fls.evaluate(batch, q)
+            batch_ns.append((clock() - t0) / batch_rows)
+        for i in range(lo, hi):
             t0 = clock()
             theirs_sys.evaluate(dicts[i])
             theirs_ns.append(clock() - t0)
-    ours = _stats_us(ours_ns)
-    theirs = _stats_us(theirs_ns)
+    ours_y = np.array([o.y[0] for o in fast_out])
+    diff = max(
+        float(np.abs(getattr(a, k) - getattr(b, k)).max())
+        for a, b in zip(fast_out, ref_out, strict=True)
+        for k in ("y", "y_l", "y_r", "basis")
+    )
+    med_theirs = float(np.median(theirs_ns))
     base.update(
-        speedup=_num(float(np.median(theirs_ns)) / float(np.median(ours_ns)), 2),
-        ours_us_per_joint=ours,
-        theirs_us_per_joint=theirs,
+        speedup=_num(med_theirs / float(np.median(ours_ns)), 2),
+        speedup_numpy_path=_num(med_theirs / float(np.median(numpy_ns)), 2),
+        speedup_batch_throughput=_num(med_theirs / (float(np.median(batch_ns))), 1),
+        ours_us_per_joint=_stats_us(ours_ns),
+        ours_numpy_path_us_per_joint=_stats_us(numpy_ns),
+        theirs_us_per_joint=_stats_us(theirs_ns),
         ours_batched_2_us_per_joint=_stats_us(batched_ns),
+        batch_throughput_us_per_row=_stats_us(batch_ns),
+        batch_rows=batch_rows,
         max_abs_output_difference=float(np.abs(ours_y - theirs_y).max()),
+        compiled_vs_numpy_max_abs_difference=diff,
         points=points,
     )
     return base
@@ -826,6 +875,13 @@ def format_table(result: dict[str, Any]) -> str:
                 f"{label:<40}{_fmt(row['median'], '.2f'):>9}{_fmt(row['p99'], '.2f'):>9}"
                 f"{_fmt(row['median_vs_ctpd'], '.2f', 'x'):>9}"
             )
+        extra = c.get("at2fsmc_numpy_path")
+        if extra:
+            label = "  at2fsmc, numpy path (compiled=False)"
+            lines.append(
+                f"{label:<40}{_fmt(extra['median'], '.2f'):>9}{_fmt(extra['p99'], '.2f'):>9}"
+                f"{_fmt(extra['median_vs_ctpd'], '.2f', 'x'):>9}"
+            )
         lines.append(
             f"  ({c['steps']} steps each after {c['warmup']} warm-up, {c['rounds']} rounds)"
         )
@@ -838,23 +894,39 @@ def format_table(result: dict[str, Any]) -> str:
             lines.append(f"{title}: n/a ({f.get('reason')})")
         else:
             ours, theirs = f["ours_us_per_joint"], f["theirs_us_per_joint"]
-            lines.append(f"{title:<40}{'median':>9}{'p99':>9}")
+            lines.append(f"{title:<40}{'median':>9}{'p99':>9}{'speedup':>9}")
+
+            def row(label: str, st: dict[str, Any], ratio: Any = None) -> None:
+                lines.append(
+                    f"{label:<40}{_fmt(st['median'], '.2f'):>9}{_fmt(st['p99'], '.2f'):>9}"
+                    f"{_fmt(ratio, '.1f', 'x') if ratio is not None else '':>9}"
+                )
+
+            kind = "compiled" if f.get("compiled", True) else "numpy (numba missing)"
+            row(f"  ours, one call per joint ({kind})", ours, f["speedup"])
+            if "ours_numpy_path_us_per_joint" in f:
+                row(
+                    "  ours, numpy path, one call per joint",
+                    f["ours_numpy_path_us_per_joint"],
+                    f["speedup_numpy_path"],
+                )
+            row("  ours, both joints in one call, /2", f["ours_batched_2_us_per_joint"])
+            if "batch_throughput_us_per_row" in f:
+                row(
+                    f"  ours, {f['batch_rows']} rows in one call, /row",
+                    f["batch_throughput_us_per_row"],
+                    f["speedup_batch_throughput"],
+                )
+            row(f"  pyit2fls {f.get('pyit2fls_version')} IT2TSK (EIASC)", theirs)
             lines.append(
-                f"{'  ours, host.it2fls (eiasc)':<40}{_fmt(ours['median'], '.2f'):>9}"
-                f"{_fmt(ours['p99'], '.2f'):>9}"
-            )
-            b = f["ours_batched_2_us_per_joint"]
-            lines.append(
-                f"{'  ours, both joints in one call, /2':<40}{_fmt(b['median'], '.2f'):>9}"
-                f"{_fmt(b['p99'], '.2f'):>9}"
-            )
-            lines.append(
-                f"{'  pyit2fls ' + str(f.get('pyit2fls_version')) + ' IT2TSK (EIASC)':<40}"
-                f"{_fmt(theirs['median'], '.2f'):>9}{_fmt(theirs['p99'], '.2f'):>9}"
-            )
-            lines.append(
-                f"  speedup {f['speedup']:.1f}x (median ratio, {f['points']} points); "
-                f"largest output difference {f['max_abs_output_difference']:.1e}"
+                f"  speedup = median per call vs pyit2fls, {f['points']} points (headline: one "
+                f"call per joint; the batch row is throughput); largest output difference "
+                f"{f['max_abs_output_difference']:.1e}"
+                + (
+                    f", compiled vs numpy {f['compiled_vs_numpy_max_abs_difference']:.1e}"
+                    if "compiled_vs_numpy_max_abs_difference" in f
+                    else ""
+                )
             )
 
     lines.append("")

@@ -29,8 +29,13 @@ Why it is fast
   firing), and EIASC's first stop over ``L`` is its first stop over ``c`` against the next
   active rule's consequent. Where the first (last) rule of the full order is active, block
   0 (block m) is empty, as in the numpy path's ``L = 1..N-1``.
-- One call for all rows (both joints), no Python-level work per rule, no temporaries
-  beyond two small scratch arrays; outputs are written into arrays the caller owns.
+- One call for all rows (both joints), no Python-level work per rule, no allocation (the
+  scratch space lives at the end of the tables); outputs are written into arrays the
+  caller owns. What a call still costs is mostly crossing into numba (~50 ns per array
+  argument) and allocating the outputs in ``IT2FLS.evaluate``.
+
+The kernels hold the GIL (no ``nogil``): a system's scratch space is then never used by two
+threads at once, and a call of a few hundred nanoseconds gains nothing from releasing it.
 
 Status codes (return value): 0 = done; 1 = the batch needs the numpy path (a non-finite
 input or consequent, nothing firing, or a lower-firing sum of zero: the cases it handles
@@ -39,12 +44,14 @@ the error). Outputs are unspecified unless the status is 0.
 
 Tables (built once per system by :func:`tables`)
 ------------------------------------------------
-``tab`` (K, 9) float: per MF, its rising edge ``(off, width, step)``, falling edge ``(off,
-width, step)``, ``height``, support ``a``, ``d`` (as ``host.it2fls._MFCoeffs``; steps are
-+-inf where an MF has none). ``itab`` int: ``[I, S, R, has_step, mode, idx (I*2*S), ante
-(R*I)]`` with ``idx[i, 0, s]`` / ``idx[i, 1, s]`` the row of input i's lower / upper MF of set
-s (-1 past the input's last set), S the most sets of any input, ``mode`` 0 = EIASC, 1 =
-exhaustive.
+``tab`` float, flat: 9 numbers per MF in the system's stack order, its rising edge ``(off,
+width, step)``, falling edge ``(off, width, step)``, ``height``, support ``a``, ``d`` (as
+``host.it2fls._MFCoeffs``; steps are +-inf where an MF has none); then the scratch space
+(I*2*S + 5R). ``itab`` int: ``[I, S, R, has_step, mode]``, then ``idx`` (I, 2, S) with
+``idx[i, 0, s]`` / ``idx[i, 1, s]`` the MF of input i's lower / upper set s (-1 past the
+input's last set; S is the most sets of any input), then per rule and input the offset of
+its lower membership in the membership scratch (``i*2*S + antecedent``; the upper one is S
+further), then R ints of scratch. ``mode`` 0 = EIASC, 1 = exhaustive.
 """
 
 from __future__ import annotations
@@ -79,21 +86,25 @@ def tables(fls: IT2FLS) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.intp]]:
     else:
         tab[:, 2], tab[:, 5] = c.step[0], c.step[1]
     tab[:, 6] = 1.0 if c.height is None else c.height
-    sizes = [len(p) for p in fls.partitions]
     # the MFs in the stack's order: per input its lower MFs, then its upper MFs
     mfs = [mf for p in fls.partitions for mf in (*_lowers(p), *_uppers(p))]
     tab[:, 7] = [mf.a for mf in mfs]
     tab[:, 8] = [mf.d for mf in mfs]
-    s_max = max(sizes)
-    idx = np.full((fls.n_inputs, 2, s_max), -1, dtype=np.intp)
+    sizes = [len(p) for p in fls.partitions]
+    n_in, s_max, n_r = fls.n_inputs, max(sizes), fls.n_rules
+    idx = np.full((n_in, 2, s_max), -1, dtype=np.intp)
     off = 0
     for i, s in enumerate(sizes):
         idx[i, 0, :s] = off + np.arange(s)
         idx[i, 1, :s] = off + s + np.arange(s)
         off += 2 * s
-    head = [fls.n_inputs, s_max, fls.n_rules, int(c.step is not None), MODES[fls.reducer]]
-    itab = np.concatenate([np.array(head, dtype=np.intp), idx.ravel(), fls.antecedents.ravel()])
-    return tab, itab.astype(np.intp)
+    head = [n_in, s_max, n_r, int(c.step is not None), MODES[fls.reducer]]
+    rule_mu = fls.antecedents + (np.arange(n_in) * 2 * s_max)[None, :]
+    scratch = np.zeros(n_in * 2 * s_max + 5 * n_r)
+    itab = np.concatenate(
+        [np.array(head), idx.ravel(), rule_mu.ravel(), np.zeros(n_r, dtype=np.intp)]
+    )
+    return np.concatenate([tab.ravel(), scratch]), itab.astype(np.intp)
 
 
 def _lowers(part: InputPartition) -> list[TrapezoidMF]:
@@ -104,7 +115,7 @@ def _uppers(part: InputPartition) -> list[TrapezoidMF]:
     return [st.upper for st in part.sets]
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, error_model="numpy")
 def _qv(q, b, j):
     """Consequent j of row b: ``q`` is (R,) shared or (B, R) (numba prunes the other branch)."""
     if q.ndim == 1:
@@ -112,7 +123,7 @@ def _qv(q, b, j):
     return q[b, j]
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, error_model="numpy")
 def evaluate_rows(x, q, tab, itab, y, y_l, y_r, basis):
     """``x`` (B, I), ``q`` (R,) shared or (B, R) -> ``y``, ``y_l``, ``y_r`` (B,), ``basis``
     (B, R) in the original rule order, written in place; returns the status code."""
@@ -141,8 +152,9 @@ def evaluate_rows(x, q, tab, itab, y, y_l, y_r, basis):
     o_y = o_hi + n_r
     o_l = o_y + n_r
     o_h = o_l + n_r
-    w = np.empty(o_h + n_r)
-    act = np.empty(n_r, dtype=np.intp)  # the active rules, ascending by (q_j, j)
+    n_k = (tab.shape[0] - o_h - n_r) // 9
+    w = tab[n_k * 9 :]
+    act = itab[a0 + n_r * n_in :]
     for b in range(n_b):
         # memberships, computed only inside each MF's support [a, d] (0 outside, exactly)
         for i in range(n_in):
@@ -153,16 +165,17 @@ def evaluate_rows(x, q, tab, itab, y, y_l, y_r, basis):
                 k = itab[m0 + i * 2 * n_s + h]
                 if k < 0:
                     continue
-                if xv < tab[k, 7] or xv > tab[k, 8]:
+                k9 = k * 9
+                if xv < tab[k9 + 7] or xv > tab[k9 + 8]:
                     w[i * 2 * n_s + h] = 0.0
                     continue
-                v0 = (xv - tab[k, 0]) / tab[k, 1]
-                v1 = (xv - tab[k, 3]) / tab[k, 4]
+                v0 = (xv - tab[k9 + 0]) / tab[k9 + 1]
+                v1 = (xv - tab[k9 + 3]) / tab[k9 + 4]
                 if has_step:
-                    st = 1.0 if xv >= tab[k, 2] else 0.0
+                    st = 1.0 if xv >= tab[k9 + 2] else 0.0
                     if st > v0:
                         v0 = st
-                    st = 1.0 if xv <= tab[k, 5] else 0.0
+                    st = 1.0 if xv <= tab[k9 + 5] else 0.0
                     if st > v1:
                         v1 = st
                 v = v0 if v0 < v1 else v1
@@ -170,12 +183,14 @@ def evaluate_rows(x, q, tab, itab, y, y_l, y_r, basis):
                     v = 1.0
                 if v < 0.0:
                     v = 0.0
-                w[i * 2 * n_s + h] = v * tab[k, 6]
+                w[i * 2 * n_s + h] = v * tab[k9 + 6]
         # firing (product t-norm in input order); the active rules sorted by (q_j, j) by
         # insertion; the first and last rule of the full order
         m = 0
         j_first = 0
         j_last = 0
+        q_first = _qv(q, b, 0)
+        q_last = q_first
         for j in range(n_r):
             qj = _qv(q, b, j)
             if not qj - qj == 0.0:
@@ -184,15 +199,17 @@ def evaluate_rows(x, q, tab, itab, y, y_l, y_r, basis):
             fl = w[s0]
             fh = w[n_s + s0]
             for i in range(1, n_in):
-                si = i * 2 * n_s + itab[a0 + j * n_in + i]
+                si = itab[a0 + j * n_in + i]
                 fl *= w[si]
                 fh *= w[n_s + si]
             w[o_lo + j] = fl
             w[o_hi + j] = fh
-            if qj < _qv(q, b, j_first):
+            if qj < q_first:
                 j_first = j
-            if qj >= _qv(q, b, j_last):
+                q_first = qj
+            if qj >= q_last:
                 j_last = j
+                q_last = qj
             basis[b, j] = 0.0
             if fh > 0.0 or fl > 0.0:
                 p = m
@@ -248,14 +265,14 @@ def evaluate_rows(x, q, tab, itab, y, y_l, y_r, basis):
     return 0
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, error_model="numpy")
 def evaluate_adapt(x, q, tab, itab, y, basis, gain, q_max, k_bar):
-    """:func:`evaluate_rows` with per-row consequents ``q`` (B, R) (``gain``, ``q_max``,
-    ``k_bar`` (B,): status 2 otherwise), then the projected
+    """:func:`evaluate_rows` with per-row consequents ``q`` (B, R), then the projected
     gradient step ``q[b] = clip(q[b] + gain[b] * basis[b], -q_max[b], q_max[b])`` in place
     (``np.clip`` of ``q + gain[:, None] * basis``, elementwise the same operations; a zero
-    gain still clips) and ``k_bar[b] = max_j |q[b, j]|`` afterwards. Returns the status;
-    ``q`` and ``k_bar`` are untouched unless it is 0."""
+    gain still clips) and ``k_bar[b] = max_j |q[b, j]|``. ``gain``, ``q_max``, ``k_bar``
+    are (B,) (status 2 otherwise). Returns the status; ``q`` and ``k_bar`` are untouched
+    unless it is 0."""
     n_b = x.shape[0]
     if q.ndim != 2 or gain.shape[0] != n_b or q_max.shape[0] != n_b or k_bar.shape[0] != n_b:
         return 2
