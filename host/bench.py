@@ -122,7 +122,7 @@ def _num(x: float | np.floating[Any] | None, digits: int = 3) -> float | None:
     return round(v, digits) if math.isfinite(v) else None
 
 
-def _stats_us(samples_ns: Sequence[int] | np.ndarray, digits: int = 3) -> dict[str, Any]:
+def _stats_us(samples_ns: Sequence[float] | np.ndarray, digits: int = 3) -> dict[str, Any]:
     us = np.asarray(samples_ns, dtype=np.float64) / 1000.0
     if us.size == 0:
         return {"n": 0, "median": None, "p99": None, "mean": None, "max": None}
