@@ -887,10 +887,10 @@ class IT2FLS:
             ca = np.asarray(consequents, dtype=np.float64)
             if xa.ndim == 2 and ca.ndim <= 2:
                 b = xa.shape[0]
-                y, y_l, y_r = np.empty(b), np.empty(b), np.empty(b)
+                ys = np.empty((3, b))  # y, y_l, y_r
                 basis = np.empty((b, self.n_rules))
-                if kernel(xa, ca, self._tab, self._itab, y, y_l, y_r, basis) == 0:
-                    return FLSOutput(y, y_l, y_r, basis)
+                if kernel(xa, ca, self._tab, self._itab, ys, basis) == 0:
+                    return FLSOutput(ys[0], ys[1], ys[2], basis)
             return self.evaluate_reference(xa, ca)
         return self.evaluate_reference(x, consequents, side_bases=side_bases)
 

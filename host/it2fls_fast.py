@@ -124,9 +124,10 @@ def _qv(q, b, j):
 
 
 @njit(cache=True, error_model="numpy")
-def evaluate_rows(x, q, tab, itab, y, y_l, y_r, basis):
-    """``x`` (B, I), ``q`` (R,) shared or (B, R) -> ``y``, ``y_l``, ``y_r`` (B,), ``basis``
-    (B, R) in the original rule order, written in place; returns the status code."""
+def evaluate_rows(x, q, tab, itab, ys, basis):
+    """``x`` (B, I), ``q`` (R,) shared or (B, R) -> ``ys`` (3, B) = rows ``y``, ``y_l``,
+    ``y_r``, and ``basis`` (B, R) in the original rule order, written in place; returns the
+    status code."""
     n_b = x.shape[0]
     n_in = itab[0]
     n_s = itab[1]
@@ -139,7 +140,7 @@ def evaluate_rows(x, q, tab, itab, y, y_l, y_r, basis):
         return 2
     if q.ndim == 2 and q.shape[0] != n_b:
         return 2
-    if y.shape[0] != n_b or y_l.shape[0] != n_b or y_r.shape[0] != n_b:
+    if ys.shape[0] != 3 or ys.shape[1] != n_b:
         return 2
     if basis.shape[0] != n_b or basis.shape[1] != n_r:
         return 2
@@ -258,10 +259,10 @@ def evaluate_rows(x, q, tab, itab, y, y_l, y_r, basis):
                 j = act[k] if side == 0 else act[m - 1 - k]
                 basis[b, j] += w[(o_h if k < best else o_l) + k] * scale
             if side == 0:
-                y_l[b] = best_y
+                ys[1, b] = best_y
             else:
-                y_r[b] = -best_y
-        y[b] = (y_l[b] + y_r[b]) * 0.5
+                ys[2, b] = -best_y
+        ys[0, b] = (ys[1, b] + ys[2, b]) * 0.5
     return 0
 
 
@@ -276,11 +277,13 @@ def evaluate_adapt(x, q, tab, itab, y, basis, gain, q_max, k_bar):
     n_b = x.shape[0]
     if q.ndim != 2 or gain.shape[0] != n_b or q_max.shape[0] != n_b or k_bar.shape[0] != n_b:
         return 2
-    y_l = np.empty(n_b)
-    y_r = np.empty(n_b)
-    status = evaluate_rows(x, q, tab, itab, y, y_l, y_r, basis)
+    if y.shape[0] != n_b:
+        return 2
+    ys = np.empty((3, n_b))
+    status = evaluate_rows(x, q, tab, itab, ys, basis)
     if status != 0:
         return status
+    y[:] = ys[0]
     for b in range(n_b):
         g = gain[b]
         hi = q_max[b]
@@ -306,6 +309,6 @@ def warm_up(tab: npt.NDArray[np.float64], itab: npt.NDArray[np.intp]) -> None:
     n_r = int(itab[2])
     x = np.zeros((2, int(itab[0])))
     q = np.zeros((2, n_r))
-    y, y_l, y_r, basis = np.empty(2), np.empty(2), np.empty(2), np.empty((2, n_r))
-    evaluate_rows(x, q, tab, itab, y, y_l, y_r, basis)
-    evaluate_adapt(x, q, tab, itab, y, basis, np.zeros(2), np.ones(2), np.empty(2))
+    basis = np.empty((2, n_r))
+    evaluate_rows(x, q, tab, itab, np.empty((3, 2)), basis)
+    evaluate_adapt(x, q, tab, itab, np.empty(2), basis, np.zeros(2), np.ones(2), np.empty(2))

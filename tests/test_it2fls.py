@@ -722,10 +722,8 @@ def test_compiled_zero_firing_and_zero_lower_sums_take_the_numpy_path() -> None:
     assert out.y[1] == out.y_l[1] == out.y_r[1] == 0.0 and not out.basis[1].any()
 
     def status(fls: IT2FLS, x: np.ndarray) -> int:
-        y, basis = np.empty(len(x)), np.empty((len(x), 25))
-        return int(
-            it2fls_fast.evaluate_rows(x, q, fls._tab, fls._itab, y, y.copy(), y.copy(), basis)
-        )
+        ys, basis = np.empty((3, len(x))), np.empty((len(x), 25))
+        return int(it2fls_fast.evaluate_rows(x, q, fls._tab, fls._itab, ys, basis))
 
     assert status(fast, far[:1]) == 0 and status(fast, far) == 1
     for parts in (
