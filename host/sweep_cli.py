@@ -88,6 +88,8 @@ def sweep_command(
     dry_run: bool,
     quiet: bool,
 ) -> int:
+    if scheduler and workers:
+        raise CanarmError("--workers sizes the local cluster: the one at --scheduler has its own")
     sweep = load_spec(spec)
     if dry_run:
         runs, pending = plan(sweep, out)

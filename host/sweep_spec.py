@@ -150,10 +150,6 @@ class SweepSpec:
         """The parameters that change from run to run: grid axes, then random ones."""
         return tuple(n for n, _ in self.grid) + tuple(n for n, _, _ in self.random)
 
-    @property
-    def size(self) -> int:
-        return math.prod(len(v) for _, v in self.grid)
-
 
 @dataclass(frozen=True, slots=True)
 class SweepRun:
@@ -217,7 +213,7 @@ def check_value(name: str, value: Any, where: str) -> Any:
                 f"{where}: {name} must be a number, string, true/false or a "
                 f"list of numbers, got {value!r}"
             )
-        return float(value) if _is_number(value) else value
+        return value  # as written: an integer gain must stay one for its config field
     if name.startswith("scenario."):
         scalar = (str, bool, int, float)
         if not isinstance(value, scalar) and not (
@@ -475,7 +471,7 @@ def gain_overrides(params: Mapping[str, Any]) -> dict[str, str]:
             if isinstance(value, bool):
                 text = "true" if value else "false"
             elif isinstance(value, list):
-                text = ",".join(f"{v:g}" for v in value)
+                text = ",".join(str(v) for v in value)
             elif isinstance(value, float):
                 text = repr(value)
             else:

@@ -10,24 +10,43 @@ invocation's wall time is printed too).
 Each run is a full lockstep bench session (emulator process + host, udp_multicast on a
 private ff11:: group and port); the runs differ only in their seed, so each does the same
 work. Repeats alternate the order (1 then 2 workers, then 2 then 1) so a machine whose load
-drifts does not favour one side. The load average before and after each sweep is printed:
-on a shared machine, a ratio measured under others' load says less. Reports only.
+drifts does not favour one side. Printed with each sweep: its CPU time per run and the cores
+it kept busy (its whole process tree, workers and emulators included, over the invocation),
+the cores everything else on the machine kept busy meanwhile, and the load average: on a
+shared machine, a ratio measured under others' load says less. Reports only.
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import resource
 import statistics
 import sys
 import tempfile
+import time
 from pathlib import Path
+
+import psutil
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from host.sweep import run_sweep  # noqa: E402
 from host.sweep_spec import parse_spec  # noqa: E402
+
+
+def _own_cpu_s() -> float:
+    """CPU time of this process and every descendant it has reaped (workers, emulators)."""
+    own = resource.getrusage(resource.RUSAGE_SELF)
+    kids = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
+
+
+def _busy_cpu_s() -> float:
+    """CPU time the whole machine spent busy (all cores, everyone)."""
+    t = psutil.cpu_times()
+    return sum(t) - t.idle - getattr(t, "iowait", 0.0)
 
 
 def _load() -> str:
@@ -68,7 +87,10 @@ def main() -> int:
             for workers in (1, 2) if rep % 2 == 0 else (2, 1):
                 out = base / f"rep{rep}-w{workers}"
                 before = _load()
+                own0, busy0, t0 = _own_cpu_s(), _busy_cpu_s(), time.monotonic()
                 result = run_sweep(spec, out, workers=workers)
+                own, busy = _own_cpu_s() - own0, _busy_cpu_s() - busy0
+                wall = time.monotonic() - t0
                 bad = [r for r in result.rows if r.get("status") != "ok"]
                 if result.ran != args.runs or bad:
                     print(
@@ -79,7 +101,8 @@ def main() -> int:
                 throughput[workers] = args.runs / result.run_phase_s
                 print(
                     f"{rep:>3} {workers:>7} {result.run_phase_s:>11.1f} {result.wall_s:>7.1f} "
-                    f"{throughput[workers]:>7.3f} {before:>11} {_load():>10}"
+                    f"{throughput[workers]:>7.3f} {own / args.runs:>9.2f} {own / wall:>9.2f} "
+                    f"{max(0.0, busy - own) / wall:>11.2f} {before:>11} {_load():>10}"
                 )
             ratios.append(throughput[2] / throughput[1])
             print(f"    ratio 2 workers / 1 worker: {ratios[-1]:.2f}")

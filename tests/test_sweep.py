@@ -48,18 +48,18 @@ def test_grid_is_every_combination_in_order_with_stable_keys() -> None:
     )
     runs = expand(spec)
     assert [(r.params["amplitude"], r.params["gain.kp_per_s2"]) for r in runs] == [
-        (0.363, 100.0),
-        (0.363, 200.0),
-        (0.363, 300.0),
-        (2.0, 100.0),
-        (2.0, 200.0),
-        (2.0, 300.0),
+        (0.363, 100),
+        (0.363, 200),
+        (0.363, 300),
+        (2.0, 100),
+        (2.0, 200),
+        (2.0, 300),
     ]
     assert len({r.key for r in runs}) == 6
     # the same runs spelt differently (1 vs 1.0, preset named or defaulted) keep their keys
     again = _spec(
         fixed={"duration_s": 1.0, "case": 1, "preset": "default"},
-        grid={"amplitude": ["a1", 2], "gain.kp_per_s2": [100.0, 200.0, 300.0]},
+        grid={"amplitude": ["a1", 2], "gain.kp_per_s2": [100, 200, 300]},
     )
     assert [r.key for r in expand(again)] == [r.key for r in runs]
     assert runs[0].params["window_s"] == [0.0, 1.0]  # the last 2 s, cut to the run
@@ -121,8 +121,13 @@ def test_world_is_a_scenario_the_emulator_reads(tmp_path: Path) -> None:
 
 
 def test_gain_overrides_are_set_style_text() -> None:
-    params = {"gain.kv_per_s": [20, 10], "gain.adapt": False, "gain.eta": 0.4, "model_error": 0}
-    assert gain_overrides(params) == {"kv_per_s": "20,10", "adapt": "false", "eta": "0.4"}
+    params = {"gain.kv_per_s": [20, 10.5], "gain.adapt": False, "gain.eta": 0.4, "gain.n": 3}
+    assert gain_overrides({**params, "model_error": 0.1}) == {
+        "kv_per_s": "20,10.5",
+        "adapt": "false",
+        "eta": "0.4",
+        "n": "3",
+    }
 
 
 @pytest.mark.parametrize(
