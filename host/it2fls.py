@@ -2,8 +2,10 @@
 
 A pure module (numpy + stdlib) for the AT2FSMC's fuzzy surface (controller spec section 6):
 zero-order TSK rules, singleton fuzzifier, product t-norm, centre-of-sets type reduction and
-the crisp output ``y = (y_l + y_r) / 2``. Everything the 1 ms control cycle calls is
-vectorised over a batch dimension ``B`` (one row per joint); no Python loop runs over rules.
+the crisp output ``y = (y_l + y_r) / 2``. Everything is vectorised over a batch dimension
+``B`` (one row per joint); no Python loop runs over rules. This numpy code is the reference;
+where it applies, ``IT2FLS`` runs the compiled kernel of ``host.it2fls_fast`` instead (numba,
+loaded on first use), which computes the same numbers in a tenth of the time.
 
 Pieces
 ------
@@ -21,7 +23,10 @@ Pieces
     [P]'s Table 1 and its 25 rules as index arrays (rule order below).
 ``IT2FLS``
     The batched system: ``firing``, ``evaluate`` (crisp consequents) and
-    ``evaluate_interval`` (interval consequents), returning ``FLSOutput``.
+    ``evaluate_interval`` (interval consequents), returning ``FLSOutput``. With the
+    ``eiasc`` and ``exhaustive`` reducers, ``evaluate`` runs the compiled kernel of
+    ``host.it2fls_fast`` (numba; the same numbers, see there) unless built with
+    ``compiled=False``; the numpy code here is the reference (``evaluate_reference``).
 ``km``, ``ekm``, ``eiasc``, ``exhaustive``, ``nie_tan``
     Scalar type reducers on ONE system whose rules are already sorted by consequent.
 
@@ -729,6 +734,7 @@ class IT2FLS:
         "_cache",
         "compiled",
         "_kernel",
+        "_adapt_kernel",
         "_tab",
         "_itab",
     )
@@ -798,9 +804,11 @@ class IT2FLS:
         fast = _fast_module() if compiled and n >= 2 and reducer in _COMPILED_REDUCERS else None
         self.compiled: bool = fast is not None
         self._kernel: Callable[..., int] | None = None
+        self._adapt_kernel: Callable[..., int] | None = None
         if fast is not None:
             self._tab, self._itab = fast.tables(self)
             self._kernel = fast.evaluate_rows
+            self._adapt_kernel = fast.evaluate_adapt
 
     def __repr__(self) -> str:
         return (
@@ -915,10 +923,10 @@ class IT2FLS:
         the numpy path (see ``host.it2fls_fast``): the caller then does the same with
         :meth:`evaluate_reference` and numpy. Raises ValueError on mismatched shapes.
         """
-        fast = _fast_module() if self._kernel is not None else None
-        if fast is None:
+        kernel = self._adapt_kernel
+        if kernel is None:
             return False
-        status = fast.evaluate_adapt(x, q, self._tab, self._itab, y, basis, gain, q_max, k_bar)
+        status = kernel(x, q, self._tab, self._itab, y, basis, gain, q_max, k_bar)
         if status == 2:
             raise ValueError(
                 f"evaluate_adapt: x must be (B, {self.n_inputs}), q and basis (B, "
