@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import contextlib
+import json
 import os
 import sys
 from dataclasses import asdict, replace
@@ -11,6 +13,7 @@ import click
 
 from dbc import Codec
 
+from .babble import Babbler
 from .bus import BusSettingsError, open_bus
 from .core import EmulatorCore, TimeMode
 from .faults import parse_faults
@@ -89,8 +92,16 @@ def _wire_summary(pacer: WirePacer) -> str:
 @click.option(
     "--fault",
     default=None,
-    metavar="NAME=RATE,...",
-    help="Inject seeded bus faults: drop, drop_in, duplicate, reorder, corrupt, short_dlc.",
+    metavar="NAME=VALUE,...",
+    help="Inject seeded faults (over the scenario's [faults]): drop, drop_in, duplicate, "
+    "reorder, corrupt, short_dlc, delay_s, jitter_s, bus_off, babble_hz, babble_id, "
+    "babble_start_s, babble_duration_s, babble_count, encoder_noise_counts, stuck_encoder, "
+    "encoder_dropout, feedback_dropout, torque_limit, payload (drive_emulator/faults.py).",
+)
+@click.option(
+    "--summary",
+    type=click.Path(dir_okay=False, path_type=Path),
+    help="At exit, write the run's counts (frames, faults injected, disarms) to this JSON.",
 )
 @click.option(
     "--pace-bitrate",
@@ -119,6 +130,7 @@ def main(
     once: bool,
     parent_pid: int | None,
     fault: str | None,
+    summary: Path | None,
     pace_bitrate: int | None,
     rt_priority: int | None,
 ) -> None:
@@ -150,10 +162,12 @@ def main(
     faults = world.faults
     if fault:
         try:
-            given = {k: v for k, v in asdict(parse_faults(fault)).items() if v}
-            faults = replace(faults, **given)
+            faults = faults.merged(parse_faults(fault))
         except ValueError as exc:
             raise click.UsageError(str(exc)) from None
+    problem = faults.node_problem([d.node_id for d in world.drives])
+    if problem is not None:
+        raise click.UsageError(f"--fault: {problem}")
     try:
         bus = open_bus(interface, channel, bitrate, port)
     except BusSettingsError as exc:
@@ -182,17 +196,62 @@ def main(
         file=sys.stderr,
         flush=True,
     )
+    babbler = None
+    if faults.babble_hz > 0.0:
+        babbler = Babbler(
+            lambda: open_bus(interface, channel, bitrate, port),
+            faults,
+            core.seed,
+            lambda: core.time_us,
+        )
+    reason = "crashed"
     try:
-        reason = runner.run()
+        with babbler if babbler is not None else contextlib.nullcontext():
+            reason = runner.run()
     finally:
         bus.shutdown()
+        if babbler is not None:
+            core.fault_counts["babble"] = babbler.sent
+        if summary is not None:
+            _write_summary(summary, reason, world.name, mode, core, runner)
     s = core.stats
+    injected = {k: v for k, v in core.fault_counts.items() if v}
     print(
         f"canarm-drive: exit ({reason}); steps {s.steps}, frames in {s.frames_in} "
         f"out {s.frames_out}, retries {s.step_retries}, malformed {s.malformed_frames}, "
         f"send errors {runner.send_errors}, overruns {runner.overruns}"
-        + (f", faults injected {runner.faults.counts}" if runner.faults is not None else "")
+        + (f", faults injected {injected}" if core.faults.any else "")
         + (_wire_summary(runner.pacer) if runner.pacer is not None else ""),
         file=sys.stderr,
         flush=True,
     )
+
+
+def _write_summary(
+    path: Path, reason: str, scenario: str, mode: str, core: EmulatorCore, runner: EmulatorRunner
+) -> None:
+    """The run's counts as JSON, written whole or not at all (a reader never sees half)."""
+    data = {
+        "reason": reason,
+        "scenario": scenario,
+        "mode": mode,
+        "seed": core.seed,
+        "nodes": list(core.node_ids),
+        "stats": {
+            **asdict(core.stats),
+            "send_errors": runner.send_errors,
+            "overruns": runner.overruns,
+        },
+        "faults": core.faults.as_dict(),
+        "fault_counts": core.fault_counts,
+        "disarms": [
+            {"node": e.node_id, "t_s": e.time_us * 1e-6, "errors": e.errors, "reason": e.reason}
+            for e in core.disarms
+        ],
+    }
+    tmp = path.with_name(path.name + ".tmp")
+    try:
+        tmp.write_text(json.dumps(data, indent=2) + "\n", encoding="utf-8")
+        os.replace(tmp, path)
+    except OSError as exc:
+        print(f"canarm-drive: cannot write {path}: {exc}", file=sys.stderr, flush=True)

@@ -22,6 +22,7 @@ Lockstep protocol (simulation frames on extended IDs, see ``dbc/canarm.dbc``):
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -57,16 +58,32 @@ from dbc import (
     ids,
 )
 from dbc.errors import CodecError
-from firmware_model import Axis, AxisState, SensorInputs
+from firmware_model import Axis, AxisError, AxisState, SensorInputs
 
 from .arm import ArmState, PymunkArm
+from .faults import AxisFaults, BusOffSchedule, DriveFaultPlan, FaultSpec, FeedbackDelay, new_counts
 from .scenario import DriveSpec, Scenario
 
-__all__ = ["EmulatorCore", "EmulatorStats", "TimeMode"]
+__all__ = ["DisarmEvent", "EmulatorCore", "EmulatorStats", "TimeMode"]
 
 AXIS_STATE_IDLE = int(AxisState.IDLE)
 _MAX_INITIAL = 1e3
 """A Sim_Reset state beyond this (rad, rad/s) is refused: no arm is there."""
+
+
+_COMMANDS = frozenset(
+    {
+        SetInputTorque,
+        SetAxisState,
+        SetControllerMode,
+        SetInputVel,
+        SetInputPos,
+        SetLimits,
+        Estop,
+        ClearErrors,
+    }
+)
+"""What a host commands a drive with (counted by a Sim_Step)."""
 
 
 class TimeMode:
@@ -87,15 +104,34 @@ class EmulatorStats:
     encode_failures: int = 0
 
 
-class _AxisSlot:
-    """One drive: its spec, its firmware and its place in the arm."""
+@dataclass(frozen=True, slots=True)
+class DisarmEvent:
+    """An axis left closed-loop control: when (simulated time) and with which errors."""
 
-    __slots__ = ("spec", "axis", "joint_index")
+    node_id: int
+    time_us: int
+    errors: int
+
+    @property
+    def reason(self) -> str:
+        """The error names, or ``requested`` for a disarm without an error (IDLE asked for)."""
+        if not self.errors:
+            return "requested"
+        names = [e.name or hex(e.value) for e in AxisError if e.value and self.errors & e.value]
+        return "|".join(names) or hex(self.errors)
+
+
+class _AxisSlot:
+    """One drive: its spec, its firmware, its place in the arm and its injected faults."""
+
+    __slots__ = ("spec", "axis", "joint_index", "faults", "armed")
 
     def __init__(self, spec: DriveSpec) -> None:
         self.spec = spec
         self.axis = Axis(spec.firmware)
         self.joint_index = spec.joint - 1
+        self.faults: AxisFaults | None = None
+        self.armed = False
 
 
 class EmulatorCore:
@@ -125,12 +161,39 @@ class EmulatorCore:
         """Frames a host sent us (commands, requests, simulation control): liveness."""
         self.on_feedback: Callable[[int, float, float, float, float], None] | None = None
         """Called with (time_us, q1, q2, dq1, dq2) of the true state at every feedback."""
+        self.disarms: list[DisarmEvent] = []
+        """Every time an axis left closed loop, in order (for the emulator's log)."""
+        self.fault_counts = new_counts()
+        self._drive_faults: DriveFaultPlan | None = None
+        self._bus_off: BusOffSchedule | None = None
+        self._feedback_delay: FeedbackDelay | None = None
+        self.set_faults(scenario.faults)
         self._reset_world(scenario.initial, self.seed)
+
+    def set_faults(self, spec: FaultSpec) -> None:
+        """Inject the simulated-time faults of ``spec``: bus-off windows, drive faults and
+        (lockstep) the feedback delay; frame faults are the I/O runner's."""
+        counts, seed = self.fault_counts, self.seed
+        self.faults = spec
+        self._bus_off = BusOffSchedule(spec, seed, counts) if spec.bus_off_any else None
+        self._drive_faults = (
+            DriveFaultPlan(spec, self.node_ids, seed, counts) if spec.drive_faults else None
+        )
+        lockstep = self.mode == TimeMode.LOCKSTEP
+        self._feedback_delay = (
+            FeedbackDelay(spec.delay_s, spec.jitter_s, seed, counts)
+            if spec.delayed and lockstep
+            else None
+        )
+        plan = self._drive_faults
+        for slot in self._slot_list:
+            slot.faults = plan.axes[slot.spec.node_id] if plan is not None else None
 
     # --- world state --------------------------------------------------------------------
 
     def _reset_world(self, state: ArmState, seed: int) -> None:
         self._rng = np.random.default_rng(seed)
+        self._arm.spec = self.scenario.arm  # a payload change injected earlier is undone
         self._arm.set_state(state)
         self.time_us = 0
         self._next_hb_us = 0
@@ -139,8 +202,15 @@ class EmulatorCore:
         self._cached: list[Frame] = []
         self._commands_since_step = 0
         joints = (state.q1_rad, state.q2_rad)
+        for fault in (self._bus_off, self._feedback_delay, self._drive_faults):
+            if fault is not None:
+                fault.reset()
+        if self._drive_faults is not None:
+            for slot in self._slot_list:
+                slot.faults = self._drive_faults.axes[slot.spec.node_id]
         for slot in self._slot_list:
             slot.axis.reset()
+            slot.armed = False
             self._arm.set_brake(slot.joint_index, slot.spec.brake_torque_nm)  # idle: held
             # A zero-length tick primes the absolute encoder's estimator at the new position.
             slot.axis.step(SensorInputs(slot.spec.motor_angle_rad(joints[slot.joint_index])), 0.0)
@@ -186,9 +256,17 @@ class EmulatorCore:
         slot = self._slots.get(node_id) if node_id is not None else None
         if slot is None:
             return []  # another node's traffic, or a frame only a host receives
+        if self._bus_off is not None and self._bus_off.active(self.time_us):
+            # The drive does not hear it; the bench did (host liveness, the step's count).
+            self.fault_counts["bus_off_frames"] += 1
+            if type(msg) in _COMMANDS:
+                self.host_frames += 1
+                self._commands_since_step += 1
+            return []
         if self._apply_command(slot.axis, msg):
             self.host_frames += 1
             self._commands_since_step += 1
+            self._note_disarms()
         return []
 
     def announce(self) -> list[Frame]:
@@ -201,6 +279,17 @@ class EmulatorCore:
         """Put every axis in IDLE (torque off), as on a host loss or at exit."""
         for slot in self._slot_list:
             slot.axis.request_state(AXIS_STATE_IDLE)
+        self._note_disarms()
+
+    def _note_disarms(self) -> None:
+        """Record every axis that left closed loop since the last look."""
+        for slot in self._slot_list:
+            armed = slot.axis.armed
+            if armed != slot.armed:
+                slot.armed = armed
+                if not armed:
+                    errors = int(slot.axis.status.active_errors)
+                    self.disarms.append(DisarmEvent(slot.spec.node_id, self.time_us, errors))
 
     @staticmethod
     def _apply_command(axis: Axis, msg: object) -> bool:
@@ -232,6 +321,9 @@ class EmulatorCore:
     def _on_remote(self, msg: RemoteRequest) -> list[Frame]:
         slot = self._slots.get(msg.node_id)
         if slot is None:
+            return []
+        if self._bus_off is not None and self._bus_off.active(self.time_us):
+            self.fault_counts["bus_off_frames"] += 1
             return []
         reply = self._telemetry(slot, msg.cmd_id)
         return [] if reply is None else [reply]
@@ -287,7 +379,7 @@ class EmulatorCore:
             ack = SimResetAck(msg.token, SimResetStatus.REFUSED, len(self._slots))
             return [self.codec.encode(ack)]
         self._reset_world(ArmState(q[0], q[1], dq[0], dq[1]), msg.seed or self.seed)
-        frames = self._feedback_frames()
+        frames = self._on_wire(self._feedback_frames())
         frames.append(
             self.codec.encode(SimResetAck(msg.token, SimResetStatus.OK, len(self._slots)))
         )
@@ -310,6 +402,7 @@ class EmulatorCore:
         self._run(msg.dt_us)
         frames = self._feedback_frames()
         frames.extend(self._due_heartbeats())
+        frames = self._on_wire(frames)
         frames.append(self._done(k, SimStatus.OK, len(frames)))
         self._last_step = k
         self._cached = frames
@@ -333,7 +426,16 @@ class EmulatorCore:
                 frames.extend(self._feedback_frames())
                 self._next_enc_us += self._enc_period_us
             frames.extend(self._due_heartbeats())
-        return self._count_out(frames)
+        return self._count_out(self._on_wire(frames))
+
+    def _on_wire(self, frames: list[Frame]) -> list[Frame]:
+        """The frames that leave the drive: none of the CANSimple ones while bus-off (the
+        simulation's own, extended ones always)."""
+        if self._bus_off is None or not self._bus_off.active(self.time_us):
+            return frames
+        kept = [f for f in frames if f.is_extended]
+        self.fault_counts["bus_off_frames"] += len(frames) - len(kept)
+        return kept
 
     def _feedback_frames(self) -> list[Frame]:
         state = self._arm.state()
@@ -341,11 +443,19 @@ class EmulatorCore:
             self.on_feedback(
                 self.time_us, state.q1_rad, state.q2_rad, state.dq1_rad_s, state.dq2_rad_s
             )
-        frames = []
+        encoders = []
         encode = self.codec.encode
         for slot in self._slot_list:
             pos, vel = slot.axis.estimates()
-            frames.append(encode(EncoderEstimates(slot.spec.node_id, pos, vel)))
+            encoders.append(encode(EncoderEstimates(slot.spec.node_id, pos, vel)))
+        if self._feedback_delay is not None:
+            encoders = self._feedback_delay.select(self.time_us, encoders)
+        frames = []
+        for slot, encoder in zip(self._slot_list, encoders, strict=True):
+            if slot.faults is None or not slot.faults.silent:
+                frames.append(encoder)
+            else:
+                self.fault_counts["feedback_dropout"] += 1
             frames.append(self._truth(slot, state))
         return frames
 
@@ -362,6 +472,11 @@ class EmulatorCore:
 
     def _run(self, dt_us: int) -> None:
         """Advance physics and firmware by ``dt_us`` microseconds at the fixed substep."""
+        if self._drive_faults is not None:
+            payload = self._drive_faults.at(self.time_us)
+            if payload is not None:  # new bodies, the same state
+                self._arm.spec = dataclasses.replace(self._arm.spec, payload_kg=payload)
+                self._arm.set_state(self._arm.state())
         dt = dt_us * 1e-6
         n = max(1, math.ceil(dt * self._substep_hz - 1e-9))
         h = dt / n
@@ -384,7 +499,12 @@ class EmulatorCore:
                     else 0.0
                 )
                 axis = slot.axis
-                torque = axis.tick(spec.motor_angle_rad(joints[j]), noise, h)
+                faults = slot.faults
+                if faults is None:
+                    torque = axis.tick(spec.motor_angle_rad(joints[j]), noise, h)
+                else:
+                    angle, noise = faults.sensor(spec.motor_angle_rad(joints[j]), noise)
+                    torque = faults.torque(axis.tick(angle, noise, h))
                 tau[j] += spec.joint_torque_nm(torque)
                 if spec.brake_torque_nm:
                     arm.set_brake(j, 0.0 if axis.armed else spec.brake_torque_nm)
@@ -404,3 +524,4 @@ class EmulatorCore:
                     force = (fx, fy)
             joints[0], joints[1], _, _ = arm.advance(tau[0], tau[1], h, force)
         self.time_us += dt_us
+        self._note_disarms()

@@ -73,8 +73,11 @@ __all__ = [
     "DriveEvent",
     "FaultInjector",
     "FaultSpec",
+    "AxisFaults",
+    "DriveFaultPlan",
     "FeedbackDelay",
     "Window",
+    "new_counts",
     "parse_faults",
 ]
 
@@ -98,6 +101,12 @@ feedback samples in lockstep), ``bus_off_frames`` (frames not sent or not receiv
 junk frames sent for ``babble``; firmware ticks affected for ``encoder_noise``,
 ``stuck_encoder``, ``encoder_dropout`` and ``torque_limit`` (ticks whose torque was cut);
 payload changes applied for ``payload``."""
+
+
+def new_counts() -> dict[str, int]:
+    """A zero count for every fault."""
+    return dict.fromkeys(COUNT_NAMES, 0)
+
 
 MAX_BABBLE_HZ = 20_000.0
 MAX_BABBLE_COUNT = 1_000_000
@@ -457,12 +466,12 @@ class FaultInjector:
     """Applies a :class:`FaultSpec`'s frame faults to the frames one emulator sends and
     receives; also holds the counts of every fault (the other injectors add to them)."""
 
-    def __init__(self, spec: FaultSpec, seed: int) -> None:
+    def __init__(self, spec: FaultSpec, seed: int, counts: dict[str, int] | None = None) -> None:
         self.spec = spec
         # A generator of its own: faults never shift the scenario's other random streams.
         self._rng = np.random.default_rng([seed, 0xFA17])
         self._held: Frame | None = None
-        self.counts: dict[str, int] = {name: 0 for name in COUNT_NAMES}
+        self.counts: dict[str, int] = counts if counts is not None else new_counts()
 
     def accept(self, frame: Frame) -> bool:
         """Whether a received frame gets through."""
@@ -628,3 +637,108 @@ class BusOffSchedule:
         if len(self._windows) > 64:  # forget the random windows that are over
             self._windows = [w for w in self._windows if w[1] > time_us or w in self._fixed]
         return False
+
+
+# --- drive faults ------------------------------------------------------------------------------
+
+
+class AxisFaults:
+    """One axis's drive faults during the current step (set by :class:`DriveFaultPlan`)."""
+
+    __slots__ = (
+        "node",
+        "stuck",
+        "_stuck_angle",
+        "failed",
+        "noise_rms",
+        "torque_limit_nm",
+        "silent",
+        "_rng",
+        "_counts",
+    )
+
+    def __init__(self, node: int, rng: np.random.Generator, counts: dict[str, int]) -> None:
+        self.node = node
+        self._rng = rng
+        self._counts = counts
+        self.reset()
+
+    def reset(self) -> None:
+        self.stuck = False
+        self._stuck_angle: float | None = None
+        self.failed = False
+        self.noise_rms = 0.0
+        self.torque_limit_nm = math.inf
+        self.silent = False
+
+    def sensor(self, angle_rad: float, noise_counts: float) -> tuple[float, float]:
+        """What the encoder reads this tick: (shaft angle, noise in counts)."""
+        c = self._counts
+        if self.failed:
+            c["encoder_dropout"] += 1
+            return math.nan, noise_counts
+        if self.stuck:
+            c["stuck_encoder"] += 1
+            if self._stuck_angle is None:
+                self._stuck_angle = angle_rad
+            return self._stuck_angle, 0.0
+        if self.noise_rms:
+            c["encoder_noise"] += 1
+            noise_counts += float(self._rng.normal(0.0, self.noise_rms))
+        return angle_rad, noise_counts
+
+    def torque(self, torque_nm: float) -> float:
+        """What the power stage delivers of the torque the firmware asks for."""
+        limit = self.torque_limit_nm
+        if torque_nm > limit:
+            self._counts["torque_limit"] += 1
+            return limit
+        if torque_nm < -limit:
+            self._counts["torque_limit"] += 1
+            return -limit
+        return torque_nm
+
+
+class DriveFaultPlan:
+    """The drive faults of a :class:`FaultSpec` on a set of axes, in simulated time.
+
+    :meth:`at` is called at the start of every step (lockstep) or stretch of time (real
+    time) with the current simulated time; faults switch on and off there, at step
+    granularity, so the same step sees the same faults in every run.
+    """
+
+    def __init__(
+        self, spec: FaultSpec, node_ids: Sequence[int], seed: int, counts: dict[str, int]
+    ) -> None:
+        self.spec = spec
+        self._seed = seed
+        self._counts = counts
+        self._nodes = list(node_ids)
+        self.axes: dict[int, AxisFaults] = {}
+        self.reset()
+
+    def reset(self) -> None:
+        rng = np.random.default_rng([self._seed, 0x401E])
+        self.axes = {n: AxisFaults(n, rng, self._counts) for n in self._nodes}
+        self._payload_applied = False
+
+    def at(self, time_us: int) -> float | None:
+        """Update every axis's faults for the step starting at ``time_us``; return a new
+        payload mass (kg) if the payload changes now."""
+        s = self.spec
+        for node, ax in self.axes.items():
+            ax.noise_rms = s.encoder_noise_counts
+            ax.stuck = _on(s.stuck_encoder, node, time_us)
+            ax.failed = _on(s.encoder_dropout, node, time_us)
+            ax.silent = _on(s.feedback_dropout, node, time_us)
+            limit = s.torque_limit
+            ax.torque_limit_nm = limit.value if _on(limit, node, time_us) and limit else math.inf
+        if s.payload is not None and not self._payload_applied and s.payload.active(time_us):
+            self._payload_applied = True
+            self._counts["payload"] += 1
+            return s.payload.value
+        return None
+
+
+def _on(event: DriveEvent | None, node: int, time_us: int) -> bool:
+    return event is not None and event.applies_to(node) and event.active(time_us)

@@ -29,7 +29,7 @@ import can
 from dbc import EchoFilter, Frame
 
 from .core import EmulatorCore, TimeMode
-from .faults import FaultInjector, FaultSpec
+from .faults import DelayLine, FaultInjector, FaultSpec
 from .pacing import WirePacer
 
 __all__ = ["EmulatorRunner", "RunnerConfig", "frame_from_message", "message_from_frame"]
@@ -82,7 +82,19 @@ class EmulatorRunner:
         # Interfaces such as udp_multicast hand a sender its own frames back: recognised here
         # and skipped, before decoding (and before any fault draws, so faults stay seeded).
         self._echo = EchoFilter()
-        self.faults = FaultInjector(config.faults, core.seed) if config.faults.any else None
+        spec = config.faults
+        if spec.any:
+            core.set_faults(spec)
+        spec = core.faults
+        self.faults = (
+            FaultInjector(spec, core.seed, core.fault_counts) if spec.frame_faults else None
+        )
+        self._delay = (
+            DelayLine(spec.delay_s, spec.jitter_s, core.seed, core.fault_counts)
+            if spec.delayed and core.mode == TimeMode.REALTIME
+            else None
+        )
+        self._disarms_logged = 0
         self.pacer = WirePacer(config.pace_bitrate) if config.pace_bitrate else None
 
     # --- lifecycle ----------------------------------------------------------------------
@@ -108,6 +120,9 @@ class EmulatorRunner:
             return self._run_realtime()
         finally:
             self.core.disarm_all()
+            self._log_disarms()
+            if self._delay is not None:  # what is still on its way goes out now
+                self._transmit(self._delay.due(float("inf")))
             if self._record_file is not None:
                 self._record_file.close()
 
@@ -127,12 +142,35 @@ class EmulatorRunner:
             n += 1
         return n
 
+    def _log_disarms(self) -> None:
+        """One line per axis that left closed loop, stamped with the monotonic clock (which
+        every process on the machine shares): the emulator's own record of its safe states."""
+        events = self.core.disarms
+        if len(events) == self._disarms_logged:
+            return
+        now = time.monotonic()
+        for e in events[self._disarms_logged :]:
+            print(
+                f"canarm-drive: node {e.node_id} disarmed at t = {e.time_us * 1e-6:.6f} s "
+                f"(monotonic {now:.6f}): {e.reason}",
+                file=sys.stderr,
+                flush=True,
+            )
+        self._disarms_logged = len(events)
+
     def _write_record(self, time_us: int, q1: float, q2: float, dq1: float, dq2: float) -> None:
         self._record.writerow([f"{time_us * 1e-6:.6f}", repr(q1), repr(q2), repr(dq1), repr(dq2)])
 
     def _send(self, frames: Iterable[Frame]) -> None:
         if self.faults is not None:
             frames = self.faults.outgoing(list(frames)) + self.faults.flush()
+        if self._delay is not None:
+            now = time.monotonic()
+            self._delay.push(list(frames), now)
+            frames = self._delay.due(now)
+        self._transmit(frames)
+
+    def _transmit(self, frames: Iterable[Frame]) -> None:
         if self.pacer is not None:
             frames = self.pacer.paced(frames)
         for frame in frames:
@@ -188,6 +226,7 @@ class EmulatorRunner:
     def _on_host_loss(self, reason: str) -> str | None:
         """Make safe after a problem; return the reason if the emulator should exit."""
         self.core.disarm_all()
+        self._log_disarms()
         if self._stop or self._parent_gone() or self.config.once:
             return reason
         # A standalone emulator outlives its host: make safe, wait for the next one.
@@ -201,6 +240,7 @@ class EmulatorRunner:
         started = time.monotonic()
         while True:
             self._receive(0.05)
+            self._log_disarms()
             reason = self._host_check(time.monotonic(), started)
             if reason is not None:
                 if self._on_host_loss(reason) is not None:
@@ -223,12 +263,20 @@ class EmulatorRunner:
                 steps += int(lag // period)
                 self.overruns += 1
             self._send(self.core.advance(period_us * steps))
+            self._log_disarms()
             deadline += period * steps
             reason = self._host_check(time.monotonic(), started)
             if reason is not None:
                 if self._on_host_loss(reason) is not None:
                     return reason
                 started = time.monotonic()
-            # Sleep until the deadline, handing over frames that arrive meanwhile.
+            # Sleep until the deadline, handing over frames that arrive meanwhile (and
+            # releasing delayed frames as they fall due).
             while (left := deadline - time.monotonic()) > 0:
+                delay = self._delay
+                if delay is not None:
+                    self._transmit(delay.due(time.monotonic()))
+                    release = delay.next_release
+                    if release is not None:
+                        left = min(left, max(0.0, release - time.monotonic()))
                 self._receive(left)

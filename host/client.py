@@ -64,6 +64,8 @@ from .errors import BusError, DriveFault, DriveNotFound
 
 __all__ = ["ArmClient", "AxisView", "ClientStats"]
 
+_FEEDBACK = (EncoderEstimates, SimAxisTruth, Heartbeat)
+
 _REFUSALS = frozenset({SimStatus.OUT_OF_SEQUENCE, SimStatus.NOT_LOCKSTEP})
 _RETRY_S = 0.02
 """Wait this long for a step's feedback before asking again. A step takes ~0.4 ms; a retry
@@ -79,6 +81,8 @@ class ClientStats:
     malformed_frames: int = 0
     send_errors: int = 0
     step_retries: int = 0
+    stale_frames: int = 0
+    """Feedback frames of an earlier step's answer (a retry answered late), not used."""
 
 
 class AxisView:
@@ -156,7 +160,12 @@ class ArmClient:
         self.last_done: SimStepDone | None = None
         self.last_reset_ack: SimResetAck | None = None
         self._fresh: set[tuple[int, int]] = set()
-        """(kind, node) of the feedback frames heard since the last Sim_Step."""
+        """(kind, node) of the feedback frames heard since the last Sim_Step (kind 0: encoder
+        estimates, 1: truth, 2: heartbeat), each step's answer holding one of each at most."""
+        self._awaiting: int | None = None
+        """The step whose answer ``sim_step`` waits for: until its Sim_Step_Done arrives,
+        feedback is held in ``_segment`` and applied only if that Done is the step's own."""
+        self._segment: list[object] = []
         self._commands_this_step = 0
         self._last_commands: list[SetInputTorque] = []
 
@@ -221,6 +230,23 @@ class ArmClient:
         return msg
 
     def _dispatch(self, msg: object) -> None:
+        if self._awaiting is not None:
+            if isinstance(msg, _FEEDBACK):
+                # Part of a step's answer: which step's is known when its Done arrives (a
+                # retry of the previous step can still be answered after we moved on).
+                self._segment.append(msg)
+                return
+            if isinstance(msg, SimStepDone):
+                segment, self._segment = self._segment, []
+                if msg.step_index == self._awaiting:
+                    self._awaiting = None  # what follows the Done (reordered frames) is ours
+                    for part in segment:
+                        self._apply(part)
+                else:
+                    self.stats.stale_frames += len(segment)
+        self._apply(msg)
+
+    def _apply(self, msg: object) -> None:
         if isinstance(msg, EncoderEstimates):
             axis = self._by_node.get(msg.node_id)
             if axis is not None:
@@ -241,6 +267,7 @@ class ArmClient:
                 axis.heartbeat = msg
                 axis.heartbeat_time = time.monotonic()
                 axis.heartbeats += 1
+                self._fresh.add((2, msg.node_id))
         elif isinstance(msg, SimStepDone):
             self.last_done = msg
         elif isinstance(msg, SimResetAck):
@@ -416,31 +443,45 @@ class ArmClient:
         (setpoints are idempotent) and counted afresh.
         A lost ``Sim_Step`` or lost feedback is asked for again with the same step index,
         which the emulator answers by republishing that step. ``timeout`` bounds the total.
+
+        A step's answer is complete when ``Sim_Step_Done`` and the ``n_frames`` frames it
+        counts have arrived, a truth frame from every axis among them. The drives' own frames
+        that the step did not carry (a drive that fell silent: bus-off, a dead encoder link)
+        are not asked for again: they are missing feedback, which the control loop handles.
         """
         deadline = time.monotonic() + timeout
         attempt = 0
         n_commands = self._commands_this_step
-        need = 2 * len(self.axes)  # an encoder estimate and a truth frame from every axis
+        truths = {(1, a.node_id) for a in self.axes}
+
+        def complete(done: SimStepDone) -> bool:
+            fresh = self._fresh
+            return len(fresh) >= done.n_frames and truths <= fresh
 
         def answered() -> bool:
             done = self.last_done
             if done is None or done.step_index != step_index:
                 return False
-            return done.status != SimStatus.OK or len(self._fresh) == need
+            return done.status != SimStatus.OK or complete(done)
 
         while True:
             self._commands_this_step = 0
             self._fresh.clear()
+            self._segment.clear()
             self.last_done = None
+            self._awaiting = step_index
             self.send(SimStep(step_index, dt_us, min(n_commands, 255), 1 if attempt else 0))
             # Wait for the step's own feedback, not merely a count: a duplicated frame must
             # not stand in for a lost one, and a reordered one may still be on its way.
-            self._pump_until(answered, min(_RETRY_S, max(0.0, deadline - time.monotonic())))
+            try:
+                self._pump_until(answered, min(_RETRY_S, max(0.0, deadline - time.monotonic())))
+            finally:
+                self._awaiting = None
             done = self.last_done
             if done is not None and done.step_index != step_index:
                 done = None
             if done is not None and done.status == SimStatus.OK:
-                if len(self._fresh) == need:
+                if complete(done):
                     return
             elif done is not None and done.status == SimStatus.MISSING_COMMANDS:
                 # The emulator's count restarts with its reply: it needs the resent ones.

@@ -8,6 +8,16 @@ then either step the simulation one period (lockstep) or wait for the next deadl
 A run stops early (and is marked partial) when a drive leaves closed loop or reports an
 error, when the controller's output is not finite, on a bus failure, or on Ctrl-C; what was
 recorded up to then is kept.
+
+Missing feedback (docs/faults.md): a cycle in which an axis's encoder estimate did not
+arrive (no new frame since the previous cycle) runs on that axis's last estimate
+extrapolated with its last velocity, q = q_last + dq_last * (cycles held * period), and is
+counted in ``RunRecord.held``. After more than ``feedback_hold_s`` of consecutive held
+cycles on any axis the run stops (a safe stop: the session then puts every axis in IDLE).
+The same rule in both modes: in lockstep a step whose answer carries no estimate for an
+axis is held; in real time a cycle that finds no new one. With
+``max_following_error_rad`` the run also stops when a measured joint angle is further
+than that from the reference (a drive's following-error window).
 """
 
 from __future__ import annotations
@@ -16,6 +26,7 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -35,6 +46,17 @@ class RunSettings:
     feedback_timeout_s: float | None = None
     """Stop when the drives are silent this long (wall time). Default: 3 heartbeat periods
     (0.3 s) in real time; 1 s for a lockstep step, which normally answers in ~1 ms."""
+    feedback_hold_s: float = 0.05
+    """Run on extrapolated estimates for at most this long of missing encoder feedback, then
+    stop (docs/faults.md: half the drives' 100 ms watchdog; ~1.4 mrad of extrapolation
+    error at the circle's 1.1 rad/s^2)."""
+    max_following_error_rad: float | None = None
+    """Stop when |q_ref - q_measured| of a joint exceeds this (None: no limit)."""
+
+    @property
+    def hold_cycles(self) -> int:
+        """The most consecutive cycles an axis may run on held feedback."""
+        return max(1, math.ceil(self.feedback_hold_s * self.rate_hz - 1e-9))
 
     @property
     def feedback_timeout(self) -> float:
@@ -67,15 +89,28 @@ class RunRecord:
     q_meas: np.ndarray
     dq_meas: np.ndarray
     tau: np.ndarray
+    held: np.ndarray
+    """(N, 2) consecutive cycles each axis had run on held feedback at each cycle (0: fresh)."""
     cycles: int = 0
     partial: bool = False
     stop_reason: str = ""
+    stop_kind: str = ""
+    """Why a partial run stopped: feedback, drive-fault, following-error, controller, bus,
+    interrupted ("" for a complete run)."""
     wall_time_s: float = 0.0
     deadline_misses: int = 0
     period_jitter_us: list[float] = field(default_factory=list)
     step_time_us: np.ndarray = field(default_factory=lambda: np.zeros(0))
     diagnostics: dict[str, np.ndarray] = field(default_factory=dict)
     """Per-cycle internal signals of the controller (its ``diagnostics()``), if recorded."""
+    emulator: dict[str, Any] | None = None
+    """The emulator's own summary (its counts, faults injected, disarms), when the session
+    started it and it wrote one."""
+
+    def stop(self, kind: str, reason: str) -> None:
+        self.partial = True
+        self.stop_kind = kind
+        self.stop_reason = reason
 
     @classmethod
     def empty(cls, n: int) -> RunRecord:
@@ -89,6 +124,7 @@ class RunRecord:
             q_meas=z(),
             dq_meas=z(),
             tau=z(),
+            held=np.zeros((n, 2), dtype=np.int32),
             step_time_us=np.zeros(n),
         )
 
@@ -103,14 +139,17 @@ class RunRecord:
             q_meas=self.q_meas[:n],
             dq_meas=self.dq_meas[:n],
             tau=self.tau[:n],
+            held=self.held[:n],
             cycles=n,
             partial=self.partial,
             stop_reason=self.stop_reason,
+            stop_kind=self.stop_kind,
             wall_time_s=self.wall_time_s,
             deadline_misses=self.deadline_misses,
             period_jitter_us=self.period_jitter_us,
             step_time_us=self.step_time_us[:n],
             diagnostics={k: v[:n] for k, v in self.diagnostics.items()},
+            emulator=self.emulator,
         )
 
 
@@ -145,6 +184,8 @@ def run_loop(
     next_deadline = start
     last_start = None
     jitter: list[float] = []
+    hold = _Hold(client, settings)
+    following = settings.max_following_error_rad
     try:
         for k in range(n):
             if not lockstep:
@@ -161,11 +202,24 @@ def run_loop(
                     pass
                 silent = client.stale_feedback(settings.feedback_timeout)
                 if silent is not None:
-                    rec.partial = True
-                    rec.stop_reason = f"{silent} at t = {ref.t[k]:.3f} s"
+                    rec.stop("feedback", f"{silent} at t = {ref.t[k]:.3f} s")
                     break
             t0 = perf()
             client.measured(q_meas, dq_meas)
+            lost = hold.update(q_meas, dq_meas, rec.held[k])
+            if lost is not None:
+                rec.stop("feedback", f"{lost} at t = {ref.t[k]:.3f} s: safe stop")
+                break
+            if following is not None:
+                err = np.abs(ref.q[k] - q_meas)
+                if err.max() > following:
+                    j = int(np.argmax(err))
+                    rec.stop(
+                        "following-error",
+                        f"following error of joint {j + 1} {err[j]:.3f} rad > {following:g} rad"
+                        f" at t = {ref.t[k]:.3f} s",
+                    )
+                    break
             if sim:
                 client.truth(q_true, dq_true)
             else:
@@ -193,28 +247,74 @@ def run_loop(
                 rec.diagnostics["in_boundary_layer"][k] = controller.in_boundary_layer  # type: ignore[attr-defined]
             rec.cycles = k + 1
             if not (math.isfinite(float(tau[0])) and math.isfinite(float(tau[1]))):
-                rec.partial = True
-                rec.stop_reason = f"controller output not finite at t = {ref.t[k]:.3f} s"
+                rec.stop("controller", f"controller output not finite at t = {ref.t[k]:.3f} s")
                 break
             client.send_torques(tau)
             if lockstep:
                 client.sim_step(k + 1, dt_us, timeout=settings.feedback_timeout)
             fault = client.check_armed()
             if fault is not None:
-                rec.partial = True
-                rec.stop_reason = f"drive fault at t = {ref.t[k]:.3f} s: {fault}"
+                rec.stop("drive-fault", f"drive fault at t = {ref.t[k]:.3f} s: {fault}")
                 break
             if progress is not None:
                 progress(k + 1)
     except CanarmError as exc:
-        rec.partial = True
-        rec.stop_reason = str(exc)
+        rec.stop("bus", str(exc))
     except KeyboardInterrupt:
-        rec.partial = True
-        rec.stop_reason = "interrupted"
+        rec.stop("interrupted", "interrupted")
     rec.wall_time_s = time.monotonic() - start
     rec.period_jitter_us = jitter
     return rec.trimmed()
+
+
+class _Hold:
+    """Missing feedback: which axes run on held (extrapolated) estimates, and for how long.
+
+    Lockstep counts cycles: a step whose answer had no new estimate for an axis is a held
+    cycle, exactly, in every run. Real time measures the estimate's age on the monotonic
+    clock instead (a host that wakes late and catches up runs several cycles on the frames
+    it just drained, which are fresh): an axis is held while its newest estimate is older
+    than a control period, and the run stops once it is older than the hold.
+    """
+
+    def __init__(self, client: ArmClient, settings: RunSettings) -> None:
+        self._axes = client.axes
+        self._limit = settings.hold_cycles
+        self._dt = settings.period_s
+        self._lockstep = settings.mode == "lockstep"
+        self._hold_s = settings.feedback_hold_s
+        # The reset's estimates count as fresh for the first cycle.
+        self._seen = [a.encoder_frames - (1 if a.encoder_frames else 0) for a in client.axes]
+        self._held = [0] * len(client.axes)
+
+    def update(self, q: np.ndarray, dq: np.ndarray, held_out: np.ndarray) -> str | None:
+        """Extrapolate ``q`` of each axis without a new estimate; record the hold (in
+        cycles) in ``held_out``; say why to stop once an axis has been held too long."""
+        now = time.monotonic()
+        for i, axis in enumerate(self._axes):
+            frames = axis.encoder_frames
+            fresh = frames != self._seen[i]
+            self._seen[i] = frames
+            if self._lockstep:
+                if fresh:
+                    self._held[i] = 0
+                    continue
+                self._held[i] += 1
+                age = self._held[i] * self._dt
+                too_long = self._held[i] > self._limit
+            else:
+                age = now - axis.encoder_time
+                if fresh or age <= self._dt:
+                    continue
+                too_long = age > self._hold_s
+            held_out[i] = max(1, round(age / self._dt))
+            if too_long:
+                return (
+                    f"no feedback from node {axis.node_id} for {age:.3f} s "
+                    f"(held at most {self._hold_s:g} s)"
+                )
+            q[i] += dq[i] * age
+        return None
 
 
 def _sleep_until(client: ArmClient, deadline: float) -> None:

@@ -1,13 +1,17 @@
 """One run through the bench: open the bus (starting the emulator if asked), bring the drives
 up, run the control loop, and put everything back in a safe state, whatever happens.
 
-Used by ``canarm play`` and ``canarm compare``. The bus log is written as frames pass; the
-caller writes the other result files from the returned record.
+Used by ``canarm play``, ``compare``, ``sweep`` and ``faults``. The bus log is written as
+frames pass; the caller writes the other result files from the returned record. An
+emulator the session started writes its own summary (its counts, the faults it injected,
+when each axis disarmed) to ``emulator.json`` at exit; the session reads it into
+``RunRecord.emulator``, so it reaches ``metrics.json``.
 """
 
 from __future__ import annotations
 
 import contextlib
+import json
 import time
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, replace
@@ -26,7 +30,16 @@ from .runner import RunRecord, RunSettings, run_loop
 from .spawn import EmulatorProcess, fresh_local_bus
 from .trajectories import ReferenceSamples, with_approach
 
-__all__ = ["BusChoice", "SessionResult", "run_session", "open_client"]
+__all__ = [
+    "EMULATOR_SUMMARY",
+    "BusChoice",
+    "SessionResult",
+    "open_client",
+    "read_emulator_summary",
+    "run_session",
+]
+
+EMULATOR_SUMMARY = "emulator.json"
 
 
 @dataclass(frozen=True, slots=True)
@@ -119,6 +132,8 @@ def run_session(
             args += ["--idle-timeout", "30", *(["--seed", str(b.seed)] if b.seed else [])]
             args += ["--fault", b.faults] if b.faults else []
             args += ["--pace-bitrate", str(b.pace_bitrate)] if b.pace_bitrate else []
+            args += ["--summary", str(out / EMULATOR_SUMMARY)]
+            (out / EMULATOR_SUMMARY).unlink(missing_ok=True)
             emulator = stack.enter_context(EmulatorProcess(args, out / "emulator.log"))
             bus = open_bus("udp_multicast", local.group, None, local.port)
         stack.callback(bus.shutdown)
@@ -153,4 +168,19 @@ def run_session(
             if emulator is not None and not emulator.alive():
                 raise CanarmError(f"{exc} (the emulator exited: {emulator.log_tail()})") from None
             raise
+        code = emulator.proc.poll() if emulator is not None and emulator.proc else None
+        if rec.partial and code is not None:
+            how = f"killed by signal {-code}" if code < 0 else f"exit code {code}"
+            rec.stop_reason += f" (the emulator exited: {how})"
+    if emulator is not None:
+        rec.emulator = read_emulator_summary(out / EMULATOR_SUMMARY)
     return SessionResult(rec, settings, client.stats, time.monotonic() - started)
+
+
+def read_emulator_summary(path: Path) -> dict[str, Any] | None:
+    """What the emulator reported at exit; None if it wrote nothing (it was killed)."""
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    return data if isinstance(data, dict) else None

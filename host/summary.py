@@ -102,11 +102,23 @@ def run_metrics(
         deadline_misses=rec.deadline_misses,
         period_jitter_us_p50=_percentile(np.abs(rec.period_jitter_us), 50),
         period_jitter_us_p99=_percentile(np.abs(rec.period_jitter_us), 99),
+        stop_kind=rec.stop_kind,
+        feedback_hold_s=settings.feedback_hold_s,
+        held_cycles=int(np.count_nonzero(rec.held.max(axis=1))) if rec.cycles else 0,
+        max_held_cycles=int(rec.held.max()) if rec.cycles else 0,
         controller_step_us_median=_percentile(rec.step_time_us, 50),
         controller_step_us_p99=_percentile(rec.step_time_us, 99),
         machine=f"{platform.machine()}, {platform.python_implementation()} "
         f"{platform.python_version()}",
     )
+    emu = rec.emulator
+    if emu is not None:
+        counts = emu.get("fault_counts", {})
+        m.update(
+            faults=emu.get("faults", {}),
+            faults_injected={k: v for k, v in counts.items() if v},
+            emulator={k: emu.get(k) for k in ("reason", "stats", "disarms")},
+        )
     return m
 
 
