@@ -6,10 +6,13 @@ method it was measured by):
 ``controller_step_us``
     One ``step`` (two joints) of every registered controller (preset ``tuned`` where it
     exists, else the default) on the circle trajectory at 1 kHz with measurements near the
-    reference; ``time.perf_counter_ns`` around each call, controllers interleaved in rounds.
+    reference; ``time.perf_counter_ns`` around each call, controllers interleaved in rounds;
+    beside them the AT2FSMC on its numpy path (``compiled=False``), its reference.
 ``it2fls_speedup_vs_pyit2fls``
     ``host.it2fls.paper_fls("eiasc")`` against pyit2fls 0.9.0's IT2TSK built from the same
-    sets and rules, on the same inputs, in this process: time per evaluation of one joint.
+    sets and rules, on the same inputs, in this process. The headline is the time of one
+    evaluation (one joint) per call; beside it our numpy path, both joints in one call, and
+    the throughput of a 1,000-row call (labelled as such: not a latency).
 ``lockstep_rtf_udp`` / ``lockstep_rtf_inprocess``
     Real-time factor of a 1 kHz lockstep run (default scenario, circle, ctpd): host and
     emulator as two processes over udp_multicast (``run_session``), and in one process on
