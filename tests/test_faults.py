@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 from bench_helpers import bench, play
 
-from dbc import Codec, EncoderEstimates, Frame
-from drive_emulator import load_scenario
+from dbc import Codec, EncoderEstimates, Frame, SimAxisTruth, SimStatus, SimStepDone
+from drive_emulator import EmulatorCore, load_scenario
 from drive_emulator.babble import Babbler
 from drive_emulator.faults import (
     COUNT_NAMES,
@@ -24,6 +24,12 @@ from drive_emulator.faults import (
     Window,
     parse_faults,
 )
+from drive_emulator.runner import message_from_frame
+from host.client import ArmClient
+from host.config import HostConfig
+from host.controllers import make_controller
+from host.runner import RunRecord, RunSettings, run_loop
+from host.trajectories import load_trajectory
 
 CODEC = Codec()
 
@@ -275,3 +281,155 @@ def test_a_babbling_node_waits_for_its_start_and_stops_at_its_duration(
             time.sleep(0.01)
     # At most rate x duration (+1 for the frame due at the start), whatever the scheduler did.
     assert 0 < babbler.sent <= 201
+
+
+# --- the faults through the bench (lockstep, in one process) ------------------------------
+
+
+def _run(
+    world_faults: str,
+    channel: str,
+    duration_s: float = 0.4,
+    following: float | None = None,
+    babble: str | None = None,
+) -> tuple[RunRecord, EmulatorCore]:
+    """A lockstep run of the circle with ``world_faults`` injected at the emulator."""
+    cfg = HostConfig()
+    settings = RunSettings(duration_s=duration_s, max_following_error_rad=following)
+    ref = load_trajectory("circle", cfg.arm).sample(np.arange(settings.cycles) / 1000.0)
+    spec = parse_faults(world_faults) if world_faults else FaultSpec()
+    with bench(load_scenario("default"), channel, faults=spec) as b:
+        babbler = None
+        if babble:
+            babbler = Babbler(
+                lambda: can.Bus(interface="virtual", channel=channel),
+                parse_faults(babble),
+                1,
+                lambda: b.core.time_us,
+            )
+            babbler.__enter__()
+        try:
+            b.client.wait_present(5.0)
+            b.client.sim_reset(ref.q[0], ref.dq[0])
+            b.client.bring_up()
+            rec = run_loop(b.client, make_controller("ctpd", "default", cfg.arm), ref, settings)
+            b.client.idle_all()
+        finally:
+            if babbler is not None:
+                babbler.stop()
+                b.core.fault_counts["babble"] = babbler.sent
+    return rec, b.core
+
+
+def test_a_short_bus_off_is_held_through_and_a_long_one_stops_the_run(
+    virtual_channel: str,
+) -> None:
+    short, core = _run("bus_off=0.1:0.02", virtual_channel + "a")
+    # Steps 100..119 publish at t = 100..119 ms, inside the window: cycles 100..119 (each
+    # reads its step's answer) run on held estimates, 1..20 cycles old, on both axes.
+    assert not short.partial, short.stop_reason
+    held = np.flatnonzero(short.held[:, 0])
+    np.testing.assert_array_equal(held, np.arange(100, 120))
+    np.testing.assert_array_equal(short.held[100:120, 0], np.arange(1, 21))
+    np.testing.assert_array_equal(short.held[:, 0], short.held[:, 1])
+    assert core.fault_counts["bus_off_windows"] == 1
+    assert core.fault_counts["bus_off_frames"] >= 40 + 40  # 20 steps' estimates and commands
+    long, core = _run("bus_off=0.1:0.3", virtual_channel + "b")
+    # 50 held cycles are allowed (0.05 s at 1 kHz); the 51st, cycle 150, stops the run.
+    assert long.partial and long.stop_kind == "feedback" and long.cycles == 150
+    assert "no feedback from node 0 for 0.051 s" in long.stop_reason
+    assert long.held[:, 0].max() == 50
+    # The host's IDLE does not reach a bus-off drive; in lockstep no simulated time passes
+    # after the host stopped, so the axes are disarmed (at the emulator's exit) at 150 ms.
+    assert sorted((e.node_id, e.time_us) for e in core.disarms) == [(0, 150_000), (1, 150_000)]
+
+
+def test_drive_faults_are_detected_and_end_in_a_safe_stop(virtual_channel: str) -> None:
+    dropout, core = _run("encoder_dropout=0.1@0", virtual_channel + "a")
+    # The encoder fails at t = 0.1 s: the drive disarms with MISSING_ESTIMATE in the next
+    # step; the host hears of it from the next heartbeat (every 100 ms of simulated time).
+    assert dropout.stop_kind == "drive-fault" and "MISSING_ESTIMATE" in dropout.stop_reason
+    assert (core.disarms[0].node_id, core.disarms[0].time_us) == (0, 101_000)
+    assert core.disarms[0].reason == "MISSING_ESTIMATE" and dropout.cycles == 200
+    stuck, core = _run("stuck_encoder=0.1@0", virtual_channel + "b", 0.6, following=0.1)
+    # The host runs on a frozen joint 1 until the reference is 0.1 rad away.
+    assert stuck.stop_kind == "following-error" and "joint 1" in stuck.stop_reason
+    assert 400 < stuck.cycles < 600
+    assert core.fault_counts["stuck_encoder"] == 8 * (stuck.cycles - 100)  # 8 ticks a step
+    # From a few PLL time constants after the freeze the estimate stands still (1 count).
+    assert np.ptp(stuck.q_meas[120 : stuck.cycles, 0]) < 2 * np.pi / 65536
+    assert np.ptp(stuck.q[120 : stuck.cycles, 0]) > 0.1  # while the arm moves on
+    silent, core = _run("feedback_dropout=0.1@1", virtual_channel + "c")
+    assert silent.stop_kind == "feedback" and "node 1" in silent.stop_reason
+    assert silent.cycles == 151 and core.fault_counts["feedback_dropout"] == 51
+
+
+def test_torque_limit_and_payload_change_act_on_the_arm(virtual_channel: str) -> None:
+    clean, _ = _run("", virtual_channel + "a", duration_s=0.6)
+    weak, core = _run("torque_limit=0.1:100@0", virtual_channel + "b", 0.6, following=0.1)
+    # ~160 N·m of gravity on joint 1 against 100 N·m: the arm sags until the following
+    # error stops the run.
+    assert core.fault_counts["torque_limit"] > 0
+    assert weak.stop_kind == "following-error" and weak.cycles < 600
+    assert abs(weak.q[-1, 0] - weak.q_ref[-1, 0]) > 0.05  # joint 1 sagged
+    heavy, core = _run("payload=0.1:10", virtual_channel + "c", duration_s=0.6)
+    assert core.fault_counts["payload"] == 1 and not heavy.partial
+    # Bit for bit the same run until the payload lands, different after.
+    np.testing.assert_array_equal(heavy.q[:100], clean.q[:100])
+    e_clean = np.abs(clean.q - clean.q_ref).max()
+    assert np.abs(heavy.q[100:] - heavy.q_ref[100:]).max() > 2 * e_clean
+
+
+def test_a_delayed_feedback_path_and_noise_repeat_exactly(virtual_channel: str) -> None:
+    clean, _ = _run("", virtual_channel + "a")
+    a, core = _run("delay_s=0.005,jitter_s=0.002,encoder_noise_counts=5", virtual_channel + "b")
+    b, _ = _run("delay_s=0.005,jitter_s=0.002,encoder_noise_counts=5", virtual_channel + "c")
+    assert core.fault_counts["delay"] == 400 and core.fault_counts["encoder_noise"] > 0
+    np.testing.assert_array_equal(a.q, b.q)
+    np.testing.assert_array_equal(a.tau, b.tau)
+    assert not np.array_equal(a.q, clean.q)
+    # The first estimates are the reset's, held until the delay has passed (3-7 steps).
+    assert np.all(a.q_meas[1:3] == a.q_meas[0])
+
+
+def test_a_babbling_node_costs_time_never_a_different_run(virtual_channel: str) -> None:
+    clean, _ = _run("", virtual_channel + "a")
+    babbled, core = _run(
+        "", virtual_channel + "b", babble="babble_hz=5000,babble_count=1000,babble_duration_s=2"
+    )
+    assert core.fault_counts["babble"] > 100
+    assert core.stats.foreign_frames >= core.fault_counts["babble"] - 10
+    np.testing.assert_array_equal(babbled.q, clean.q)
+    np.testing.assert_array_equal(babbled.tau, clean.tau)
+
+
+def test_a_late_answer_to_a_retry_never_stands_in_for_a_lost_frame(
+    bus_pair: tuple[can.BusABC, can.BusABC],
+) -> None:
+    """The emulator republishes step 1 (a retry answered late) while the host waits for
+    step 2, whose answer lacks node 0's estimate: the stale estimate must not be used."""
+    host_bus, drive_bus = bus_pair
+    client = ArmClient(host_bus, HostConfig().joints)
+    send = lambda m: drive_bus.send(message_from_frame(CODEC.encode(m)))  # noqa: E731
+    for pos in (1.0, 1.0):  # step 1's answer, then its republication
+        for node in (0, 1):
+            send(EncoderEstimates(node, pos, 0.0))
+            send(SimAxisTruth(node, pos, 0.0))
+        send(SimStepDone(1, SimStatus.OK, 4))
+    client.sim_step(1, 1000)
+    send(EncoderEstimates(0, 5.0, 0.0))  # the late republication of step 1 ...
+    send(SimAxisTruth(0, 5.0, 0.0))
+    send(EncoderEstimates(1, 5.0, 0.0))
+    send(SimAxisTruth(1, 5.0, 0.0))
+    send(SimStepDone(1, SimStatus.OK, 4))
+    send(SimAxisTruth(0, 2.0, 0.0))  # ... then step 2, node 0 silent (3 frames)
+    send(EncoderEstimates(1, 2.0, 0.0))
+    send(SimAxisTruth(1, 2.0, 0.0))
+    send(SimStepDone(2, SimStatus.OK, 3))
+    client.sim_step(2, 1000)
+    # Both copies of step 1 that arrive while step 2 is awaited are stale: 8 frames.
+    assert client.stats.stale_frames == 8 and client.stats.step_retries == 0
+    a0, a1 = client.axes
+    assert a0.encoder_frames == 1 and a0.motor_pos_rad == pytest.approx(1.0, abs=1e-6)
+    assert a1.motor_pos_rad == pytest.approx(2.0, abs=1e-6)
+    assert a0.truth_pos_rad == pytest.approx(2.0, abs=1e-6)
