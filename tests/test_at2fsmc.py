@@ -216,3 +216,18 @@ def test_state_views() -> None:
     assert (c.psi != 99.0).all()
     d = c.diagnostics()
     assert set(d) == {"psi", "k_bar", "u_r", "s"} and all(v.shape == (2,) for v in d.values())
+
+
+def test_a_copied_controller_steps_like_the_original() -> None:
+    import copy
+    import pickle
+
+    c = AT2FSMC(dataclasses.replace(PRESETS["tuned"], eta=(4.0, 4.0)), ROD)
+    rng = np.random.default_rng(5)
+    states = [_still(Q0 + rng.normal(0, 0.05, 2), rng.normal(0, 0.3, 2)) for _ in range(60)]
+    for r, m in states[:20]:
+        c.step(r, m, DT)
+    copies = [copy.deepcopy(c), pickle.loads(pickle.dumps(c))]
+    want = np.array([c.step(r, m, DT) for r, m in states[20:]])
+    for d in copies:
+        np.testing.assert_array_equal(np.array([d.step(r, m, DT) for r, m in states[20:]]), want)

@@ -116,7 +116,6 @@ class AT2FSMC:
         # Buffers of the compiled step (owned here, never handed out).
         n = self.fls.n_rules
         self._x = np.zeros((2, 2))
-        self._xf = self._x.reshape(-1)  # a view: writes go into _x
         self._gain = np.zeros(2)
         self._bound = self._q_max.copy() if config.adapt else np.full(2, math.inf)
         self._y = np.zeros(2)
@@ -213,17 +212,17 @@ class AT2FSMC:
         e1, e2 = self._eta_dt
         g1 = e1 * (s1 - psi1 * x11) if cfg.adapt else 0.0
         g2 = e2 * (s2 - psi2 * x21) if cfg.adapt else 0.0
-        xf = self._xf
-        xf[0], xf[1], xf[2], xf[3] = x11, x12, x21, x22
+        x = self._x
+        x[0, 0], x[0, 1], x[1, 0], x[1, 1] = x11, x12, x21, x22
         gain = self._gain
         gain[0], gain[1] = g1, g2
         if self.fls.evaluate_adapt(
-            self._x, self._q_hat, gain, self._bound, self._y, self._basis, self._k_bar
+            x, self._q_hat, gain, self._bound, self._y, self._basis, self._k_bar
         ):
             u1, u2 = self._y.tolist()
             k_bar = self._k_bar
         else:  # numpy: the reference, and every reducer the kernel does not serve
-            out = self.fls.evaluate_reference(self._x, self._q_hat)
+            out = self.fls.evaluate_reference(x, self._q_hat)
             u1, u2 = out.y.tolist()
             if cfg.adapt:
                 self._q_hat = np.clip(
