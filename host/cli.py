@@ -276,6 +276,29 @@ def compare_cmd(out: Path, quick: bool, workers: int | None, controllers: tuple[
         sys.exit(EXIT_PARTIAL)
 
 
+@main.command("faults")
+@click.option(
+    "--out",
+    type=click.Path(file_okay=False, path_type=Path),
+    default=Path("runs/faults"),
+    show_default=True,
+)
+@click.option("--quick", is_flag=True, help="A few short runs (CI).")
+@click.option(
+    "--workers", type=click.IntRange(1, 64), default=None, help="Parallel runs (default: cores)."
+)
+def faults_cmd(out: Path, quick: bool, workers: int | None) -> None:
+    """Run a fault campaign through the bench (one run per fault type and level); write
+    faults.csv and report.md to OUT. Exit 1 if any run crashed."""
+    from .campaign import faults_command
+
+    try:
+        code = faults_command(out, quick, workers)
+    except CanarmError as exc:
+        raise _CliError(str(exc)) from None
+    sys.exit(code)
+
+
 @main.command("sweep")
 @click.argument("spec", type=click.Path(exists=True, dir_okay=False, path_type=Path))
 @click.option(

@@ -273,8 +273,9 @@ class _Hold:
     Lockstep counts cycles: a step whose answer had no new estimate for an axis is a held
     cycle, exactly, in every run. Real time measures the estimate's age on the monotonic
     clock instead (a host that wakes late and catches up runs several cycles on the frames
-    it just drained, which are fresh): an axis is held while its newest estimate is older
-    than a control period, and the run stops once it is older than the hold.
+    it just drained, which are fresh): an axis is held while no new estimate came and the
+    newest is older than two control periods (the drive's cyclic frames are not in phase
+    with the host's cycle), and the run stops once it is older than the hold.
     """
 
     def __init__(self, client: ArmClient, settings: RunSettings) -> None:
@@ -304,7 +305,7 @@ class _Hold:
                 too_long = self._held[i] > self._limit
             else:
                 age = now - axis.encoder_time
-                if fresh or age <= self._dt:
+                if fresh or age <= 2.0 * self._dt:  # a frame may fall just after a cycle
                     continue
                 too_long = age > self._hold_s
             held_out[i] = max(1, round(age / self._dt))

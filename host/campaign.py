@@ -1,0 +1,459 @@
+"""``canarm faults``: a fault campaign through the bench, one run per fault type and level.
+
+Every run is a full bench session (``host.compare.run_through_bench``: an emulator process
+on a private udp_multicast bus of its own) whose scenario is ``default`` plus a ``[faults]``
+table, written into ``OUT/scenarios/`` so any run can be repeated by hand with
+``canarm play --scenario``. The host runs the campaign's supervision: the feedback hold
+(``RunSettings.feedback_hold_s``) and a following-error limit of
+:data:`FOLLOWING_ERROR_RAD`. A fault-free run in each time mode is the baseline.
+
+What each run is called (``status``):
+
+* ``survived``: the run completed and the arm's true Cartesian error stayed within
+  :data:`SURVIVE_ERROR_M` all the way;
+* ``safe-stopped``: the run stopped early because the host or a drive detected a fault
+  (missing feedback, a drive error, the following error), and every axis was disarmed;
+* ``degraded``: the run completed but the error left the bound, and nothing noticed: a
+  finding, not a crash;
+* ``crashed``: the session could not run, raised, the emulator died or left an axis
+  armed, or the run stopped for a reason that is not a detection. Any crash fails the
+  campaign (exit code 1).
+
+Times are simulated seconds from the fault's onset: ``detect_s`` to the host's first
+reaction (a cycle run on held feedback, or the stop), ``safe_s`` to the moment the last
+axis was disarmed (from the emulator's own record). ``frames_lost`` are the frames the
+emulator dropped or did not send (drop, drop_in, bus-off, feedback dropout).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import re
+from collections.abc import Callable, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .arm_model import ArmParams
+from .compare import run_through_bench, write_csv
+from .config import HostConfig
+from .errors import CanarmError
+from .metrics import cartesian_error_m
+from .runner import RunRecord, RunSettings
+
+__all__ = [
+    "CampaignRun",
+    "FAULTS_COLUMNS",
+    "FOLLOWING_ERROR_RAD",
+    "SURVIVE_ERROR_M",
+    "campaign",
+    "classify",
+    "execute",
+    "faults_command",
+    "run_campaign",
+    "write_report",
+]
+
+SURVIVE_ERROR_M = 0.01
+"""A run survives a fault if the true end effector stays within 10 mm of the reference
+(0.5 % of the arm's 2 m reach; the fault-free ctpd run stays within ~1.2 mm)."""
+FOLLOWING_ERROR_RAD = 0.1
+"""The campaign host's following-error limit (measured joint angle against the reference),
+as a drive's following-error window: 0.1 rad, ~100 times the fault-free run's error."""
+CONTROLLER = ("ctpd", "default")
+TRAJECTORY = "circle"
+
+LOST_COUNTS = ("drop", "drop_in", "bus_off_frames", "feedback_dropout")
+STATUSES = ("survived", "safe-stopped", "degraded", "crashed")
+
+FAULTS_COLUMNS = (
+    "fault",
+    "level",
+    "mode",
+    "status",
+    "onset_s",
+    "detect_s",
+    "safe_s",
+    "rms_cartesian_error_mm",
+    "max_cartesian_error_mm",
+    "baseline_rms_mm",
+    "baseline_max_mm",
+    "rms_ratio",
+    "frames_lost",
+    "faults_injected",
+    "held_cycles",
+    "step_retries",
+    "cycles",
+    "stop_reason",
+    "wall_time_s",
+    "run_id",
+    "fault_text",
+)
+
+
+@dataclass(frozen=True, slots=True)
+class CampaignRun:
+    """One run: a fault at one level (``faults`` in ``--fault`` syntax; empty: baseline)."""
+
+    fault: str
+    level: str
+    faults: str
+    mode: str = "lockstep"
+    duration_s: float = 4.0
+    onset_s: float = 0.0
+
+    @property
+    def run_id(self) -> str:
+        level = re.sub(r"[^A-Za-z0-9.]+", "", self.level.replace("/", "per").replace("±", "pm"))
+        return f"{self.mode}-{self.fault}-{level}"
+
+
+def campaign(quick: bool = False) -> list[CampaignRun]:
+    """The runs: every fault type at its levels (``quick``: one or two levels each, short)."""
+    d = 1.0 if quick else 4.0
+    t0 = 0.3 if quick else 1.0
+    rt = 1.0 if quick else 3.0
+
+    def run(fault: str, level: str, text: str, onset: float = 0.0, mode: str = "lockstep"):
+        return CampaignRun(fault, level, text, mode, rt if mode == "realtime" else d, onset)
+
+    if quick:
+        return [
+            run("none", "baseline", ""),
+            run("drop", "0.05", "drop=0.05"),
+            run("delay", "5 ms", "delay_s=0.005"),
+            run("bus_off", "20 ms", f"bus_off={t0}:0.02", t0),
+            run("bus_off", "300 ms", f"bus_off={t0}:0.3", t0),
+            run("babble", "2 kHz", f"babble_hz=2000,babble_start_s={t0},babble_duration_s=0.5", t0),
+            run("stuck_encoder", "node 1", f"stuck_encoder={t0}@1", t0),
+            run("encoder_dropout", "node 0", f"encoder_dropout={t0}@0", t0),
+            run("feedback_dropout", "node 0", f"feedback_dropout={t0}@0", t0),
+            run("torque_limit", "100 N·m node 0", f"torque_limit={t0}:100@0", t0),
+            run("payload", "1 kg", f"payload={t0}:1", t0),
+            run("none", "baseline", "", mode="realtime"),
+            run("delay", "2 ± 1 ms", "delay_s=0.002,jitter_s=0.001", mode="realtime"),
+        ]
+    runs = [run("none", "baseline", "")]
+    for name, levels in (
+        ("drop", ("0.01", "0.05")),
+        ("drop_in", ("0.05",)),
+        ("duplicate", ("0.05",)),
+        ("reorder", ("0.05",)),
+        ("corrupt", ("0.001", "0.01")),
+        ("short_dlc", ("0.05",)),
+    ):
+        runs += [run(name, lv, f"{name}={lv}") for lv in levels]
+    runs += [
+        run("delay", "2 ms", "delay_s=0.002"),
+        run("delay", "10 ms", "delay_s=0.01"),
+        run("delay", "5 ± 4 ms", "delay_s=0.005,jitter_s=0.004"),
+        run("bus_off", "20 ms", f"bus_off={t0}:0.02", t0),
+        run("bus_off", "300 ms", f"bus_off={t0}:0.3", t0),
+        run("bus_off", "2/s of 10 ms", "bus_off=2/s:0.01"),
+        run("babble", "1 kHz on 0x000", f"babble_hz=1000,babble_start_s={t0}", t0),
+        run("babble", "5 kHz on 0x000", f"babble_hz=5000,babble_start_s={t0}", t0),
+        run(
+            "babble",
+            "1 kHz on node 0's heartbeat",
+            f"babble_hz=1000,babble_id=0x001,babble_start_s={t0}",
+            t0,
+        ),
+        run("encoder_noise", "10 counts", "encoder_noise_counts=10"),
+        run("encoder_noise", "100 counts", "encoder_noise_counts=100"),
+        run("stuck_encoder", "node 0", f"stuck_encoder={t0}@0", t0),
+        run("stuck_encoder", "node 1", f"stuck_encoder={t0}@1", t0),
+        run("encoder_dropout", "node 0", f"encoder_dropout={t0}@0", t0),
+        run("feedback_dropout", "20 ms node 0", f"feedback_dropout={t0}:0.02@0", t0),
+        run("feedback_dropout", "node 1", f"feedback_dropout={t0}@1", t0),
+        run("torque_limit", "200 N·m node 0", f"torque_limit={t0}:200@0", t0),
+        run("torque_limit", "100 N·m node 0", f"torque_limit={t0}:100@0", t0),
+        run("torque_limit", "20 N·m node 1", f"torque_limit={t0}:20@1", t0),
+        run("payload", "1 kg", f"payload={t0}:1", t0),
+        run("payload", "5 kg", f"payload={t0}:5", t0),
+        run("none", "baseline", "", mode="realtime"),
+        run("drop", "0.05", "drop=0.05", mode="realtime"),
+        run("delay", "2 ± 1 ms", "delay_s=0.002,jitter_s=0.001", mode="realtime"),
+        run("delay", "20 ms", "delay_s=0.02", mode="realtime"),
+        run("bus_off", "20 ms", f"bus_off={t0}:0.02", t0, mode="realtime"),
+        run("bus_off", "300 ms", f"bus_off={t0}:0.3", t0, mode="realtime"),
+        run("babble", "2 kHz on 0x000", f"babble_hz=2000,babble_start_s={t0}", t0, "realtime"),
+        run("feedback_dropout", "node 0", f"feedback_dropout={t0}@0", t0, mode="realtime"),
+    ]
+    return runs
+
+
+def scenario_text(spec: CampaignRun, base: str = "default") -> str:
+    """The run's world: the base scenario plus its faults as a ``[faults]`` table."""
+    lines = [f'base = "{base}"', f'name = "{base}+{spec.run_id}"']
+    if spec.faults:
+        lines.append("[faults]")
+        for item in spec.faults.split(","):
+            key, _, value = item.partition("=")
+            lines.append(f'{key} = "{value}"')
+    return "\n".join(lines) + "\n"
+
+
+def _onset_index(rec: RunRecord, onset_s: float) -> int:
+    return int(np.searchsorted(rec.t, onset_s - 1e-9))
+
+
+def classify(
+    rec: RunRecord, emulator: dict[str, Any] | None, onset_s: float, error_m: np.ndarray
+) -> tuple[str, float | None, float | None]:
+    """(status, detect_s, safe_s) of one run; see the module docstring."""
+    k0 = _onset_index(rec, onset_s)
+    held = np.flatnonzero(rec.held[k0:].max(axis=1) > 0) if rec.cycles else np.zeros(0, int)
+    stop_t = float(rec.t[rec.cycles - 1]) if rec.cycles else 0.0
+    detect: float | None = None
+    if held.size and onset_s > 0.0:
+        detect = float(rec.t[k0 + held[0]]) - onset_s
+    elif rec.partial:
+        detect = stop_t - onset_s
+    safe: float | None = None
+    if emulator is not None:
+        times = [d["t_s"] for d in emulator.get("disarms", []) if d["t_s"] >= onset_s - 1e-9]
+        nodes = {d["node"] for d in emulator.get("disarms", []) if d["t_s"] >= onset_s - 1e-9}
+        if rec.partial and times and len(nodes) >= len(emulator.get("nodes", nodes)):
+            safe = (
+                max(
+                    min(
+                        d["t_s"]
+                        for d in emulator["disarms"]
+                        if d["node"] == n and d["t_s"] >= onset_s
+                    )
+                    for n in nodes
+                )
+                - onset_s
+            )
+    if emulator is None or emulator.get("crashed"):
+        return "crashed", detect, safe
+    if rec.partial:
+        if (
+            rec.stop_kind in ("feedback", "drive-fault", "following-error", "bus")
+            and safe is not None
+        ):
+            return "safe-stopped", detect, safe
+        return "crashed", detect, safe
+    worst = float(np.max(error_m)) if error_m.size else math.inf
+    return ("survived" if worst <= SURVIVE_ERROR_M else "degraded"), detect, None
+
+
+def execute(spec: CampaignRun, out: Path) -> dict[str, Any]:
+    """One campaign run (in a worker process); never raises for a run that fails."""
+    host = HostConfig()
+    work = out / "runs" / spec.run_id
+    scenario = out / "scenarios" / f"{spec.run_id}.toml"
+    row: dict[str, Any] = {
+        "fault": spec.fault,
+        "level": spec.level,
+        "mode": spec.mode,
+        "onset_s": spec.onset_s,
+        "run_id": spec.run_id,
+        "fault_text": spec.faults,
+    }
+    settings = RunSettings(
+        duration_s=spec.duration_s,
+        mode=spec.mode,
+        max_following_error_rad=FOLLOWING_ERROR_RAD,
+    )
+    try:
+        result = run_through_bench(
+            CONTROLLER[0],
+            CONTROLLER[1],
+            {},
+            0.0,
+            TRAJECTORY,
+            settings,
+            str(scenario),
+            work,
+            (0.0, 0.0),
+            host=host,
+        )
+    except CanarmError as exc:
+        return {**row, "status": "crashed", "stop_reason": f"could not run: {exc}"}
+    rec = result.record
+    np.savez_compressed(
+        out / "runs" / f"{spec.run_id}.npz",
+        t=rec.t,
+        q_ref=rec.q_ref,
+        q=rec.q,
+        held=rec.held,
+    )
+    error = cartesian_error_m(host.arm, rec.q_ref, rec.q) if rec.cycles else np.zeros(0)
+    status, detect, safe = classify(rec, rec.emulator, spec.onset_s, error)
+    counts = (rec.emulator or {}).get("fault_counts", {})
+    row.update(
+        status=status,
+        detect_s=detect,
+        safe_s=safe,
+        rms_cartesian_error_mm=float(np.sqrt(np.mean(error**2))) * 1e3 if error.size else None,
+        max_cartesian_error_mm=float(np.max(error)) * 1e3 if error.size else None,
+        frames_lost=sum(int(counts.get(k, 0)) for k in LOST_COUNTS),
+        faults_injected=sum(int(v) for v in counts.values()),
+        held_cycles=int(np.count_nonzero(rec.held.max(axis=1))) if rec.cycles else 0,
+        step_retries=result.stats.step_retries,
+        cycles=rec.cycles,
+        stop_reason=rec.stop_reason,
+        wall_time_s=round(result.wall_total_s, 2),
+    )
+    return row
+
+
+def _with_baseline(rows: list[dict[str, Any]], out: Path, arm: ArmParams) -> None:
+    """Each run's error against its mode's fault-free run over the same span."""
+    base = {r["mode"]: r for r in rows if r["fault"] == "none"}
+    for row in rows:
+        b = base.get(row["mode"])
+        path = out / "runs" / f"{row['run_id']}.npz"
+        bpath = out / "runs" / f"{b['run_id']}.npz" if b else None
+        if b is None or bpath is None or not path.exists() or not bpath.exists():
+            continue
+        with np.load(path) as run, np.load(bpath) as ref:
+            n = min(len(run["t"]), len(ref["t"]))
+            if n < 2:
+                continue
+            e = cartesian_error_m(arm, ref["q_ref"][:n], ref["q"][:n])
+        rms = float(np.sqrt(np.mean(e**2))) * 1e3
+        row["baseline_rms_mm"] = rms
+        row["baseline_max_mm"] = float(np.max(e)) * 1e3
+        if row.get("rms_cartesian_error_mm") is not None and rms > 0:
+            row["rms_ratio"] = row["rms_cartesian_error_mm"] / rms
+
+
+def run_campaign(
+    out: Path,
+    quick: bool = False,
+    workers: int | None = None,
+    progress: Callable[[int, int, dict[str, Any]], None] | None = None,
+    runs: Sequence[CampaignRun] | None = None,
+) -> list[dict[str, Any]]:
+    """Run the campaign in a pool of worker processes; write faults.csv; return the rows."""
+    specs = list(runs) if runs is not None else campaign(quick)
+    (out / "scenarios").mkdir(parents=True, exist_ok=True)
+    (out / "runs").mkdir(parents=True, exist_ok=True)
+    for spec in specs:
+        (out / "scenarios" / f"{spec.run_id}.toml").write_text(scenario_text(spec))
+    rows: list[dict[str, Any]] = []
+    with ProcessPoolExecutor(max_workers=workers or max(1, os.cpu_count() or 1)) as pool:
+        futures = {pool.submit(execute, spec, out): spec for spec in specs}
+        for future in as_completed(futures):
+            spec = futures[future]
+            try:
+                row = future.result()
+            except Exception as exc:  # a bug in a run is the campaign's failure, not ours
+                row = {
+                    "fault": spec.fault,
+                    "level": spec.level,
+                    "mode": spec.mode,
+                    "run_id": spec.run_id,
+                    "status": "crashed",
+                    "stop_reason": f"{type(exc).__name__}: {exc}",
+                }
+            rows.append(row)
+            if progress is not None:
+                progress(len(rows), len(specs), row)
+    order = {s.run_id: i for i, s in enumerate(specs)}
+    rows.sort(key=lambda r: order[r["run_id"]])
+    _with_baseline(rows, out, HostConfig().arm)
+    write_csv(out / "faults.csv", rows, FAULTS_COLUMNS)
+    return rows
+
+
+def _fmt(value: Any, digits: int = 3) -> str:
+    if value is None or (isinstance(value, float) and math.isnan(value)):
+        return "–"
+    if isinstance(value, float):
+        return f"{value:.{digits}f}"
+    return str(value)
+
+
+def _ms(seconds: float | None) -> str:
+    return _fmt(seconds * 1e3 if seconds is not None else None, 1)
+
+
+def write_report(out: Path, rows: Sequence[dict[str, Any]], quick: bool, machine: str) -> Path:
+    """``report.md``: the table, what the statuses mean, and the crashes if any."""
+    counts: dict[str, int] = {}
+    for r in rows:
+        counts[r["status"]] = counts.get(r["status"], 0) + 1
+    lines = [
+        f"# Fault campaign{' (quick)' if quick else ''}",
+        "",
+        f"{len(rows)} runs through the bench ({CONTROLLER[0]} ({CONTROLLER[1]}) on "
+        f"'{TRAJECTORY}', scenario 'default' plus each run's faults; {machine}). "
+        + ", ".join(f"{n} {s}" for s, n in sorted(counts.items()))
+        + ".",
+        "",
+        f"survived: completed within {SURVIVE_ERROR_M * 1e3:g} mm of the reference; "
+        "safe-stopped: a fault was detected (held feedback ran out, a drive error, a "
+        f"following error over {FOLLOWING_ERROR_RAD:g} rad) and every axis was disarmed; "
+        "degraded: completed outside the bound with nothing noticing; crashed: anything "
+        "else. Times in simulated seconds from the onset; errors of the true arm state.",
+        "",
+        "| fault | level | mode | status | detect (ms) | safe (ms) | RMS e_x (mm) | "
+        "max e_x (mm) | RMS vs fault-free | frames lost | injected | held cycles | retries |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        ratio = r.get("rms_ratio")
+        cells = [
+            r["fault"],
+            r["level"],
+            r["mode"],
+            r["status"],
+            _ms(r.get("detect_s")),
+            _ms(r.get("safe_s")),
+            _fmt(r.get("rms_cartesian_error_mm")),
+            _fmt(r.get("max_cartesian_error_mm")),
+            f"{ratio:.2f}×" if ratio is not None else "–",
+            *(_fmt(r.get(k)) for k in ("frames_lost", "faults_injected", "held_cycles")),
+            _fmt(r.get("step_retries")),
+        ]
+        lines.append("| " + " | ".join(str(c) for c in cells) + " |")
+    stops = [r for r in rows if r.get("stop_reason")]
+    if stops:
+        lines += ["", "## Why runs stopped", ""]
+        lines += [f"- {r['run_id']}: {r['stop_reason']}" for r in stops]
+    path = out / "report.md"
+    path.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    return path
+
+
+def faults_command(out: Path, quick: bool, workers: int | None) -> int:
+    """``canarm faults``: run, report, and the exit code (0, or 1 if any run crashed)."""
+    import platform
+
+    import click
+
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        (out / ".canarm-write-test").write_text("")
+        (out / ".canarm-write-test").unlink()
+    except OSError as exc:
+        raise CanarmError(f"cannot write to output directory {out}: {exc}") from None
+
+    def line(done: int, total: int, row: dict[str, Any]) -> None:
+        click.echo(f"faults: {done}/{total} {row['run_id']}: {row['status']}", err=True)
+
+    try:
+        rows = run_campaign(out, quick, workers, line)
+    except KeyboardInterrupt:
+        click.echo("canarm: fault campaign interrupted", err=True)
+        return 130
+    machine = f"{platform.machine()} ({os.cpu_count()} cores), Python {platform.python_version()}"
+    report = write_report(out, rows, quick, machine)
+    crashed = [r["run_id"] for r in rows if r["status"] == "crashed"]
+    counts = {s: sum(r["status"] == s for r in rows) for s in STATUSES}
+    click.echo(
+        f"canarm: {len(rows)} fault runs: "
+        + ", ".join(f"{n} {s}" for s, n in counts.items() if n)
+        + f"; report in {report}"
+    )
+    if crashed:
+        click.echo(f"canarm: crashed: {', '.join(crashed)}", err=True)
+        return 1
+    return 0
