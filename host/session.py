@@ -80,10 +80,12 @@ def _log_channel(bus: Any) -> str:
     return "can0"
 
 
-def _make_safe(client: ArmClient) -> None:
-    """Axes to IDLE on every way out; a bus that already failed cannot make it worse."""
+def _make_safe(client: ArmClient, emulator: EmulatorProcess | None) -> None:
+    """Axes to IDLE on every way out; a bus that already failed cannot make it worse. (No
+    wait for heartbeats confirming it from an emulator that is gone.)"""
+    gone = emulator is not None and not emulator.alive()
     try:
-        client.idle_all()
+        client.idle_all(confirm_timeout=0.0 if gone else 0.3)
     except CanarmError:
         pass
 
@@ -144,7 +146,7 @@ def run_session(
             stack.callback(writer.stop)
             log = writer.on_message_received
         client = ArmClient(bus, host.joints, log=log, channel_name=channel_name)
-        stack.callback(_make_safe, client)
+        stack.callback(_make_safe, client, emulator)
         try:
             client.wait_present(
                 20.0 if emulator else 3.0, process_alive=emulator.alive if emulator else None

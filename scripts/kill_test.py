@@ -1,0 +1,333 @@
+#!/usr/bin/env python3
+"""Kill tests, scripted: kill the host or the emulator at a random moment of a real-time run,
+N times each, and check what the safety paths promise (issue 4's done-when).
+
+host (``--what host``), in two set-ups per repetition pair:
+  * spawned: ``canarm play --mode realtime`` starts its own emulator; SIGKILL the host. The
+    emulator must disarm both axes and exit (it watches its parent), leaving no process.
+  * attached: one standalone ``canarm-drive --mode realtime`` and ``canarm play --attach``
+    against it; SIGKILL the host. Nothing tells the drives but silence: each axis's watchdog
+    must disarm it.
+  Pass: both axes disarmed (the ``disarmed`` lines of the emulator's own log, stamped on the
+  monotonic clock, which every process on the machine shares) within the watchdog timeout
+  plus one control period of the kill, and no emulator process left once the run is over.
+
+emulator (``--what emulator``): SIGKILL the emulator that ``canarm play --mode realtime``
+  started. Pass: the host stops within 3 heartbeat periods (its first Set_Axis_State IDLE
+  in bus.log, stamped on the wall clock, against the kill's wall-clock time), exits with
+  code 1 and a one-line "run stopped early" message naming the cause, and leaves a parseable
+  partial result (metrics.json with partial true, trace.csv with one row per cycle, every
+  frame of bus.log decoding with the DBC). The process's exit time (results and the figure
+  written) is reported beside it.
+
+    .venv/bin/python scripts/kill_test.py --reps 20 --out runs/kill
+    .venv/bin/python scripts/kill_test.py --reps 2 --what host   # a cheap look
+
+Prints a table and writes ``kill.json``; exits 1 unless every repetition passed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import random
+import re
+import signal
+import statistics
+import subprocess
+import sys
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+import can  # noqa: E402
+import cantools  # noqa: E402
+
+CANARM = [sys.executable, "-c", "from host.cli import main; main()"]
+DRIVE = [sys.executable, "-m", "drive_emulator"]
+WATCHDOG_S = 0.1  # the default scenario's watchdog_timeout_s
+CONTROL_PERIOD_S = 0.001  # 1 kHz
+HEARTBEAT_S = 0.1
+DISARM = re.compile(r"node (\d+) disarmed at t = ([\d.]+) s \(monotonic ([\d.]+)\): (\S+)")
+IDLE_STATE = 1
+
+
+@dataclass
+class Result:
+    kind: str
+    rep: int
+    passed: bool
+    after_s: float
+    """When the kill came, s after the run started moving."""
+    figures: dict[str, float] = field(default_factory=dict)
+    note: str = ""
+    """What went wrong, or (when it passed) what disarmed the axes / what the host said."""
+
+
+def _fresh_bus() -> list[str]:
+    rnd = random.SystemRandom()
+    group = f"ff11::c4a2:{rnd.randrange(0x1000, 0xFFFF):x}:{rnd.randrange(1, 0xFFFF):x}"
+    port = rnd.randrange(20000, 61000)
+    return ["--interface", "udp_multicast", "--channel", group, "--port", str(port)]
+
+
+def _emulator_pids(group: str) -> list[int]:
+    pids = []
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                cmd = (entry / "cmdline").read_bytes().replace(b"\0", b" ").decode()
+            except OSError:
+                continue
+            if "drive_emulator" in cmd and group in cmd:
+                pids.append(int(entry.name))
+    return pids
+
+
+def _group_of(log: Path) -> str:
+    first = log.read_text().splitlines()[0]
+    return first.split(" on UdpMulticastBus ")[1].split()[0]
+
+
+def _wait_moving(out: Path, proc: subprocess.Popen[bytes], timeout: float = 30.0) -> float:
+    """Wait until the run's bus log grows (the control loop runs); return that moment."""
+    log = out / "bus.log"
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if proc.poll() is not None:
+            raise RuntimeError(f"canarm exited early with code {proc.returncode}")
+        if log.exists() and log.stat().st_size > 20_000:
+            return time.monotonic()
+        time.sleep(0.01)
+    raise RuntimeError("the run did not start within 30 s")
+
+
+def _disarms(text: str, after: float) -> dict[int, tuple[float, str]]:
+    """Each node's first disarm (monotonic time, reason) at or after ``after``."""
+    found: dict[int, tuple[float, str]] = {}
+    for m in DISARM.finditer(text):
+        node, mono, why = int(m.group(1)), float(m.group(3)), m.group(4)
+        if mono >= after - 0.01 and node not in found:
+            found[node] = (mono, why)
+    return found
+
+
+def _play(out: Path, *extra: str) -> subprocess.Popen[bytes]:
+    return subprocess.Popen(
+        [
+            *CANARM,
+            "play",
+            "--quiet",
+            "--mode",
+            "realtime",
+            "--duration",
+            "60",
+            "--out",
+            str(out),
+            *extra,
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        cwd=ROOT,
+    )
+
+
+def kill_host_spawned(rep: int, out: Path) -> Result:
+    out.mkdir(parents=True, exist_ok=True)
+    proc = _play(out)
+    moving = _wait_moving(out, proc)
+    after = random.uniform(0.1, 3.0)
+    time.sleep(after)
+    killed = time.monotonic()
+    proc.kill()
+    proc.wait(10)
+    group = _group_of(out / "emulator.log")
+    deadline = time.monotonic() + 5.0
+    while _emulator_pids(group) and time.monotonic() < deadline:
+        time.sleep(0.02)
+    left = _emulator_pids(group)
+    disarms = _disarms((out / "emulator.log").read_text(), killed)
+    return _judge_host("host, spawned emulator", rep, killed - moving, killed, disarms, left)
+
+
+def _judge_host(
+    kind: str,
+    rep: int,
+    after: float,
+    killed: float,
+    disarms: dict[int, tuple[float, str]],
+    left: list[int],
+) -> Result:
+    res = Result(kind, rep, False, after)
+    if sorted(disarms) != [0, 1]:
+        res.note = f"disarm lines for nodes {sorted(disarms)} only"
+        return res
+    worst = max(t for t, _ in disarms.values()) - killed
+    res.figures = {"disarm_ms": worst * 1e3}
+    limit = WATCHDOG_S + CONTROL_PERIOD_S
+    if worst > limit:
+        res.note = f"disarmed {worst * 1e3:.1f} ms after the kill (limit {limit * 1e3:g} ms)"
+    elif left:
+        res.note = f"processes left behind: {left}"
+    else:
+        res.passed = True
+        res.note = ", ".join(sorted({why for _, why in disarms.values()}))
+    return res
+
+
+def kill_host_attached(reps: int, out: Path) -> list[Result]:
+    out.mkdir(parents=True, exist_ok=True)
+    bus = _fresh_bus()
+    log = out / "emulator.log"
+    with open(log, "wb") as fh:
+        drive = subprocess.Popen(
+            [*DRIVE, *bus, "--mode", "realtime", "--idle-timeout", "600", "--host-timeout", "30"],
+            stdout=fh,
+            stderr=subprocess.STDOUT,
+            cwd=ROOT,
+        )
+    results = []
+    try:
+        for rep in range(reps):
+            run_out = out / f"run{rep}"
+            run_out.mkdir(parents=True, exist_ok=True)
+            proc = _play(run_out, "--attach", *bus)
+            moving = _wait_moving(run_out, proc)
+            after = random.uniform(0.1, 3.0)
+            time.sleep(after)
+            killed = time.monotonic()
+            proc.kill()
+            proc.wait(10)
+            deadline = time.monotonic() + 2.0
+            while time.monotonic() < deadline:
+                disarms = _disarms(log.read_text(), killed)
+                if len(disarms) == 2:
+                    break
+                time.sleep(0.02)
+            left = [proc.pid] if Path(f"/proc/{proc.pid}").exists() else []
+            results.append(
+                _judge_host("host, attached emulator", rep, killed - moving, killed, disarms, left)
+            )
+            _print(results[-1])
+    finally:
+        drive.send_signal(signal.SIGTERM)
+        drive.wait(10)
+    if _emulator_pids(bus[3]):
+        results[-1].passed = False
+        results[-1].note = "the standalone emulator did not exit on SIGTERM"
+    return results
+
+
+def kill_emulator(rep: int, out: Path) -> Result:
+    out.mkdir(parents=True, exist_ok=True)
+    proc = _play(out)
+    moving = _wait_moving(out, proc)
+    group = _group_of(out / "emulator.log")
+    (pid,) = _emulator_pids(group)
+    after = random.uniform(0.1, 3.0)
+    time.sleep(after)
+    killed_wall, killed = time.time(), time.monotonic()
+    os.kill(pid, signal.SIGKILL)
+    _, err = proc.communicate(timeout=60)
+    exited = time.monotonic() - killed
+    res = Result("emulator", rep, False, killed - moving)
+    message = err.decode(errors="replace").strip().splitlines()
+    problems = []
+    if proc.returncode != 1:
+        problems.append(f"exit code {proc.returncode}")
+    if len(message) != 1 or "run stopped early" not in message[0]:
+        problems.append(f"stderr: {message!r}")
+    try:
+        metrics = json.loads((out / "metrics.json").read_text())
+        rows = (out / "trace.csv").read_text().splitlines()
+        if metrics["partial"] is not True or len(rows) != metrics["cycles"] + 1:
+            problems.append("metrics.json / trace.csv disagree or not partial")
+        db = cantools.database.load_file(ROOT / "dbc" / "canarm.dbc")
+        idle_sent = None
+        for msg in can.LogReader(out / "bus.log"):
+            spec = db.get_message_by_frame_id(msg.arbitration_id)
+            values = {} if msg.is_remote_frame else db.decode_message(spec.frame_id, msg.data)
+            if (
+                idle_sent is None
+                and not msg.is_rx
+                and spec.name.startswith("Axis")
+                and spec.name.endswith("Set_Axis_State")
+                and values.get("Axis_Requested_State") in (IDLE_STATE, "IDLE")
+                and msg.timestamp >= killed_wall
+            ):
+                idle_sent = msg.timestamp
+    except (OSError, ValueError, KeyError) as exc:
+        problems.append(f"results unreadable: {exc}")
+        idle_sent = None
+    stop = (idle_sent - killed_wall) if idle_sent is not None else None
+    res.figures = {"exit_s": exited}
+    if stop is None:
+        problems.append("no Set_Axis_State(IDLE) after the kill in bus.log")
+    else:
+        res.figures["stop_ms"] = stop * 1e3
+        if stop > 3 * HEARTBEAT_S:
+            problems.append(f"stopped {stop * 1e3:.0f} ms after the kill (limit 300 ms)")
+    res.passed = not problems
+    res.note = "; ".join(problems) or (message[0] if message else "")
+    return res
+
+
+def _print(r: Result) -> None:
+    figs = ", ".join(f"{k} {v:.1f}" for k, v in r.figures.items())
+    print(
+        f"{r.kind:26s} #{r.rep:<2d} {'PASS' if r.passed else 'FAIL'}  killed {r.after_s:4.2f} s "
+        f"in: {figs}  {r.note}",
+        flush=True,
+    )
+
+
+def _summary(results: list[Result]) -> list[str]:
+    lines = []
+    for kind in dict.fromkeys(r.kind for r in results):
+        rs = [r for r in results if r.kind == kind]
+        ok = sum(r.passed for r in rs)
+        line = f"{kind}: {ok}/{len(rs)} passed"
+        for key in ("disarm_ms", "stop_ms", "exit_s"):
+            vals = [r.figures[key] for r in rs if key in r.figures]
+            if vals:
+                line += (
+                    f"; {key} median {statistics.median(vals):.1f}, max {max(vals):.1f}"
+                    f" (min {min(vals):.1f})"
+                )
+        lines.append(line)
+    return lines
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    ap.add_argument("--reps", type=int, default=20)
+    ap.add_argument("--what", choices=["host", "emulator", "both"], default="both")
+    ap.add_argument("--out", type=Path, default=ROOT / "runs" / "kill")
+    ap.add_argument("--seed", type=int, default=None, help="For the random kill moments.")
+    args = ap.parse_args()
+    random.seed(args.seed)
+    results: list[Result] = []
+    if args.what in ("host", "both"):
+        for rep in range(args.reps):
+            results.append(kill_host_spawned(rep, args.out / "host-spawned" / f"run{rep}"))
+            _print(results[-1])
+        results += kill_host_attached(args.reps, args.out / "host-attached")
+    if args.what in ("emulator", "both"):
+        for rep in range(args.reps):
+            results.append(kill_emulator(rep, args.out / "emulator" / f"run{rep}"))
+            _print(results[-1])
+    lines = _summary(results)
+    print("\n".join(lines))
+    args.out.mkdir(parents=True, exist_ok=True)
+    (args.out / "kill.json").write_text(
+        json.dumps({"summary": lines, "results": [asdict(r) for r in results]}, indent=2) + "\n"
+    )
+    return 0 if all(r.passed for r in results) else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
