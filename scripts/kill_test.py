@@ -38,6 +38,7 @@ import statistics
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -99,7 +100,8 @@ def _wait_moving(out: Path, proc: subprocess.Popen[bytes], timeout: float = 30.0
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         if proc.poll() is not None:
-            raise RuntimeError(f"canarm exited early with code {proc.returncode}")
+            err = proc.stderr.read().decode(errors="replace").strip() if proc.stderr else ""
+            raise RuntimeError(f"canarm exited early ({proc.returncode}): {err[-200:]}")
         if log.exists() and log.stat().st_size > 20_000:
             return time.monotonic()
         time.sleep(0.01)
@@ -196,7 +198,14 @@ def kill_host_attached(reps: int, out: Path) -> list[Result]:
             run_out = out / f"run{rep}"
             run_out.mkdir(parents=True, exist_ok=True)
             proc = _play(run_out, "--attach", *bus)
-            moving = _wait_moving(run_out, proc)
+            try:
+                moving = _wait_moving(run_out, proc)
+            except RuntimeError as exc:
+                proc.kill()
+                proc.wait(10)
+                results.append(Result("host, attached emulator", rep, False, 0.0, note=str(exc)))
+                _print(results[-1])
+                continue
             after = random.uniform(0.1, 3.0)
             time.sleep(after)
             killed = time.monotonic()
@@ -276,6 +285,14 @@ def kill_emulator(rep: int, out: Path) -> Result:
     return res
 
 
+def _guarded(kind: str, rep: int, test: Callable[[int, Path], Result], out: Path) -> Result:
+    """A repetition that could not kill at all (the run ended by itself) is a failure too."""
+    try:
+        return test(rep, out)
+    except (RuntimeError, OSError, ValueError, subprocess.TimeoutExpired) as exc:
+        return Result(kind, rep, False, 0.0, note=f"no kill: {exc}")
+
+
 def _print(r: Result) -> None:
     figs = ", ".join(f"{k} {v:.1f}" for k, v in r.figures.items())
     print(
@@ -313,12 +330,21 @@ def main() -> int:
     results: list[Result] = []
     if args.what in ("host", "both"):
         for rep in range(args.reps):
-            results.append(kill_host_spawned(rep, args.out / "host-spawned" / f"run{rep}"))
+            results.append(
+                _guarded(
+                    "host, spawned emulator",
+                    rep,
+                    kill_host_spawned,
+                    args.out / "host-spawned" / f"run{rep}",
+                )
+            )
             _print(results[-1])
         results += kill_host_attached(args.reps, args.out / "host-attached")
     if args.what in ("emulator", "both"):
         for rep in range(args.reps):
-            results.append(kill_emulator(rep, args.out / "emulator" / f"run{rep}"))
+            results.append(
+                _guarded("emulator", rep, kill_emulator, args.out / "emulator" / f"run{rep}")
+            )
             _print(results[-1])
     lines = _summary(results)
     print("\n".join(lines))
