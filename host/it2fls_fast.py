@@ -153,9 +153,8 @@ def evaluate_rows(x, q, tab, itab, ys, basis):
     o_y = o_hi + n_r
     o_l = o_y + n_r
     o_h = o_l + n_r
-    n_k = (tab.shape[0] - o_h - n_r) // 9
-    w = tab[n_k * 9 :]
-    act = itab[a0 + n_r * n_in :]
+    w = tab[tab.shape[0] - o_h - n_r :]  # the float scratch at the end of tab
+    act = itab[a0 + n_r * n_in :]  # the int scratch at the end of itab
     for b in range(n_b):
         # memberships, computed only inside each MF's support [a, d] (0 outside, exactly)
         for i in range(n_in):
@@ -166,7 +165,7 @@ def evaluate_rows(x, q, tab, itab, ys, basis):
                 k = itab[m0 + i * 2 * n_s + h]
                 if k < 0:
                     continue
-                k9 = k * 9
+                k9 = k * _TAB_COLS
                 if xv < tab[k9 + 7] or xv > tab[k9 + 8]:
                     w[i * 2 * n_s + h] = 0.0
                     continue
