@@ -159,6 +159,18 @@ def _versions() -> dict[str, str | None]:
     return out
 
 
+def _scheduling() -> str:
+    """This process's scheduling policy (and so its children's): SCHED_OTHER or SCHED_FIFO n."""
+    try:
+        policy = os.sched_getscheduler(0)
+        priority = os.sched_getparam(0).sched_priority
+    except (AttributeError, OSError):
+        return "unknown"
+    names = {os.SCHED_OTHER: "SCHED_OTHER", os.SCHED_FIFO: "SCHED_FIFO", os.SCHED_RR: "SCHED_RR"}
+    name = names.get(policy, f"policy {policy}")
+    return f"{name} {priority}" if priority else name
+
+
 def machine_info() -> dict[str, Any]:
     """Where the figures were measured."""
     try:
@@ -170,6 +182,7 @@ def machine_info() -> dict[str, Any]:
     except OSError:
         load = []
     return {
+        "scheduling": _scheduling(),
         "platform": platform.platform(),
         "machine": platform.machine(),
         "cpu_model": _cpu_model(),
@@ -858,7 +871,10 @@ def format_table(result: dict[str, Any]) -> str:
         f"{m.get('cores')} cores, {m.get('python')}, load {m.get('load_average_at_start')}"
     )
     lines.append("  " + ", ".join(f"{k} {v}" for k, v in pk.items() if v))
-    lines.append(f"  {m.get('platform')}; started {result.get('started_utc')}")
+    lines.append(
+        f"  {m.get('platform')}; started {result.get('started_utc')}; "
+        f"scheduling {m.get('scheduling', 'unknown')}"
+    )
 
     def failed(key: str, title: str) -> bool:
         row = result.get(key, {})

@@ -46,9 +46,9 @@ class _OneLineErrors(click.Group):
     """
 
     def main(self, *args: Any, **kwargs: Any) -> Any:
-        kwargs.pop("standalone_mode", None)
+        kwargs["standalone_mode"] = False
         try:
-            return super().main(*args, standalone_mode=False, **kwargs)
+            return super().main(*args, **kwargs)
         except click.exceptions.Exit as exc:
             sys.exit(exc.exit_code)
         except click.Abort:
@@ -154,13 +154,26 @@ def status_cmd(**bus: Any) -> None:
     default=None,
     help="Real-time run, s (60; 3 with --quick).",
 )
-def bench_cmd(out: Path, quick: bool, duration: float | None) -> None:
+@click.option(
+    "--rt-priority",
+    type=int,
+    default=None,
+    metavar="1-99",
+    help="Measure under SCHED_FIFO at this priority (emulators inherit it; needs root or "
+    "CAP_SYS_NICE).",
+)
+def bench_cmd(out: Path, quick: bool, duration: float | None, rt_priority: int | None) -> None:
     """Measure controller steps, the fuzzy core against pyit2fls, lockstep and real-time
     performance and bus load on this machine; write bench.json and print a table. Reports
     only: nothing here passes or fails on speed."""
     from .bench import format_table, run_bench
 
     _prepare_out(out)
+    if rt_priority is not None:
+        try:
+            use_fifo(rt_priority)
+        except CanarmError as exc:
+            raise _CliError(str(exc)) from None
     result = run_bench(out, quick, duration, progress=lambda k: click.echo(f"bench: {k}", err=True))
     click.echo(format_table(result))
 
