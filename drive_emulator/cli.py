@@ -6,12 +6,15 @@ import contextlib
 import json
 import os
 import sys
+import time
 from dataclasses import asdict, replace
 from pathlib import Path
+from typing import Any
 
+import can
 import click
 
-from dbc import Codec
+from dbc import Codec, ids
 
 from .babble import Babbler
 from .bus import BusSettingsError, open_bus
@@ -44,7 +47,25 @@ def _wire_summary(pacer: WirePacer) -> str:
     )
 
 
-@click.command(context_settings={"help_option_names": ["-h", "--help"]})
+class _OneLineErrors(click.Command):
+    """Usage errors (a bad option value, a bus already in use) as one line, exit 2, as the
+    host's CLI does: the line is what the host shows of an emulator it started that would
+    not run."""
+
+    def main(self, *args: Any, **kwargs: Any) -> Any:
+        kwargs.pop("standalone_mode", None)
+        try:
+            return super().main(*args, standalone_mode=False, **kwargs)  # type: ignore[call-overload]
+        except click.exceptions.Exit as exc:
+            sys.exit(exc.exit_code)
+        except click.Abort:
+            sys.exit(1)
+        except click.ClickException as exc:
+            click.echo(f"canarm-drive: error: {exc.format_message()}", err=True)
+            sys.exit(2)
+
+
+@click.command(cls=_OneLineErrors, context_settings={"help_option_names": ["-h", "--help"]})
 @click.option(
     "--interface",
     "-i",
@@ -104,6 +125,13 @@ def _wire_summary(pacer: WirePacer) -> str:
     help="At exit, write the run's counts (frames, faults injected, disarms) to this JSON.",
 )
 @click.option(
+    "--bus-check/--no-bus-check",
+    default=True,
+    show_default=True,
+    help="Before starting, ask for our nodes' heartbeats (RTR) and refuse a bus where a drive "
+    "already answers for one.",
+)
+@click.option(
     "--pace-bitrate",
     type=click.IntRange(10_000, 1_000_000),
     metavar="BIT/S",
@@ -131,6 +159,7 @@ def main(
     parent_pid: int | None,
     fault: str | None,
     summary: Path | None,
+    bus_check: bool,
     pace_bitrate: int | None,
     rt_priority: int | None,
 ) -> None:
@@ -172,6 +201,17 @@ def main(
         bus = open_bus(interface, channel, bitrate, port)
     except BusSettingsError as exc:
         raise click.UsageError(str(exc)) from None
+    where = f"{type(bus).__name__} {getattr(bus, 'channel', None) or channel or ''}".strip()
+    if port is not None:
+        where += f" port {port}"
+    if bus_check:
+        taken = _nodes_answering(bus, [d.node_id for d in world.drives])
+        if taken:
+            bus.shutdown()
+            raise click.UsageError(
+                f"node(s) {', '.join(map(str, taken))} already answer on {where}: another "
+                "emulator (or a drive) is on this bus; give this one its own --port or --nodes"
+            )
     core = EmulatorCore(world, Codec(), mode, seed)
     runner = EmulatorRunner(
         bus,
@@ -187,9 +227,6 @@ def main(
         ),
     )
     runner.install_signal_handlers()
-    where = f"{type(bus).__name__} {getattr(bus, 'channel', None) or channel or ''}".strip()
-    if port is not None:
-        where += f" port {port}"
     nodes_text = ",".join(str(n) for n in core.node_ids)
     print(
         f"canarm-drive: nodes {nodes_text}, {mode}, scenario '{world.name}', on {where}",
@@ -225,6 +262,36 @@ def main(
         file=sys.stderr,
         flush=True,
     )
+
+
+BUS_CHECK_S = 0.2
+
+
+def _nodes_answering(bus: can.BusABC, nodes: list[int]) -> list[int]:
+    """Our node IDs for which some other node answers a heartbeat request (or already sends
+    heartbeats or encoder estimates) within BUS_CHECK_S."""
+    ours = {ids.arbitration_id(n, ids.CMD_HEARTBEAT): n for n in nodes}
+    ours |= {ids.arbitration_id(n, ids.CMD_GET_ENCODER_ESTIMATES): n for n in nodes}
+    for node in nodes:
+        request = ids.arbitration_id(node, ids.CMD_HEARTBEAT)
+        with contextlib.suppress(can.CanError):
+            bus.send(
+                can.Message(
+                    arbitration_id=request, is_extended_id=False, is_remote_frame=True, dlc=8
+                )
+            )
+    taken: set[int] = set()
+    deadline = time.monotonic() + BUS_CHECK_S
+    while (left := deadline - time.monotonic()) > 0:
+        try:
+            msg = bus.recv(left)
+        except can.CanError:
+            break
+        if msg is not None and not msg.is_extended_id and not msg.is_remote_frame:
+            other = ours.get(msg.arbitration_id)
+            if other is not None:
+                taken.add(other)
+    return sorted(taken)
 
 
 def _write_summary(

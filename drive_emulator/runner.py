@@ -227,8 +227,8 @@ class EmulatorRunner:
         """Make safe after a problem; return the reason if the emulator should exit."""
         self.core.disarm_all()
         self._log_disarms()
-        if self._stop or self._parent_gone() or self.config.once:
-            return reason
+        if self._stop or self._parent_gone() or self.config.once or self._last_host is None:
+            return reason  # (no host since the start or the last one left: the idle timeout)
         # A standalone emulator outlives its host: make safe, wait for the next one.
         print(f"canarm-drive: {reason}; axes disarmed, waiting for a host", file=sys.stderr)
         self._last_host = None

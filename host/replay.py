@@ -72,10 +72,19 @@ def _read(log: Path) -> list[can.Message]:
 def _recorded_answers(
     messages: list[can.Message], codec: Codec
 ) -> dict[tuple[str, int], list[Key]]:
-    """The drive frames that answered each reset (by token) and step (by index); last wins."""
+    """The drive frames that answered each reset (by token) and step (by index).
+
+    A step's answer ends with its Sim_Step_Done, which counts the frames before it: the
+    answer is those last ``n_frames`` frames received since the previous answer ended (a
+    retry's request can be logged in the middle of an answer that was already on its way,
+    so a retry of the same step does not start a new one). A complete answer wins over an
+    incomplete one (frames lost on the way); every complete answer to a step is the same.
+    """
     answers: dict[tuple[str, int], list[Key]] = {}
+    complete: set[int] = set()
     pending: list[Key] = []
     n_sent = 0
+    asked: int | None = None
     for msg in messages:
         try:
             decoded = codec.decode(_frame(msg))
@@ -83,13 +92,21 @@ def _recorded_answers(
             decoded = None
         if not msg.is_rx:
             n_sent += 1
-            if isinstance(decoded, SimStep | SimReset):
+            if isinstance(decoded, SimReset) or (
+                isinstance(decoded, SimStep) and decoded.step_index != asked
+            ):
                 pending = []  # an answer is what follows the request
+            if isinstance(decoded, SimStep):
+                asked = decoded.step_index
             continue
         if isinstance(decoded, SimStepDone):
-            answers[("step", decoded.step_index)] = pending + [
-                (msg.arbitration_id, bytes(msg.data))
-            ]
+            k, n = decoded.step_index, decoded.n_frames
+            done = (msg.arbitration_id, bytes(msg.data))
+            if len(pending) >= n:
+                answers[("step", k)] = (pending[len(pending) - n :] if n else []) + [done]
+                complete.add(k)
+            elif k not in complete:
+                answers[("step", k)] = pending + [done]
             pending = []
         elif isinstance(decoded, SimResetAck):
             # A reset answers with feedback and the ack; a heartbeat seen meanwhile is a late
@@ -120,7 +137,8 @@ def replay(log: Path, scenario: str, seed: int, out: Path, timeout_s: float = 2.
     if seed:
         args += ["--seed", str(seed)]
     out.mkdir(parents=True, exist_ok=True)
-    resets = steps = compared = 0
+    resets = compared = 0
+    stepped: set[int] = set()  # a step asked for again (a retry) is compared again, counted once
     with EmulatorProcess(args, out / "replay-emulator.log") as emulator:
         bus = open_bus("udp_multicast", local.group, None, local.port)
         try:
@@ -152,13 +170,14 @@ def replay(log: Path, scenario: str, seed: int, out: Path, timeout_s: float = 2.
                 if key[0] == "step" and got[-1] != want[-1] and _is_not_ok(codec, got[-1]):
                     continue  # e.g. MISSING_COMMANDS in the recording too: the retry follows
                 if got != want:
-                    return ReplayResult(resets, steps, compared, _describe(key, want, got))
+                    return ReplayResult(resets, len(stepped), compared, _describe(key, want, got))
                 compared += len(got)
                 resets += key[0] == "reset"
-                steps += key[0] == "step"
+                if key[0] == "step":
+                    stepped.add(key[1])
         finally:
             bus.shutdown()
-    return ReplayResult(resets, steps, compared, None)
+    return ReplayResult(resets, len(stepped), compared, None)
 
 
 def _is_not_ok(codec: Codec, key: Key) -> bool:

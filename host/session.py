@@ -21,17 +21,21 @@ from typing import Any
 import can
 import numpy as np
 
+from dbc import HOST_MESSAGES, Codec, CodecError, Frame, RemoteRequest
+
 from .bus import open_bus
 from .client import ArmClient, ClientStats
 from .config import HostConfig, JointConfig
 from .controllers.base import Controller
-from .errors import CanarmError
+from .errors import BusError, CanarmError
 from .runner import RunRecord, RunSettings, run_loop
 from .spawn import EmulatorProcess, fresh_local_bus
 from .trajectories import ReferenceSamples, with_approach
 
 __all__ = [
     "EMULATOR_SUMMARY",
+    "LOG_FORMATS",
+    "check_no_other_host",
     "BusChoice",
     "SessionResult",
     "open_client",
@@ -80,6 +84,58 @@ def _log_channel(bus: Any) -> str:
     return "can0"
 
 
+LOG_FORMATS = {"log": "bus.log", "asc": "bus.asc", "blf": "bus.blf"}
+"""The bus log's formats, each through python-can's writer: candump log, Vector ASC and
+BLF (the latter two number channels, so every frame is on channel 1)."""
+
+
+def _bus_log_writer(out: Path, log_format: str, channel_name: str) -> can.Listener:
+    name = LOG_FORMATS.get(log_format)
+    if name is None:
+        known = ", ".join(LOG_FORMATS)
+        raise CanarmError(f"unknown bus log format {log_format!r} (known: {known})")
+    if log_format == "asc":
+        return can.ASCWriter(out / name)
+    if log_format == "blf":
+        return can.BLFWriter(out / name)
+    return can.CanutilsLogWriter(out / name, channel=channel_name)
+
+
+BUS_CHECK_S = 0.2
+"""How long an attached host listens before it speaks: another host commanding the same
+drives (a run already going on this channel and port) is heard within a few ms."""
+
+
+def check_no_other_host(bus: can.BusABC, where: str, listen_s: float = BUS_CHECK_S) -> None:
+    """Refuse a bus on which another host is already commanding drives (BusError)."""
+    codec = Codec()
+    deadline = time.monotonic() + listen_s
+    while (left := deadline - time.monotonic()) > 0:
+        try:
+            msg = bus.recv(left)
+        except can.CanError as exc:
+            raise BusError(f"receiving from the bus failed: {exc}") from exc
+        if msg is None:
+            continue
+        frame = Frame(
+            msg.arbitration_id, bytes(msg.data), msg.is_extended_id, msg.is_remote_frame, msg.dlc
+        )
+        try:
+            decoded = codec.decode(frame)
+        except CodecError:
+            continue
+        if isinstance(decoded, HOST_MESSAGES) and not isinstance(decoded, RemoteRequest):
+            raise BusError(
+                f"{where} is in use by another run: another host is sending "
+                f"{type(decoded).__name__} frames there"
+            )
+
+
+def _describe_bus(b: BusChoice, bus: can.BusABC) -> str:
+    channel = b.channel or getattr(bus, "channel", None) or "the bus"
+    return f"channel {channel}" + (f" port {b.port}" if b.port is not None else "")
+
+
 def _make_safe(client: ArmClient, emulator: EmulatorProcess | None) -> None:
     """Axes to IDLE on every way out; a bus that already failed cannot make it worse. (No
     wait for heartbeats confirming it from an emulator that is gone.)"""
@@ -117,10 +173,12 @@ def run_session(
     progress: Callable[[int], None] | None = None,
     record_diagnostics: bool = False,
     log_bus: bool = True,
+    log_format: str = "log",
 ) -> SessionResult:
     """Run once; raises CanarmError if the run cannot start, KeyboardInterrupt if stopped
     before it started. Failures during the run end it early and are in the record.
-    ``out`` receives bus.log (unless ``log_bus`` is off) and the emulator's log."""
+    ``out`` receives the bus log (unless ``log_bus`` is off: bus.log, or bus.asc / bus.blf
+    for ``log_format`` asc / blf) and the emulator's log."""
     b = bus_choice
     sim = not b.hardware
     started = time.monotonic()
@@ -128,6 +186,8 @@ def run_session(
         emulator: EmulatorProcess | None = None
         if b.attach:
             bus = open_bus(b.interface, b.channel, b.bitrate, b.port)
+            stack.callback(bus.shutdown)
+            check_no_other_host(bus, _describe_bus(b, bus))
         else:
             local = fresh_local_bus()
             args = [*local.cli_args(), "--scenario", b.scenario, "--mode", settings.mode]
@@ -136,13 +196,14 @@ def run_session(
             args += ["--pace-bitrate", str(b.pace_bitrate)] if b.pace_bitrate else []
             args += ["--summary", str(out / EMULATOR_SUMMARY)]
             (out / EMULATOR_SUMMARY).unlink(missing_ok=True)
+            args += ["--no-bus-check"]  # a fresh private group and port: nobody else is there
             emulator = stack.enter_context(EmulatorProcess(args, out / "emulator.log"))
             bus = open_bus("udp_multicast", local.group, None, local.port)
-        stack.callback(bus.shutdown)
+            stack.callback(bus.shutdown)
         channel_name = _log_channel(bus)
         log = None
         if log_bus:
-            writer = can.CanutilsLogWriter(out / "bus.log", channel=channel_name)
+            writer = _bus_log_writer(out, log_format, channel_name)
             stack.callback(writer.stop)
             log = writer.on_message_received
         client = ArmClient(bus, host.joints, log=log, channel_name=channel_name)

@@ -1,0 +1,157 @@
+"""Bus logs in python-can's ASC and BLF formats, and a bus already in use by another run
+(separate processes over udp_multicast)."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+import can
+import numpy as np
+import pytest
+
+from host.config import HostConfig
+from host.controllers import make_controller
+from host.replay import replay
+from host.runner import RunSettings
+from host.session import BusChoice, run_session
+from host.trajectories import load_trajectory
+
+ROOT = Path(__file__).resolve().parents[1]
+CANARM = [sys.executable, "-c", "from host.cli import main; main()"]
+
+
+@pytest.mark.crossprocess
+@pytest.mark.parametrize("fmt", ["asc", "blf"])
+def test_asc_and_blf_bus_logs_hold_every_frame_and_replay(tmp_path: Path, fmt: str) -> None:
+    cfg = HostConfig()
+    settings = RunSettings(duration_s=0.2)
+    ref = load_trajectory("circle", cfg.arm).sample(np.arange(settings.cycles) / 1000.0)
+    ctrl = make_controller("ctpd", "default", cfg.arm)
+    result = run_session(ctrl, ref, settings, cfg, BusChoice(), tmp_path, log_format=fmt)
+    assert not result.record.partial, result.record.stop_reason
+    log = tmp_path / f"bus.{fmt}"
+    assert not (tmp_path / "bus.log").exists()
+    frames = list(can.LogReader(str(log)))
+    s = result.stats
+    assert len(frames) == s.frames_sent + s.frames_received
+    assert sum(m.is_rx for m in frames) == s.frames_received  # directions kept
+    again = replay(log, "default", 0, tmp_path / "replay")
+    assert again.identical and again.steps == 200, again.first_divergence
+
+
+def _bus() -> list[str]:
+    group = f"ff11::c4a2:b05e:{os.getpid() & 0xFFFF:x}"
+    port = str(20000 + (os.getpid() * 13) % 40000)
+    return ["--interface", "udp_multicast", "--channel", group, "--port", port]
+
+
+@pytest.mark.crossprocess
+def test_a_bus_in_use_by_another_run_is_refused_in_one_line(tmp_path: Path) -> None:
+    bus = _bus()
+    drive = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "drive_emulator",
+            *bus,
+            "--idle-timeout",
+            "60",
+        ],
+        stderr=subprocess.PIPE,
+        text=True,
+        cwd=ROOT,
+    )
+    host = None
+    try:
+        assert drive.stderr is not None and "canarm-drive: nodes 0,1" in drive.stderr.readline()
+        # A second emulator for the same nodes on the same channel and port.
+        second = subprocess.run(
+            [sys.executable, "-m", "drive_emulator", *bus, "--idle-timeout", "5"],
+            capture_output=True,
+            text=True,
+            timeout=60,
+            cwd=ROOT,
+        )
+        assert second.returncode == 2
+        assert second.stderr.count("\n") == 1 and "node(s) 0, 1 already answer" in second.stderr
+        # A second host on the bus of a run in progress.
+        host = subprocess.Popen(
+            [
+                *CANARM,
+                "play",
+                "--attach",
+                *bus,
+                "--duration",
+                "60",
+                "--quiet",
+                "--out",
+                str(tmp_path / "a"),
+            ],
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+            cwd=ROOT,
+        )
+        log = tmp_path / "a" / "bus.log"
+        while not log.exists() or log.stat().st_size < 50_000:
+            assert host.poll() is None
+        other = subprocess.run(
+            [
+                *CANARM,
+                "play",
+                "--attach",
+                *bus,
+                "--duration",
+                "1",
+                "--quiet",
+                "--out",
+                str(tmp_path / "b"),
+            ],
+            capture_output=True,
+            text=True,
+            timeout=60,
+            cwd=ROOT,
+        )
+        assert other.returncode == 2 and other.stderr.count("\n") == 1, other.stderr
+        assert "is in use by another run: another host is sending" in other.stderr
+        assert "Traceback" not in other.stderr
+        assert not (tmp_path / "b" / "bus.log").exists()
+    finally:
+        for proc in (host, drive):
+            if proc is not None and proc.poll() is None:
+                proc.send_signal(signal.SIGINT if proc is host else signal.SIGTERM)
+                proc.communicate(timeout=30)
+
+
+def test_a_recorded_answer_split_by_a_retry_is_still_the_answer() -> None:
+    """A retry's request logged in the middle of an answer already on its way (the host timed
+    out just before reading it) does not cut the answer; a later, incomplete republication
+    (frames lost) does not replace a complete one."""
+    from dbc import Codec, EncoderEstimates, SimAxisTruth, SimStatus, SimStep, SimStepDone
+    from host.replay import _recorded_answers
+
+    codec = Codec()
+
+    def msg(m: object, rx: bool) -> can.Message:
+        f = codec.encode(m)  # type: ignore[arg-type]
+        return can.Message(
+            arbitration_id=f.arbitration_id, data=f.data, is_extended_id=f.is_extended, is_rx=rx
+        )
+
+    batch = [
+        EncoderEstimates(0, 1.0, 0.0),
+        SimAxisTruth(0, 1.0, 0.0),
+        EncoderEstimates(1, 2.0, 0.0),
+        SimAxisTruth(1, 2.0, 0.0),
+    ]
+    done = SimStepDone(1, SimStatus.OK, 4)
+    log = [msg(SimStep(1, 1000, 2), False)]
+    log += [msg(m, True) for m in batch[:2]]
+    log += [msg(SimStep(1, 1000, 0, 1), False)]  # the retry, logged mid-answer
+    log += [msg(m, True) for m in batch[2:]] + [msg(done, True)]
+    log += [msg(m, True) for m in batch[1:]] + [msg(done, True)]  # republished, one lost
+    want = [(codec.encode(m).arbitration_id, codec.encode(m).data) for m in [*batch, done]]
+    assert _recorded_answers(log, codec)[("step", 1)] == want
