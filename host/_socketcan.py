@@ -80,7 +80,7 @@ class BenchSocketcanBus(SocketcanBus):
                 if give_up is None:
                     self.tx_queue_full += 1
                     give_up = now + self.tx_retry_s
-                elif now >= give_up:
+                if now >= give_up:
                     self.tx_dropped += 1
                     return
             time.sleep(_BACKOFF_S)

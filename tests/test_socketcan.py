@@ -44,11 +44,11 @@ def vcan0() -> str:
     return CHANNEL
 
 
-@pytest.fixture
-def throttled(vcan0: str) -> Iterator[str]:
-    """A vcan of our own behind a token-bucket qdisc: 100 kbit/s (a 16-byte can_frame every
-    1.28 ms) with room for 4 frames, so a burst really ends in ENOBUFS, as on a saturated
-    adapter. Plain vcan never does (its qdisc is noqueue; txqueuelen changes nothing)."""
+@contextmanager
+def _throttled_vcan(rate: str) -> Iterator[str]:
+    """A vcan of our own behind a token-bucket qdisc with room for 4 frames (16-byte
+    can_frames), draining at ``rate``: a burst really ends in ENOBUFS, as on a saturated
+    adapter. Plain vcan never does: its qdisc is noqueue, so txqueuelen changes nothing."""
     if os.geteuid() != 0 or shutil.which("tc") is None:
         pytest.skip("needs root and tc to add a throttled vcan (scripts/test-vcan runs it)")
     name = f"cthr{os.getpid() % 100000}"
@@ -59,12 +59,24 @@ def throttled(vcan0: str) -> Iterator[str]:
     run("ip", "link", "add", "dev", name, "type", "vcan")
     try:
         run("ip", "link", "set", "up", "dev", name)
-        run("tc", "qdisc", "replace", "dev", name, "root", "tbf", "rate", "100kbit")
-        run("tc", "qdisc", "change", "dev", name, "root", "tbf", "rate", "100kbit",
-            "burst", "64", "limit", "64")  # fmt: skip
+        run(*f"tc qdisc replace dev {name} root tbf rate {rate} burst 64 limit 64".split())
         yield name
     finally:
         subprocess.run(["ip", "link", "del", "dev", name], capture_output=True)
+
+
+@pytest.fixture
+def throttled(vcan0: str) -> Iterator[str]:
+    """50 kbit/s: a frame every 2.56 ms, slower than Python sends even under emulation."""
+    with _throttled_vcan("50kbit") as name:
+        yield name
+
+
+@pytest.fixture
+def crawling(vcan0: str) -> Iterator[str]:
+    """10 kbit/s: a frame every 12.8 ms, slower than a whole emulator step under emulation."""
+    with _throttled_vcan("10kbit") as name:
+        yield name
 
 
 def _plain(channel: str) -> can.BusABC:
@@ -287,7 +299,7 @@ def test_a_full_queue_drops_and_counts_when_retries_run_out(throttled: str) -> N
     assert heard == sorted(heard) and len(set(heard)) == len(heard)  # in order, none twice
 
 
-def _lockstep_record(channel: str, duration_s: float) -> tuple[object, int, int]:
+def _lockstep_record(channel: str, duration_s: float, tx_retry_s: float) -> tuple[object, int]:
     from drive_emulator.bus import open_bus as emulator_open_bus
     from host.config import HostConfig
     from host.controllers import make_controller
@@ -297,7 +309,9 @@ def _lockstep_record(channel: str, duration_s: float) -> tuple[object, int, int]
     cfg = HostConfig()
     settings = RunSettings(duration_s=duration_s)
     ebus = emulator_open_bus("socketcan", channel, node_ids=[0, 1])
+    ebus.tx_retry_s = tx_retry_s  # type: ignore[attr-defined]
     with _lockstep_bench(channel, ebus) as client:
+        client.bus.tx_retry_s = tx_retry_s  # type: ignore[attr-defined]
         ref = load_trajectory("circle", cfg.arm).sample(
             np.arange(settings.cycles) / settings.rate_hz
         )
@@ -307,22 +321,28 @@ def _lockstep_record(channel: str, duration_s: float) -> tuple[object, int, int]
         rec = run_loop(client, make_controller("ctpd", "default", cfg.arm), ref, settings)  # type: ignore[arg-type]
         client.idle_all()  # type: ignore[attr-defined]
         full = client.bus.tx_queue_full + ebus.tx_queue_full  # type: ignore[attr-defined]
-        dropped = client.bus.tx_dropped + ebus.tx_dropped  # type: ignore[attr-defined]
-    return rec, full, dropped
+        assert client.bus.tx_dropped == ebus.tx_dropped == 0  # type: ignore[attr-defined]
+    return rec, full
 
 
-def test_lockstep_over_a_saturated_queue_is_the_same_run(vcan0: str, throttled: str) -> None:
-    """Host and emulator each burst more frames than the throttled queue holds: ENOBUFS on
-    both sides, ridden out (or dropped and recovered by the lockstep retries), never a
-    crash, and the run is bit for bit the run on plain vcan."""
-    clean, full0, _ = _lockstep_record(vcan0, 0.15)
-    slow, full, dropped = _lockstep_record(throttled, 0.15)
+def test_lockstep_over_a_saturated_queue_rides_out_enobufs(
+    vcan0: str, crawling: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The emulator bursts 7 frames a step into a 4-frame queue draining one every 12.8 ms:
+    ENOBUFS on every step, ridden out by retrying, never a crash, and the run is bit for bit
+    the run on plain vcan. (The client's 20 ms step retry is tuned for 1 Mbit/s; a step takes
+    ~130 ms at this rate, so it is lengthened here to keep the test about ENOBUFS.)"""
+    import host.client
+
+    monkeypatch.setattr(host.client, "_RETRY_S", 1.0)
+    clean, full0 = _lockstep_record(vcan0, 0.03, tx_retry_s=0.05)
+    slow, full = _lockstep_record(crawling, 0.03, tx_retry_s=0.05)
     assert full0 == 0
     assert full > 0, "the throttled queue never filled: the test proved nothing"
     assert not slow.partial, slow.stop_reason  # type: ignore[attr-defined]
     np.testing.assert_array_equal(slow.q, clean.q)  # type: ignore[attr-defined]
     np.testing.assert_array_equal(slow.tau, clean.tau)  # type: ignore[attr-defined]
-    print(f"throttled lockstep: {full} frames met a full queue, {dropped} dropped")
+    print(f"throttled lockstep: {full} frames met a full queue, none dropped")
 
 
 def test_the_two_socketcan_helpers_are_one_file() -> None:
