@@ -280,9 +280,10 @@ def _blast(channel: str, n: int, tx_retry_s: float) -> tuple[list[int], int, int
         tx.tx_retry_s = tx_retry_s  # type: ignore[attr-defined]
         for i in range(n):
             tx.send(_numbered(i))
+        counts = (tx.tx_queue_full, tx.tx_dropped)  # type: ignore[attr-defined]
+        tx.tx_retry_s = 1.0  # type: ignore[attr-defined]  # the sentinel must get through
         tx.send(_std(SENTINEL, SENTINEL_DATA))
         heard = [struct.unpack_from("<I", bytes(m.data))[0] for m in _until_sentinel(rx, 30.0)]
-        counts = (tx.tx_queue_full, tx.tx_dropped)  # type: ignore[attr-defined]
     return heard, *counts
 
 
