@@ -113,7 +113,8 @@ class CampaignRun:
 
 
 def campaign(quick: bool = False) -> list[CampaignRun]:
-    """The runs: every fault type at its levels (``quick``: one or two levels each, short)."""
+    """The runs: every fault type at its levels, in lockstep and (the timing and bus faults)
+    in real time; ``quick``: one or two levels each, short, lockstep only."""
     d = 1.0 if quick else 4.0
     t0 = 0.3 if quick else 1.0
     rt = 1.0 if quick else 3.0
@@ -134,9 +135,7 @@ def campaign(quick: bool = False) -> list[CampaignRun]:
             run("feedback_dropout", "node 0", f"feedback_dropout={t0}@0", t0),
             run("torque_limit", "100 N·m node 0", f"torque_limit={t0}:100@0", t0),
             run("payload", "1 kg", f"payload={t0}:1", t0),
-            run("none", "baseline", "", mode="realtime"),
-            run("delay", "2 ± 1 ms", "delay_s=0.002,jitter_s=0.001", mode="realtime"),
-        ]
+        ]  # lockstep only: what a real-time run tracks depends on the machine's load
     runs = [run("none", "baseline", "")]
     for name, levels in (
         ("drop", ("0.01", "0.05")),

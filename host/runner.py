@@ -46,10 +46,10 @@ class RunSettings:
     feedback_timeout_s: float | None = None
     """Stop when the drives are silent this long (wall time). Default: 3 heartbeat periods
     (0.3 s) in real time; 1 s for a lockstep step, which normally answers in ~1 ms."""
-    feedback_hold_s: float = 0.05
+    feedback_hold_s: float = 0.1
     """Run on extrapolated estimates for at most this long of missing encoder feedback, then
-    stop (docs/faults.md: half the drives' 100 ms watchdog; ~1.4 mrad of extrapolation
-    error at the circle's 1.1 rad/s^2)."""
+    stop (docs/faults.md: one heartbeat period, the drives' own watchdog timeout; at most
+    ~5.5 mrad of extrapolation error at the circle's 1.1 rad/s^2)."""
     max_following_error_rad: float | None = None
     """Stop when |q_ref - q_measured| of a joint exceeds this (None: no limit)."""
 

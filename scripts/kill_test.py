@@ -118,6 +118,10 @@ def _disarms(text: str, after: float) -> dict[int, tuple[float, str]]:
     return found
 
 
+RT_PRIORITY: list[str] = []
+"""``--rt-priority N`` for every real-time process (set from the command line)."""
+
+
 def _play(out: Path, *extra: str) -> subprocess.Popen[bytes]:
     return subprocess.Popen(
         [
@@ -130,6 +134,7 @@ def _play(out: Path, *extra: str) -> subprocess.Popen[bytes]:
             "60",
             "--out",
             str(out),
+            *RT_PRIORITY,
             *extra,
         ],
         stdout=subprocess.DEVNULL,
@@ -187,7 +192,17 @@ def kill_host_attached(reps: int, out: Path) -> list[Result]:
     log = out / "emulator.log"
     with open(log, "wb") as fh:
         drive = subprocess.Popen(
-            [*DRIVE, *bus, "--mode", "realtime", "--idle-timeout", "600", "--host-timeout", "30"],
+            [
+                *DRIVE,
+                *bus,
+                "--mode",
+                "realtime",
+                "--idle-timeout",
+                "600",
+                "--host-timeout",
+                "30",
+                *RT_PRIORITY,
+            ],
             stdout=fh,
             stderr=subprocess.STDOUT,
             cwd=ROOT,
@@ -325,8 +340,17 @@ def main() -> int:
     ap.add_argument("--what", choices=["host", "emulator", "both"], default="both")
     ap.add_argument("--out", type=Path, default=ROOT / "runs" / "kill")
     ap.add_argument("--seed", type=int, default=None, help="For the random kill moments.")
+    ap.add_argument(
+        "--rt-priority",
+        type=int,
+        default=0,
+        help="SCHED_FIFO priority for the host and emulator (canarm's --rt-priority; 0: none). "
+        "On a busy machine a real-time run without it may stop by itself before the kill.",
+    )
     args = ap.parse_args()
     random.seed(args.seed)
+    if args.rt_priority:
+        RT_PRIORITY[:] = ["--rt-priority", str(args.rt_priority)]
     results: list[Result] = []
     if args.what in ("host", "both"):
         for rep in range(args.reps):

@@ -28,7 +28,7 @@ def test_quick_campaign_every_run_survives_or_stops_safely(tmp_path: Path) -> No
     assert res.returncode == 0, res.stderr
     with open(tmp_path / "faults.csv", newline="") as fh:
         rows = {(r["mode"], r["fault"], r["level"]): r for r in csv.DictReader(fh)}
-    assert len(rows) == 13
+    assert len(rows) == 11
     assert {r["status"] for r in rows.values()} <= {"survived", "safe-stopped"}
     lock = {(f, lv): r for (m, f, lv), r in rows.items() if m == "lockstep"}
     # Lost frames and a babbling node cost retries or time, never a different run.
@@ -40,11 +40,12 @@ def test_quick_campaign_every_run_survives_or_stops_safely(tmp_path: Path) -> No
         assert float(lock[key]["rms_ratio"]) == 1.0
     assert int(lock[("drop", "0.05")]["frames_lost"]) > 0
     assert int(lock[("drop", "0.05")]["step_retries"]) > 0
-    # A 20 ms bus-off is held through, cycle for cycle; 300 ms ends in a safe stop 50 ms in.
+    # A 20 ms bus-off is held through, cycle for cycle; 300 ms ends in a safe stop 0.1 s in
+    # (the drives' watchdogs disarm them a step earlier: no command reaches them).
     short, long = lock[("bus_off", "20 ms")], lock[("bus_off", "300 ms")]
     assert short["status"] == "survived" and int(short["held_cycles"]) == 20
-    assert long["status"] == "safe-stopped" and int(long["held_cycles"]) == 50
-    assert float(long["detect_s"]) == 0.0 and float(long["safe_s"]) == pytest.approx(0.05)
+    assert long["status"] == "safe-stopped" and int(long["held_cycles"]) == 100
+    assert float(long["detect_s"]) == 0.0 and float(long["safe_s"]) == pytest.approx(0.099)
     # The drive disarms itself on a failed encoder; the host hears it from the next
     # heartbeat, at most one heartbeat period (0.1 s) later.
     dropout = lock[("encoder_dropout", "node 0")]
@@ -54,7 +55,7 @@ def test_quick_campaign_every_run_survives_or_stops_safely(tmp_path: Path) -> No
     for key in (("stuck_encoder", "node 1"), ("torque_limit", "100 N·m node 0")):
         assert "following error" in lock[key]["stop_reason"], key
     report = (tmp_path / "report.md").read_text()
-    assert report.count("\n| ") == 14  # the header and one row per run
+    assert report.count("\n| ") == 12  # the header and one row per run
     for r in rows.values():
         assert (tmp_path / "scenarios" / f"{r['run_id']}.toml").exists()
 

@@ -335,13 +335,16 @@ def test_a_short_bus_off_is_held_through_and_a_long_one_stops_the_run(
     assert core.fault_counts["bus_off_windows"] == 1
     assert core.fault_counts["bus_off_frames"] >= 40 + 40  # 20 steps' estimates and commands
     long, core = _run("bus_off=0.1:0.3", virtual_channel + "b")
-    # 50 held cycles are allowed (0.05 s at 1 kHz); the 51st, cycle 150, stops the run.
-    assert long.partial and long.stop_kind == "feedback" and long.cycles == 150
-    assert "no feedback from node 0 for 0.051 s" in long.stop_reason
-    assert long.held[:, 0].max() == 50
-    # The host's IDLE does not reach a bus-off drive; in lockstep no simulated time passes
-    # after the host stopped, so the axes are disarmed (at the emulator's exit) at 150 ms.
-    assert sorted((e.node_id, e.time_us) for e in core.disarms) == [(0, 150_000), (1, 150_000)]
+    # 100 held cycles are allowed (0.1 s at 1 kHz); the 101st, cycle 200, stops the run.
+    assert long.partial and long.stop_kind == "feedback" and long.cycles == 200
+    assert "no feedback from node 0 for 0.101 s" in long.stop_reason
+    assert long.held[:, 0].max() == 100
+    # No command reaches a bus-off drive: the last one (for step 100) arrived at 99 ms, so
+    # each drive's own 100 ms watchdog disarms it at 199 ms, a step before the host stops.
+    assert sorted((e.node_id, e.time_us, e.reason) for e in core.disarms) == [
+        (0, 199_000, "WATCHDOG_TIMER_EXPIRED"),
+        (1, 199_000, "WATCHDOG_TIMER_EXPIRED"),
+    ]
 
 
 def test_drive_faults_are_detected_and_end_in_a_safe_stop(virtual_channel: str) -> None:
@@ -361,7 +364,7 @@ def test_drive_faults_are_detected_and_end_in_a_safe_stop(virtual_channel: str) 
     assert np.ptp(stuck.q[120 : stuck.cycles, 0]) > 0.1  # while the arm moves on
     silent, core = _run("feedback_dropout=0.1@1", virtual_channel + "c")
     assert silent.stop_kind == "feedback" and "node 1" in silent.stop_reason
-    assert silent.cycles == 151 and core.fault_counts["feedback_dropout"] == 51
+    assert silent.cycles == 201 and core.fault_counts["feedback_dropout"] == 101
 
 
 def test_torque_limit_and_payload_change_act_on_the_arm(virtual_channel: str) -> None:
