@@ -232,7 +232,7 @@ def classify(
         return "crashed", detect, safe
     if rec.partial:
         if (
-            rec.stop_kind in ("feedback", "drive-fault", "following-error", "bus")
+            rec.stop_kind in ("feedback", "drive-fault", "following-error", "controller", "bus")
             and safe is not None
         ):
             return "safe-stopped", detect, safe

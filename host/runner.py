@@ -30,6 +30,8 @@ from typing import Any
 
 import numpy as np
 
+from dbc import CodecError
+
 from .client import ArmClient
 from .controllers.base import Controller, JointState, Reference
 from .errors import CanarmError
@@ -249,7 +251,13 @@ def run_loop(
             if not (math.isfinite(float(tau[0])) and math.isfinite(float(tau[1]))):
                 rec.stop("controller", f"controller output not finite at t = {ref.t[k]:.3f} s")
                 break
-            client.send_torques(tau)
+            try:
+                client.send_torques(tau)
+            except CodecError as exc:  # e.g. 1e40 N·m from a corrupted estimate: no frame
+                rec.stop(
+                    "controller", f"controller output cannot be sent at t = {ref.t[k]:.3f} s: {exc}"
+                )
+                break
             if lockstep:
                 client.sim_step(k + 1, dt_us, timeout=settings.feedback_timeout)
             fault = client.check_armed()

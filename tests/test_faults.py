@@ -436,3 +436,34 @@ def test_a_late_answer_to_a_retry_never_stands_in_for_a_lost_frame(
     assert a0.encoder_frames == 1 and a0.motor_pos_rad == pytest.approx(1.0, abs=1e-6)
     assert a1.motor_pos_rad == pytest.approx(2.0, abs=1e-6)
     assert a0.truth_pos_rad == pytest.approx(2.0, abs=1e-6)
+
+
+class _Absurd:
+    """A controller whose output no frame can carry after 5 cycles (a corrupted estimate
+    through a high-gain law does this: the campaign found it)."""
+
+    name = "absurd"
+
+    def __init__(self) -> None:
+        self.k = 0
+
+    def reset(self) -> None:
+        self.k = 0
+
+    def step(self, ref: object, meas: object, dt: float) -> np.ndarray:
+        self.k += 1
+        return np.array([1e40 if self.k > 5 else 0.0, 0.0])
+
+
+def test_a_command_no_frame_can_carry_stops_the_run_safely(virtual_channel: str) -> None:
+    cfg = HostConfig()
+    settings = RunSettings(duration_s=0.05)
+    ref = load_trajectory("circle", cfg.arm).sample(np.arange(settings.cycles) / 1000.0)
+    with bench(load_scenario("default"), virtual_channel) as b:
+        b.client.wait_present(5.0)
+        b.client.sim_reset(ref.q[0], ref.dq[0])
+        b.client.bring_up()
+        rec = run_loop(b.client, _Absurd(), ref, settings)  # type: ignore[arg-type]
+        b.client.idle_all()
+    assert rec.stop_kind == "controller" and rec.cycles == 6
+    assert "cannot be sent at t = 0.005 s" in rec.stop_reason
