@@ -31,7 +31,7 @@ import math
 import os
 import re
 from collections.abc import Callable, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import Future, ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -43,6 +43,7 @@ from .compare import run_through_bench, write_csv
 from .config import HostConfig
 from .errors import CanarmError
 from .metrics import cartesian_error_m
+from .rtsched import use_fifo
 from .runner import RunRecord, RunSettings
 
 __all__ = [
@@ -241,8 +242,10 @@ def classify(
     return ("survived" if worst <= SURVIVE_ERROR_M else "degraded"), detect, None
 
 
-def execute(spec: CampaignRun, out: Path) -> dict[str, Any]:
+def execute(spec: CampaignRun, out: Path, rt_priority: int | None = None) -> dict[str, Any]:
     """One campaign run (in a worker process); never raises for a run that fails."""
+    if rt_priority is not None and spec.mode == "realtime":
+        use_fifo(rt_priority)  # the emulator this run starts inherits it
     host = HostConfig()
     work = out / "runs" / spec.run_id
     scenario = out / "scenarios" / f"{spec.run_id}.toml"
@@ -329,37 +332,49 @@ def run_campaign(
     workers: int | None = None,
     progress: Callable[[int, int, dict[str, Any]], None] | None = None,
     runs: Sequence[CampaignRun] | None = None,
+    rt_priority: int | None = None,
 ) -> list[dict[str, Any]]:
-    """Run the campaign in a pool of worker processes; write faults.csv; return the rows."""
+    """Run the campaign: the lockstep runs in a pool of worker processes, then the real-time
+    ones one at a time (a real-time run must not share the machine with another; with
+    ``rt_priority`` under SCHED_FIFO). Write faults.csv; return the rows in campaign order."""
     specs = list(runs) if runs is not None else campaign(quick)
     (out / "scenarios").mkdir(parents=True, exist_ok=True)
     (out / "runs").mkdir(parents=True, exist_ok=True)
     for spec in specs:
         (out / "scenarios" / f"{spec.run_id}.toml").write_text(scenario_text(spec))
     rows: list[dict[str, Any]] = []
-    with ProcessPoolExecutor(max_workers=workers or max(1, os.cpu_count() or 1)) as pool:
-        futures = {pool.submit(execute, spec, out): spec for spec in specs}
-        for future in as_completed(futures):
-            spec = futures[future]
-            try:
-                row = future.result()
-            except Exception as exc:  # a bug in a run is the campaign's failure, not ours
-                row = {
-                    "fault": spec.fault,
-                    "level": spec.level,
-                    "mode": spec.mode,
-                    "run_id": spec.run_id,
-                    "status": "crashed",
-                    "stop_reason": f"{type(exc).__name__}: {exc}",
-                }
-            rows.append(row)
-            if progress is not None:
-                progress(len(rows), len(specs), row)
+    stages = (
+        ([s for s in specs if s.mode != "realtime"], workers or max(1, os.cpu_count() or 1)),
+        ([s for s in specs if s.mode == "realtime"], 1),
+    )
+    for stage, n_workers in stages:
+        if not stage:
+            continue
+        with ProcessPoolExecutor(max_workers=n_workers) as pool:
+            futures = {pool.submit(execute, spec, out, rt_priority): spec for spec in stage}
+            for future in as_completed(futures):
+                rows.append(_row_of(future, futures[future]))
+                if progress is not None:
+                    progress(len(rows), len(specs), rows[-1])
     order = {s.run_id: i for i, s in enumerate(specs)}
     rows.sort(key=lambda r: order[r["run_id"]])
     _with_baseline(rows, out, HostConfig().arm)
     write_csv(out / "faults.csv", rows, FAULTS_COLUMNS)
     return rows
+
+
+def _row_of(future: Future[dict[str, Any]], spec: CampaignRun) -> dict[str, Any]:
+    try:
+        return future.result()
+    except Exception as exc:  # a bug in a run is the campaign's failure: a crash row
+        return {
+            "fault": spec.fault,
+            "level": spec.level,
+            "mode": spec.mode,
+            "run_id": spec.run_id,
+            "status": "crashed",
+            "stop_reason": f"{type(exc).__name__}: {exc}",
+        }
 
 
 def _fmt(value: Any, digits: int = 3) -> str:
@@ -422,7 +437,9 @@ def write_report(out: Path, rows: Sequence[dict[str, Any]], quick: bool, machine
     return path
 
 
-def faults_command(out: Path, quick: bool, workers: int | None) -> int:
+def faults_command(
+    out: Path, quick: bool, workers: int | None, rt_priority: int | None = None
+) -> int:
     """``canarm faults``: run, report, and the exit code (0, or 1 if any run crashed)."""
     import platform
 
@@ -439,7 +456,10 @@ def faults_command(out: Path, quick: bool, workers: int | None) -> int:
         click.echo(f"faults: {done}/{total} {row['run_id']}: {row['status']}", err=True)
 
     try:
-        rows = run_campaign(out, quick, workers, line)
+        if rt_priority is not None:
+            use_fifo(rt_priority)  # fails here, in one line, if it cannot be had
+            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+        rows = run_campaign(out, quick, workers, line, rt_priority=rt_priority)
     except KeyboardInterrupt:
         click.echo("canarm: fault campaign interrupted", err=True)
         return 130

@@ -300,13 +300,19 @@ def compare_cmd(out: Path, quick: bool, workers: int | None, controllers: tuple[
 @click.option(
     "--workers", type=click.IntRange(1, 64), default=None, help="Parallel runs (default: cores)."
 )
-def faults_cmd(out: Path, quick: bool, workers: int | None) -> None:
+@click.option(
+    "--rt-priority",
+    type=click.IntRange(1, 99),
+    default=None,
+    help="SCHED_FIFO priority for the real-time runs (run one at a time in any case).",
+)
+def faults_cmd(out: Path, quick: bool, workers: int | None, rt_priority: int | None) -> None:
     """Run a fault campaign through the bench (one run per fault type and level); write
     faults.csv and report.md to OUT. Exit 1 if any run crashed."""
     from .campaign import faults_command
 
     try:
-        code = faults_command(out, quick, workers)
+        code = faults_command(out, quick, workers, rt_priority)
     except CanarmError as exc:
         raise _CliError(str(exc)) from None
     sys.exit(code)
