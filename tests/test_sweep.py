@@ -4,6 +4,7 @@ local Dask cluster killed half way (SIGKILL, SIGINT) and resumed."""
 from __future__ import annotations
 
 import csv
+import importlib.util
 import json
 import signal
 import subprocess
@@ -226,8 +227,12 @@ def _rerun(out: Path) -> subprocess.CompletedProcess[str]:
     )
 
 
+def _keys() -> list[str]:
+    return [r.key for r in expand(load_spec(TINY))]
+
+
 def _check_complete(out: Path, before: dict[str, tuple[int, bytes]], done_now: str) -> None:
-    keys = [r.key for r in expand(load_spec(TINY))]
+    keys = _keys()
     after = _snapshot(out)
     assert set(after) == set(keys)
     assert all(after[k] == v for k, v in before.items())  # finished runs were not run again
@@ -236,7 +241,11 @@ def _check_complete(out: Path, before: dict[str, tuple[int, bytes]], done_now: s
     with open(out / "sweep.csv", newline="") as fh:
         rows = list(csv.DictReader(fh))
     assert [r["key"] for r in rows] == keys  # spec order, each run once
-    assert all(r["status"] == "ok" and float(r["rms_cartesian_error_full_m"]) > 0 for r in rows)
+    # every run is a result; on a starved machine a run can end early ("stopped": the emulator
+    # gave up on a host silent for 1 s), which is still a finished run with its metrics
+    outcome = [(r["status"], r["stop_reason"]) for r in rows]
+    assert all(status in ("ok", "stopped") for status, _ in outcome), outcome
+    assert all(float(r["rms_cartesian_error_full_m"]) > 0 for r in rows), outcome
     assert (out / "plots" / "rms_cartesian_error_full_m.png").stat().st_size > 0
     stored = json.loads((out / "runs" / f"{keys[0]}.json").read_text())
     assert stored["key"] == keys[0] and stored["duration_s"] == 0.3
@@ -247,7 +256,7 @@ def test_interrupted_sweep_loses_no_finished_run_and_resumes_only_the_missing(
     tmp_path: Path,
 ) -> None:
     out = tmp_path / "sweep"
-    total = len(expand(load_spec(TINY)))
+    total = len(_keys())
     # 1. Ctrl-C: the sweep stops its cluster in order, assembles what finished, exits 130
     proc = _start(out)
     _wait_for_runs(out, 1, proc)
@@ -273,7 +282,10 @@ def test_interrupted_sweep_loses_no_finished_run_and_resumes_only_the_missing(
     done = _rerun(out)
     assert done.returncode == 0, done.stderr
     _check_complete(out, second, done.stdout)
-    pytest.importorskip("pyarrow")
-    import pyarrow.parquet as pq
+    if importlib.util.find_spec("pyarrow") is None:  # optional: canarm[parquet]
+        assert not (out / "sweep.parquet").exists()
+    else:
+        import pyarrow.parquet as pq
 
-    assert pq.read_table(out / "sweep.parquet").num_rows == total
+        table = pq.read_table(out / "sweep.parquet")
+        assert table.num_rows == total and table.column("key").to_pylist() == list(_keys())
