@@ -118,6 +118,8 @@ def _disarms(text: str, after: float) -> dict[int, tuple[float, str]]:
     return found
 
 
+KILL_AFTER = [0.1, 3.0]
+"""The kill comes this long (uniform, s) after the run started moving (--kill-after)."""
 RT_PRIORITY: list[str] = []
 """``--rt-priority N`` for every real-time process (set from the command line)."""
 
@@ -147,7 +149,7 @@ def kill_host_spawned(rep: int, out: Path) -> Result:
     out.mkdir(parents=True, exist_ok=True)
     proc = _play(out)
     moving = _wait_moving(out, proc)
-    after = random.uniform(0.1, 3.0)
+    after = random.uniform(*KILL_AFTER)
     time.sleep(after)
     killed = time.monotonic()
     proc.kill()
@@ -221,7 +223,7 @@ def kill_host_attached(reps: int, out: Path) -> list[Result]:
                 results.append(Result("host, attached emulator", rep, False, 0.0, note=str(exc)))
                 _print(results[-1])
                 continue
-            after = random.uniform(0.1, 3.0)
+            after = random.uniform(*KILL_AFTER)
             time.sleep(after)
             killed = time.monotonic()
             proc.kill()
@@ -252,7 +254,7 @@ def kill_emulator(rep: int, out: Path) -> Result:
     moving = _wait_moving(out, proc)
     group = _group_of(out / "emulator.log")
     (pid,) = _emulator_pids(group)
-    after = random.uniform(0.1, 3.0)
+    after = random.uniform(*KILL_AFTER)
     time.sleep(after)
     killed_wall, killed = time.time(), time.monotonic()
     os.kill(pid, signal.SIGKILL)
@@ -347,8 +349,11 @@ def main() -> int:
         help="SCHED_FIFO priority for the host and emulator (canarm's --rt-priority; 0: none). "
         "On a busy machine a real-time run without it may stop by itself before the kill.",
     )
+    ap.add_argument("--kill-after", default="0.1:3.0", metavar="LO:HI", help="s (uniform).")
     args = ap.parse_args()
     random.seed(args.seed)
+    lo, _, hi = args.kill_after.partition(":")
+    KILL_AFTER[:] = [float(lo), float(hi)]
     if args.rt_priority:
         RT_PRIORITY[:] = ["--rt-priority", str(args.rt_priority)]
     results: list[Result] = []

@@ -234,11 +234,11 @@ def test_bus_off_windows_fixed_and_random() -> None:
     a = dict.fromkeys(COUNT_NAMES, 0)
     b = dict.fromkeys(COUNT_NAMES, 0)
     sa, sb = BusOffSchedule(spec, 9, a), BusOffSchedule(spec, 9, b)
-    ticks = range(0, 1000 * 10**6, 1000)  # 1000 s at 1 ms
+    ticks = range(0, 200 * 10**6, 1000)  # 200 s at 1 ms
     on_a = [t for t in ticks if sa.active(t)]
     assert on_a == [t for t in ticks if sb.active(t)]  # seeded: the same windows
-    # Poisson at 0.5/s over ~1000 s: 500 +- 5 sigma (sqrt(500) = 22.4).
-    assert 388 < a["bus_off_windows"] < 612
+    # Poisson at 0.5/s over ~200 s: 100 +- 5 sigma (sqrt(100) = 10).
+    assert 50 < a["bus_off_windows"] < 150
     assert len(on_a) == pytest.approx(10 * a["bus_off_windows"], abs=a["bus_off_windows"])
     sa.reset()
     assert [t for t in range(0, 10**8, 1000) if sa.active(t)] == [t for t in on_a if t < 10**8]

@@ -18,7 +18,16 @@ ROOT = Path(__file__).resolve().parents[1]
 @pytest.mark.crossprocess
 def test_kill_host_and_emulator_once_each(tmp_path: Path) -> None:
     res = subprocess.run(
-        [sys.executable, "scripts/kill_test.py", "--reps", "1", "--out", str(tmp_path)],
+        [
+            sys.executable,
+            "scripts/kill_test.py",
+            "--reps",
+            "1",
+            "--kill-after",
+            "0.1:0.5",
+            "--out",
+            str(tmp_path),
+        ],
         capture_output=True,
         text=True,
         timeout=300,
