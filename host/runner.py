@@ -15,7 +15,8 @@ extrapolated with its last velocity, q = q_last + dq_last * (cycles held * perio
 counted in ``RunRecord.held``. After more than ``feedback_hold_s`` of consecutive held
 cycles on any axis the run stops (a safe stop: the session then puts every axis in IDLE).
 The same rule in both modes: in lockstep a step whose answer carries no estimate for an
-axis is held; in real time a cycle that finds no new one. With
+axis is held; in real time a cycle that finds no new one. An estimate that cannot be true
+(``max_feedback_speed_rad_s``: a corrupted payload) is held the same way. With
 ``max_following_error_rad`` the run also stops when a measured joint angle is further
 than that from the reference (a drive's following-error window).
 """
@@ -54,6 +55,9 @@ class RunSettings:
     ~5.5 mrad of extrapolation error at the circle's 1.1 rad/s^2)."""
     max_following_error_rad: float | None = None
     """Stop when |q_ref - q_measured| of a joint exceeds this (None: no limit)."""
+    max_feedback_speed_rad_s: float = 100.0
+    """An estimate implying a joint speed beyond this (5x the default drives' 20 rad/s
+    velocity limit, which faults them) is not believed: held like a missing one."""
 
     @property
     def hold_cycles(self) -> int:
@@ -99,6 +103,8 @@ class RunRecord:
     stop_kind: str = ""
     """Why a partial run stopped: feedback, drive-fault, following-error, controller, bus,
     interrupted ("" for a complete run)."""
+    implausible_estimates: int = 0
+    """Encoder estimates not believed (see ``RunSettings.max_feedback_speed_rad_s``)."""
     wall_time_s: float = 0.0
     deadline_misses: int = 0
     period_jitter_us: list[float] = field(default_factory=list)
@@ -146,6 +152,7 @@ class RunRecord:
             partial=self.partial,
             stop_reason=self.stop_reason,
             stop_kind=self.stop_kind,
+            implausible_estimates=self.implausible_estimates,
             wall_time_s=self.wall_time_s,
             deadline_misses=self.deadline_misses,
             period_jitter_us=self.period_jitter_us,
@@ -270,6 +277,7 @@ def run_loop(
         rec.stop("bus", str(exc))
     except KeyboardInterrupt:
         rec.stop("interrupted", "interrupted")
+    rec.implausible_estimates = hold.implausible
     rec.wall_time_s = time.monotonic() - start
     rec.period_jitter_us = jitter
     return rec.trimmed()
@@ -284,6 +292,10 @@ class _Hold:
     it just drained, which are fresh): an axis is held while no new estimate came and the
     newest is older than two control periods (the drive's cyclic frames are not in phase
     with the host's cycle), and the run stops once it is older than the hold.
+
+    An estimate that cannot be believed (not finite, a speed beyond
+    ``max_feedback_speed_rad_s``, or a position that far from the last believed one in the
+    time between them: a corrupted payload) counts as no estimate: held, and counted.
     """
 
     def __init__(self, client: ArmClient, settings: RunSettings) -> None:
@@ -292,28 +304,46 @@ class _Hold:
         self._dt = settings.period_s
         self._lockstep = settings.mode == "lockstep"
         self._hold_s = settings.feedback_hold_s
+        self._v_max = settings.max_feedback_speed_rad_s
         # The reset's estimates count as fresh for the first cycle.
         self._seen = [a.encoder_frames - (1 if a.encoder_frames else 0) for a in client.axes]
         self._held = [0] * len(client.axes)
+        self._q = [math.nan] * len(client.axes)
+        self._dq = [0.0] * len(client.axes)
+        self._t = [0.0] * len(client.axes)
+        self.implausible = 0
+
+    def _believable(self, i: int, q: float, dq: float, span_s: float) -> bool:
+        v_max = self._v_max
+        if not abs(dq) <= v_max:  # False for NaN
+            return False
+        last = self._q[i]
+        return last != last or abs(q - last) <= v_max * span_s  # nothing believed yet: any
 
     def update(self, q: np.ndarray, dq: np.ndarray, held_out: np.ndarray) -> str | None:
-        """Extrapolate ``q`` of each axis without a new estimate; record the hold (in
-        cycles) in ``held_out``; say why to stop once an axis has been held too long."""
+        """Replace ``q``/``dq`` of each axis without a new believable estimate by the last
+        believed one extrapolated; record the hold (in cycles) in ``held_out``; say why to
+        stop once an axis has been held too long."""
         now = time.monotonic()
         for i, axis in enumerate(self._axes):
             frames = axis.encoder_frames
             fresh = frames != self._seen[i]
             self._seen[i] = frames
-            if self._lockstep:
-                if fresh:
+            if fresh:
+                span = (self._held[i] + 1) * self._dt if self._lockstep else now - self._t[i]
+                if self._believable(i, float(q[i]), float(dq[i]), max(span, self._dt)):
+                    self._q[i], self._dq[i], self._t[i] = float(q[i]), float(dq[i]), now
                     self._held[i] = 0
                     continue
+                self.implausible += 1
+            if self._lockstep:
                 self._held[i] += 1
                 age = self._held[i] * self._dt
                 too_long = self._held[i] > self._limit
             else:
-                age = now - axis.encoder_time
-                if fresh or age <= 2.0 * self._dt:  # a frame may fall just after a cycle
+                age = now - self._t[i]
+                if age <= 2.0 * self._dt:  # a frame may fall just after a cycle
+                    q[i], dq[i] = self._q[i], self._dq[i]
                     continue
                 too_long = age > self._hold_s
             held_out[i] = max(1, round(age / self._dt))
@@ -322,7 +352,8 @@ class _Hold:
                     f"no feedback from node {axis.node_id} for {age:.3f} s "
                     f"(held at most {self._hold_s:g} s)"
                 )
-            q[i] += dq[i] * age
+            q[i] = self._q[i] + self._dq[i] * age
+            dq[i] = self._dq[i]
         return None
 
 

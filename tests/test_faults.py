@@ -467,3 +467,28 @@ def test_a_command_no_frame_can_carry_stops_the_run_safely(virtual_channel: str)
         b.client.idle_all()
     assert rec.stop_kind == "controller" and rec.cycles == 6
     assert "cannot be sent at t = 0.005 s" in rec.stop_reason
+
+
+def test_an_estimate_that_cannot_be_true_is_held_like_a_missing_one() -> None:
+    """A bit flip in a float's exponent turns 1 rad into 1e30; a flipped sign, into -1 rad:
+    neither can follow from the last estimate at under 100 rad/s, so both are held."""
+    from types import SimpleNamespace
+
+    from host.runner import _Hold
+
+    axis = SimpleNamespace(encoder_frames=1, encoder_time=0.0, node_id=0)
+    hold = _Hold(SimpleNamespace(axes=[axis]), RunSettings())  # type: ignore[arg-type]
+    held = np.zeros((6, 1), dtype=np.int32)
+    got = []
+    for k, (pos, vel) in enumerate(
+        [(1.0, 0.5), (1.0005, 0.5), (1e30, 0.5), (-1.0, 0.5), (1.002, 1e4), (1.002, 0.5)]
+    ):
+        axis.encoder_frames += 1  # a new frame every cycle
+        q, dq = np.array([pos]), np.array([vel])
+        assert hold.update(q, dq, held[k]) is None
+        got.append((float(q[0]), float(dq[0])))
+    assert hold.implausible == 3
+    np.testing.assert_array_equal(held[:, 0], [0, 0, 1, 2, 3, 0])
+    assert got[2] == pytest.approx((1.0005 + 0.5 * 0.001, 0.5))
+    assert got[4] == pytest.approx((1.0005 + 0.5 * 0.003, 0.5))
+    assert got[5] == (1.002, 0.5)  # believable again: 1.5 mrad in 4 ms
