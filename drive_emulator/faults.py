@@ -9,8 +9,10 @@ and receives (``in``):
 * ``drop``: a sent frame is lost; ``drop_in``: a received frame is lost;
 * ``duplicate``: a sent frame arrives twice;
 * ``reorder``: a sent frame is held back and goes out after the next one;
-* ``corrupt``: one payload bit of a sent frame is flipped (a fault at the source: on a real
-  bus the CRC would discard a frame corrupted on the wire, which is ``drop``);
+* ``corrupt``: one payload bit of a sent drive frame is flipped (a fault at the source: on
+  a real bus the CRC would discard a frame corrupted on the wire, which is ``drop``); the
+  simulation's own frames (extended identifiers: truth, stepping) are the bench's
+  instruments and are never corrupted, so the recorded true state stays true;
 * ``short_dlc``: a sent frame goes out with its payload cut short (a wrong DLC).
 
 **Timing**: ``delay_s`` and ``jitter_s``: in real time every sent frame is held for
@@ -492,7 +494,7 @@ class FaultInjector:
             if s.drop and rng.random() < s.drop:
                 self.counts["drop"] += 1
                 continue
-            if s.corrupt and frame.data and rng.random() < s.corrupt:
+            if s.corrupt and frame.data and not frame.is_extended and rng.random() < s.corrupt:
                 bit = int(rng.integers(0, 8 * len(frame.data)))
                 data = bytearray(frame.data)
                 data[bit // 8] ^= 1 << (bit % 8)
