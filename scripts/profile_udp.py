@@ -8,7 +8,8 @@ twice through ``run_session``, once for ``--short`` and once for ``--long`` seco
 the differences, so start-up (imports, bring-up) cancels out. Per cycle it reports the wall
 time, the host's CPU time (this process, getrusage SELF) and the emulator's (the reaped child,
 getrusage CHILDREN), user and system apart. Wall time not covered by either process's CPU is
-time when neither ran: the hand-offs (one process wakes when the other's frame arrives).
+time when neither ran: the hand-offs (one process wakes when the other's frame arrives); CPU
+time beyond the wall time is time both ran at once, on two cores.
 """
 
 from __future__ import annotations
@@ -61,8 +62,12 @@ def main() -> None:
         ("  of which system (socket calls)", hs),
         ("emulator CPU (user + system)", eu + es),
         ("  of which system (socket calls)", es),
-        ("neither process on a CPU (hand-offs)", wall - (hu + hs + eu + es)),
     ]
+    idle = wall - (hu + hs + eu + es)
+    if idle >= 0:
+        rows.append(("neither process on a CPU (hand-offs)", idle))
+    else:  # on two cores the two processes also run at the same time (echoes, logging)
+        rows.append(("both processes on a CPU at once (overlap)", -idle))
     for name, us in rows:
         print(f"{name:<44} {us:8.1f} us")
     print(f"real-time factor: {1000.0 / wall:.2f}")
