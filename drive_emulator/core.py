@@ -400,13 +400,17 @@ class EmulatorCore:
             self.stats.missing_command_replies += 1
             return [self._done(k, SimStatus.MISSING_COMMANDS, 0)]
         self._run(msg.dt_us)
-        frames = self._feedback_frames()
-        frames.extend(self._due_heartbeats())
+        self._last_step = k  # stepped: a retry republishes this answer, never steps again
+        self.stats.steps += 1
+        try:
+            frames = self._feedback_frames()
+            frames.extend(self._due_heartbeats())
+        except CodecError:  # a state no frame can carry: the answer is its Done alone
+            self.stats.encode_failures += 1
+            frames = []
         frames = self._on_wire(frames)
         frames.append(self._done(k, SimStatus.OK, len(frames)))
-        self._last_step = k
         self._cached = frames
-        self.stats.steps += 1
         return frames
 
     def _done(self, k: int, status: int, n_frames: int) -> Frame:

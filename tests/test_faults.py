@@ -492,3 +492,22 @@ def test_an_estimate_that_cannot_be_true_is_held_like_a_missing_one() -> None:
     assert got[2] == pytest.approx((1.0005 + 0.5 * 0.001, 0.5))
     assert got[4] == pytest.approx((1.0005 + 0.5 * 0.003, 0.5))
     assert got[5] == (1.002, 0.5)  # believable again: 1.5 mrad in 4 ms
+
+
+def test_a_step_whose_feedback_no_frame_can_carry_is_answered_once() -> None:
+    """The step has advanced physics when its feedback fails to encode: its answer is its
+    Done alone, and a retry republishes that, never stepping again (a known gap, closed)."""
+    from dbc import CodecError, SimStep
+
+    core = EmulatorCore(load_scenario("default"), CODEC, "lockstep")
+
+    def unencodable() -> list[Frame]:
+        raise CodecError("no frame carries this")
+
+    core._feedback_frames = unencodable  # type: ignore[method-assign]
+    step = CODEC.encode(SimStep(1, 1000, 0))
+    first = core.handle(step)
+    again = core.handle(step)
+    assert first == again and len(first) == 1
+    assert CODEC.decode(first[0]) == SimStepDone(1, SimStatus.OK, 0)
+    assert core.time_us == 1000 and core.stats.steps == 1 and core.stats.encode_failures == 1
