@@ -21,7 +21,7 @@ from .errors import CanarmError
 from .output import plot_tracking, write_metrics, write_trace
 from .rtsched import use_fifo
 from .runner import RunSettings
-from .session import BusChoice, run_session
+from .session import LOG_FORMATS, BusChoice, run_session
 from .summary import print_summary, run_metrics
 from .trajectories import DEFAULT_TRAJECTORY, describe, load_trajectory
 
@@ -434,8 +434,22 @@ def sweep_cmd(**options: Any) -> None:
     "--fault",
     default=None,
     metavar="NAME=RATE,...",
-    help="Inject seeded bus faults at the emulator (drop, drop_in, duplicate, reorder, corrupt, "
-    "short_dlc).",
+    help="Inject seeded faults at the emulator: drop, drop_in, duplicate, reorder, corrupt, "
+    "short_dlc, delay_s, jitter_s, bus_off, babble, encoder faults, ... (docs/faults.md).",
+)
+@click.option(
+    "--feedback-hold",
+    type=click.FloatRange(0.0, 10.0),
+    default=0.1,
+    show_default=True,
+    help="Real time: hold (extrapolate) missing feedback this long, s, then stop safely.",
+)
+@click.option(
+    "--log-format",
+    type=click.Choice(sorted(LOG_FORMATS)),
+    default="log",
+    show_default=True,
+    help="Bus log format: candump log, Vector ASC or BLF (python-can's writers).",
 )
 @click.option(
     "--pace-bitrate",
@@ -498,6 +512,8 @@ class PlayOptions:
     gains: tuple[str, ...]
     feedback_timeout: float | None
     fault: str | None
+    feedback_hold: float
+    log_format: str
     pace_bitrate: int | None
     rt_priority: int | None
     quiet: bool
@@ -538,7 +554,11 @@ def _play(o: PlayOptions) -> int:
     ctrl = make_controller(o.controller, preset, model, parse_assignments(o.gains))
     traj = load_trajectory(o.trajectory, config.arm, elbow=1 if o.elbow == "up" else -1)
     settings = RunSettings(
-        rate_hz=o.rate, duration_s=o.duration, mode=o.mode, feedback_timeout_s=o.feedback_timeout
+        rate_hz=o.rate,
+        duration_s=o.duration,
+        mode=o.mode,
+        feedback_timeout_s=o.feedback_timeout,
+        feedback_hold_s=o.feedback_hold,
     )
     ref = traj.sample(np.arange(settings.cycles) / o.rate)
     check_joint_limits(config, ref.t, ref.q + np.asarray(o.initial_error))
@@ -561,7 +581,15 @@ def _play(o: PlayOptions) -> int:
     try:
         with _progress(len(ref.t), o.quiet) as tick:
             result = run_session(
-                ctrl, ref, settings, config, bus_choice, o.out, o.initial_error, progress=tick
+                ctrl,
+                ref,
+                settings,
+                config,
+                bus_choice,
+                o.out,
+                o.initial_error,
+                progress=tick,
+                log_format=o.log_format,
             )
     except KeyboardInterrupt:
         click.echo("canarm: interrupted before the run started; drives set to IDLE", err=True)

@@ -158,4 +158,6 @@ def print_summary(metrics: dict[str, Any], out: Path) -> None:
         table.add_row(k, v)
     console = Console(stderr=False)
     console.print(table)
-    console.print(f"results in [bold]{out}[/bold]: metrics.json, trace.csv, bus.log, tracking.png")
+    names = ("metrics.json", "trace.csv", "bus.log", "bus.asc", "bus.blf", "tracking.png")
+    present = ", ".join(n for n in names if (out / n).exists())
+    console.print(f"results in [bold]{out}[/bold]: {present}")

@@ -47,6 +47,8 @@ def test_trajectories_lists_the_builtins() -> None:
         (["play", "--mode", "realtime", "--rt-priority", "0"], "priorities are 1..99"),
         (["play", "--attach", "--pace-bitrate", "500000"], "drop --attach"),
         (["play", "--pace-bitrate", "5000000"], "--pace-bitrate"),
+        (["play", "--log-format", "pcap"], "'--log-format': 'pcap' is not one of"),
+        (["play", "--feedback-hold", "-1"], "--feedback-hold"),
     ],
 )
 def test_bad_input_is_one_line_and_exit_2(args: list[str], fragment: str, tmp_path: Path) -> None:
