@@ -374,10 +374,23 @@ class ArmClient:
 
     # --- the control cycle --------------------------------------------------------------
 
+    def clip_torques(self, tau_joint_nm: np.ndarray) -> np.ndarray:
+        """Joint torques clipped to each joint's ``torque_limit_nm`` (the host config's promise:
+        never commanded beyond), as a new array. A non-finite torque is passed on, for the
+        run to stop on, never turned into a limit."""
+        out = np.array(tau_joint_nm, dtype=np.float64)
+        for i, axis in enumerate(self.axes):
+            limit = axis.joint.torque_limit_nm
+            if out[i] > limit:
+                out[i] = limit
+            elif out[i] < -limit:
+                out[i] = -limit
+        return out
+
     def send_torques(self, tau_joint_nm: np.ndarray) -> None:
         msgs = [
             SetInputTorque(axis.node_id, axis.joint.motor_torque_nm(float(tau)))
-            for axis, tau in zip(self.axes, tau_joint_nm, strict=True)
+            for axis, tau in zip(self.axes, self.clip_torques(tau_joint_nm), strict=True)
         ]
         for msg in msgs:
             self.send(msg)

@@ -233,8 +233,10 @@ def run_loop(
                 client.truth(q_true, dq_true)
             else:
                 q_true[:], dq_true[:] = q_meas, dq_meas
-            tau = controller.step(
-                Reference(ref.q[k], ref.dq[k], ref.ddq[k]), JointState(q_meas, dq_meas), dt
+            tau = client.clip_torques(
+                controller.step(
+                    Reference(ref.q[k], ref.dq[k], ref.ddq[k]), JointState(q_meas, dq_meas), dt
+                )
             )
             rec.t[k] = ref.t[k]
             rec.q_ref[k] = ref.q[k]

@@ -100,3 +100,13 @@ def test_lost_frames_cost_retries_not_a_different_run(
     assert retries > 0
     np.testing.assert_array_equal(lossy.q, clean.q)
     np.testing.assert_array_equal(lossy.tau, clean.tau)
+
+
+def test_the_host_never_commands_beyond_its_joint_torque_limit(virtual_channel: str) -> None:
+    """HostConfig's torque_limit_nm is a promise kept at the client: a joint limited to 40 N.m
+    (below the ~120 N.m RMS that gravity alone asks of joint 1) is commanded at most 40."""
+    cfg = HostConfig(joints=(JointConfig(0, torque_limit_nm=40.0), JointConfig(1)))
+    with bench(load_scenario("ideal"), virtual_channel, host_config=cfg) as b:
+        rec = play(b, duration_s=0.3, host_config=cfg)
+    assert np.nanmax(np.abs(rec.tau[:, 0])) == 40.0
+    assert np.nanmax(np.abs(rec.tau[:, 1])) > 0.0
