@@ -213,7 +213,6 @@ def run_loop(
                 if silent is not None:
                     rec.stop("feedback", f"{silent} at t = {ref.t[k]:.3f} s")
                     break
-            t0 = perf()
             client.measured(q_meas, dq_meas)
             lost = hold.update(q_meas, dq_meas, rec.held[k])
             if lost is not None:
@@ -233,11 +232,11 @@ def run_loop(
                 client.truth(q_true, dq_true)
             else:
                 q_true[:], dq_true[:] = q_meas, dq_meas
-            tau = client.clip_torques(
-                controller.step(
-                    Reference(ref.q[k], ref.dq[k], ref.ddq[k]), JointState(q_meas, dq_meas), dt
-                )
-            )
+            reference = Reference(ref.q[k], ref.dq[k], ref.ddq[k])
+            t0 = perf()
+            raw = controller.step(reference, JointState(q_meas, dq_meas), dt)
+            rec.step_time_us[k] = (perf() - t0) * 1e6  # the controller's step alone
+            tau = client.clip_torques(raw)
             rec.t[k] = ref.t[k]
             rec.q_ref[k] = ref.q[k]
             rec.dq_ref[k] = ref.dq[k]
@@ -246,7 +245,6 @@ def run_loop(
             rec.q_meas[k] = q_meas
             rec.dq_meas[k] = dq_meas
             rec.tau[k] = tau
-            rec.step_time_us[k] = (perf() - t0) * 1e6
             if diag is not None:
                 for key, value in diag().items():
                     if key not in rec.diagnostics:
