@@ -256,7 +256,8 @@ def main(
     print(
         f"canarm-drive: exit ({reason}); steps {s.steps}, frames in {s.frames_in} "
         f"out {s.frames_out}, retries {s.step_retries}, malformed {s.malformed_frames}, "
-        f"send errors {runner.send_errors}, overruns {runner.overruns}"
+        f"send errors {runner.send_errors}, overruns {runner.overruns}, "
+        f"periods lost {runner.lost_periods}"
         + (f", faults injected {injected}" if core.faults.any else "")
         + (_wire_summary(runner.pacer) if runner.pacer is not None else ""),
         file=sys.stderr,
@@ -308,6 +309,7 @@ def _write_summary(
             **asdict(core.stats),
             "send_errors": runner.send_errors,
             "overruns": runner.overruns,
+            "lost_periods": runner.lost_periods,
         },
         "faults": core.faults.as_dict(),
         "fault_counts": core.fault_counts,

@@ -32,6 +32,9 @@ from .core import EmulatorCore, TimeMode
 from .faults import DelayLine, FaultInjector, FaultSpec
 from .pacing import WirePacer
 
+_MAX_CATCH_UP = 10
+"""Real time: at most this many periods simulated in one go after falling behind."""
+
 __all__ = ["EmulatorRunner", "RunnerConfig", "frame_from_message", "message_from_frame"]
 
 
@@ -79,6 +82,8 @@ class EmulatorRunner:
         self._last_host: float | None = None
         self.send_errors = 0
         self.overruns = 0
+        self.lost_periods = 0
+        """Real time: periods skipped, not simulated, because the emulator fell too far behind."""
         # Interfaces such as udp_multicast hand a sender its own frames back: recognised here
         # and skipped, before decoding (and before any fault draws, so faults stay seeded).
         self._echo = EchoFilter()
@@ -262,6 +267,12 @@ class EmulatorRunner:
             if lag > period:  # fell behind: catch up in simulated time, count the overrun
                 steps += int(lag // period)
                 self.overruns += 1
+                if steps > _MAX_CATCH_UP:
+                    # A machine too slow for real time: catching up all of it would take
+                    # longer still and never end. Time is lost instead, and counted.
+                    self.lost_periods += steps - _MAX_CATCH_UP
+                    deadline += period * (steps - _MAX_CATCH_UP)
+                    steps = _MAX_CATCH_UP
             self._send(self.core.advance(period_us * steps))
             self._log_disarms()
             deadline += period * steps
