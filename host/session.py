@@ -155,7 +155,8 @@ def open_client(
     port: int | None = None,
 ) -> Iterator[ArmClient]:
     """A client on an existing bus (python-can's settings), for one-off drive commands."""
-    bus = open_bus(interface, channel, bitrate, port)
+    # Kernel-side receive filters on socketcan: only our drives' frames wake us.
+    bus = open_bus(interface, channel, bitrate, port, node_ids=[j.node_id for j in joints])
     try:
         yield ArmClient(bus, joints)
     finally:
@@ -185,7 +186,8 @@ def run_session(
     with contextlib.ExitStack() as stack:
         emulator: EmulatorProcess | None = None
         if b.attach:
-            bus = open_bus(b.interface, b.channel, b.bitrate, b.port)
+            nodes = [j.node_id for j in host.joints]  # receive filters: our drives only
+            bus = open_bus(b.interface, b.channel, b.bitrate, b.port, node_ids=nodes)
             stack.callback(bus.shutdown)
             check_no_other_host(bus, _describe_bus(b, bus))
         else:
