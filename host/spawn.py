@@ -16,7 +16,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
 
-__all__ = ["LocalBusSettings", "fresh_local_bus", "EmulatorProcess"]
+__all__ = ["LocalBusSettings", "fresh_local_bus", "EmulatorProcess", "emulator_pids"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -33,6 +33,23 @@ def fresh_local_bus() -> LocalBusSettings:
     rnd = random.SystemRandom()
     group = f"ff11::c4a2:{rnd.randrange(0x1000, 0xFFFF):x}:{rnd.randrange(1, 0xFFFF):x}"
     return LocalBusSettings(group=group, port=rnd.randrange(20000, 61000))
+
+
+def emulator_pids(channel: str) -> list[int]:
+    """Processes still running the drive emulator on ``channel`` (a udp group, vcan0, ...),
+    from /proc (Linux; elsewhere none are found): the check that a run left none behind."""
+    pids = []
+    proc = Path("/proc")
+    entries = proc.iterdir() if proc.is_dir() else iter(())
+    for entry in entries:
+        if entry.name.isdigit():
+            try:
+                cmd = (entry / "cmdline").read_bytes().replace(b"\0", b" ").decode()
+            except OSError:
+                continue
+            if "drive_emulator" in cmd and channel in cmd:
+                pids.append(int(entry.name))
+    return pids
 
 
 class EmulatorProcess:

@@ -48,6 +48,8 @@ sys.path.insert(0, str(ROOT))
 import can  # noqa: E402
 import cantools  # noqa: E402
 
+from host.spawn import emulator_pids  # noqa: E402
+
 CANARM = [sys.executable, "-c", "from host.cli import main; main()"]
 DRIVE = [sys.executable, "-m", "drive_emulator"]
 WATCHDOG_S = 0.1  # the default scenario's watchdog_timeout_s
@@ -74,19 +76,6 @@ def _fresh_bus() -> list[str]:
     group = f"ff11::c4a2:{rnd.randrange(0x1000, 0xFFFF):x}:{rnd.randrange(1, 0xFFFF):x}"
     port = rnd.randrange(20000, 61000)
     return ["--interface", "udp_multicast", "--channel", group, "--port", str(port)]
-
-
-def _emulator_pids(group: str) -> list[int]:
-    pids = []
-    for entry in Path("/proc").iterdir():
-        if entry.name.isdigit():
-            try:
-                cmd = (entry / "cmdline").read_bytes().replace(b"\0", b" ").decode()
-            except OSError:
-                continue
-            if "drive_emulator" in cmd and group in cmd:
-                pids.append(int(entry.name))
-    return pids
 
 
 def _group_of(log: Path) -> str:
@@ -156,9 +145,9 @@ def kill_host_spawned(rep: int, out: Path) -> Result:
     proc.wait(10)
     group = _group_of(out / "emulator.log")
     deadline = time.monotonic() + 5.0
-    while _emulator_pids(group) and time.monotonic() < deadline:
+    while emulator_pids(group) and time.monotonic() < deadline:
         time.sleep(0.02)
-    left = _emulator_pids(group)
+    left = emulator_pids(group)
     disarms = _disarms((out / "emulator.log").read_text(), killed)
     return _judge_host("host, spawned emulator", rep, killed - moving, killed, disarms, left)
 
@@ -242,7 +231,7 @@ def kill_host_attached(reps: int, out: Path) -> list[Result]:
     finally:
         drive.send_signal(signal.SIGTERM)
         drive.wait(10)
-    if _emulator_pids(bus[3]):
+    if emulator_pids(bus[3]):
         results[-1].passed = False
         results[-1].note = "the standalone emulator did not exit on SIGTERM"
     return results
@@ -253,7 +242,7 @@ def kill_emulator(rep: int, out: Path) -> Result:
     proc = _play(out)
     moving = _wait_moving(out, proc)
     group = _group_of(out / "emulator.log")
-    (pid,) = _emulator_pids(group)
+    (pid,) = emulator_pids(group)
     after = random.uniform(*KILL_AFTER)
     time.sleep(after)
     killed_wall, killed = time.time(), time.monotonic()

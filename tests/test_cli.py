@@ -17,6 +17,7 @@ import pytest
 from click.testing import CliRunner
 
 from host.cli import main
+from host.spawn import emulator_pids
 
 ROOT = Path(__file__).resolve().parents[1]
 CANARM = [sys.executable, "-c", "from host.cli import main; main()"]
@@ -85,16 +86,7 @@ def _emulator_pids(out: Path) -> list[int]:
     """Processes still running the emulator of the run whose results are in ``out``."""
     first = (out / "emulator.log").read_text().splitlines()[0]
     group = first.split(" on UdpMulticastBus ")[1].split()[0]
-    pids = []
-    for entry in Path("/proc").iterdir():
-        if entry.name.isdigit():
-            try:
-                cmd = (entry / "cmdline").read_bytes().replace(b"\0", b" ").decode()
-            except OSError:
-                continue
-            if "drive_emulator" in cmd and group in cmd:
-                pids.append(int(entry.name))
-    return pids
+    return emulator_pids(group)
 
 
 def _metrics(out: Path) -> dict:  # type: ignore[type-arg]
