@@ -26,6 +26,7 @@ import dataclasses
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -71,19 +72,19 @@ _MAX_INITIAL = 1e3
 """A Sim_Reset state beyond this (rad, rad/s) is refused: no arm is there."""
 
 
-_COMMANDS = frozenset(
-    {
-        SetInputTorque,
-        SetAxisState,
-        SetControllerMode,
-        SetInputVel,
-        SetInputPos,
-        SetLimits,
-        Estop,
-        ClearErrors,
-    }
-)
-"""What a host commands a drive with (counted by a Sim_Step)."""
+_COMMANDS: dict[type, Callable[[Axis, Any], None]] = {
+    SetInputTorque: lambda axis, m: axis.set_input_torque(m.torque_nm),
+    SetAxisState: lambda axis, m: axis.request_state(m.requested_state),
+    SetControllerMode: lambda axis, m: axis.set_controller_mode(m.control_mode, m.input_mode),
+    SetInputVel: lambda axis, m: axis.set_input_vel(m.velocity_rad_s, m.torque_ff_nm),
+    SetInputPos: lambda axis, m: axis.set_input_pos(
+        m.position_rad, m.velocity_ff_rad_s, m.torque_ff_nm
+    ),
+    SetLimits: lambda axis, m: axis.set_limits(m.velocity_limit_rad_s, m.current_limit_a),
+    Estop: lambda axis, m: axis.estop(),
+    ClearErrors: lambda axis, m: axis.clear_errors(),
+}
+"""What a host commands a drive with, and how each applies (counted by a Sim_Step)."""
 
 
 class TimeMode:
@@ -294,24 +295,10 @@ class EmulatorCore:
     @staticmethod
     def _apply_command(axis: Axis, msg: object) -> bool:
         """Apply a host command to an axis; True if ``msg`` was a command at all."""
-        if isinstance(msg, SetInputTorque):
-            axis.set_input_torque(msg.torque_nm)
-        elif isinstance(msg, SetAxisState):
-            axis.request_state(msg.requested_state)
-        elif isinstance(msg, SetControllerMode):
-            axis.set_controller_mode(msg.control_mode, msg.input_mode)
-        elif isinstance(msg, SetInputVel):
-            axis.set_input_vel(msg.velocity_rad_s, msg.torque_ff_nm)
-        elif isinstance(msg, SetInputPos):
-            axis.set_input_pos(msg.position_rad, msg.velocity_ff_rad_s, msg.torque_ff_nm)
-        elif isinstance(msg, SetLimits):
-            axis.set_limits(msg.velocity_limit_rad_s, msg.current_limit_a)
-        elif isinstance(msg, Estop):
-            axis.estop()
-        elif isinstance(msg, ClearErrors):
-            axis.clear_errors()
-        else:
+        apply = _COMMANDS.get(type(msg))
+        if apply is None:
             return False
+        apply(axis, msg)
         return True
 
     def _count_out(self, frames: list[Frame]) -> list[Frame]:
