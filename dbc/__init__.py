@@ -2,7 +2,10 @@
 
 The DBC holds ODrive CANSimple 0.6 (standard ids, nodes 0 and 1; any node id 0..0x3F
 encodes with the same layout) and canarm's simulation frames (extended ids from
-0x18CA0000). This package never imports python-can: it speaks :class:`Frame`.
+0x18CA0000). The codec never imports python-can: it speaks :class:`Frame`. Two bus-side
+pieces both ends share live here too: ``dbc.echo`` (recognising one's own frames) and
+``dbc.udp`` (canarm's udp_multicast bus, whose own frames the kernel drops), the only
+modules of the package that use python-can.
 
     codec = Codec()
     frame = codec.encode(SetInputTorque(node_id=1, torque_nm=2.5))
@@ -10,7 +13,7 @@ encodes with the same layout) and canarm's simulation frames (extended ids from
 """
 
 from .codec import DBC_RESOURCE, TAU, Codec, load_database
-from .echo import EchoFilter
+from .echo import EchoFilter, echoes_own_frames
 from .errors import CodecError
 from .ids import (
     CMD_CLEAR_ERRORS,
@@ -123,6 +126,7 @@ __all__ = [
     "Message",
     "HOST_MESSAGES",
     "EchoFilter",
+    "echoes_own_frames",
     "ProcedureResult",
     "RemoteRequest",
     "SetAxisState",

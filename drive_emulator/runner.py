@@ -26,7 +26,9 @@ from typing import IO, Any
 
 import can
 
-from dbc import EchoFilter, Frame
+from dbc import EchoFilter, Frame, echoes_own_frames
+from dbc.canmsg import BenchMessage
+from dbc.udp import use_lockstep_spin
 
 from .core import EmulatorCore, TimeMode
 from .faults import DelayLine, FaultInjector, FaultSpec
@@ -49,13 +51,12 @@ def frame_from_message(msg: can.Message) -> Frame:
 
 
 def message_from_frame(frame: Frame) -> can.Message:
-    return can.Message(
-        arbitration_id=frame.arbitration_id,
-        data=frame.data,
-        is_extended_id=frame.is_extended,
-        is_remote_frame=frame.is_remote,
-        dlc=frame.dlc if frame.dlc is not None else len(frame.data),
-        check=False,
+    return BenchMessage.make(
+        frame.arbitration_id,
+        frame.data,
+        frame.is_extended,
+        frame.is_remote,
+        frame.dlc if frame.dlc is not None else len(frame.data),
     )
 
 
@@ -86,7 +87,8 @@ class EmulatorRunner:
         """Real time: periods skipped, not simulated, because the emulator fell too far behind."""
         # Interfaces such as udp_multicast hand a sender its own frames back: recognised here
         # and skipped, before decoding (and before any fault draws, so faults stay seeded).
-        self._echo = EchoFilter()
+        # canarm's udp bus has the kernel drop them instead (dbc/udp.py).
+        self._echo = EchoFilter() if echoes_own_frames(bus) else None
         spec = config.faults
         if spec.any:
             core.set_faults(spec)
@@ -100,6 +102,8 @@ class EmulatorRunner:
             else None
         )
         self._disarms_logged = 0
+        if core.mode == TimeMode.LOCKSTEP:
+            use_lockstep_spin(bus)  # udp: poll briefly before sleeping (dbc/udp.py)
         self.pacer = WirePacer(config.pace_bitrate) if config.pace_bitrate else None
 
     # --- lifecycle ----------------------------------------------------------------------
@@ -184,7 +188,8 @@ class EmulatorRunner:
             except can.CanError:
                 self.send_errors += 1
                 continue
-            self._echo.sent(frame.arbitration_id, frame.data, frame.is_remote)
+            if self._echo is not None:
+                self._echo.sent(frame.arbitration_id, frame.data, frame.is_remote)
 
     def _parent_gone(self) -> bool:
         pid = self.config.parent_pid
@@ -213,7 +218,10 @@ class EmulatorRunner:
         msg = self.bus.recv(timeout)
         if msg is None:
             return False
-        if self._echo.is_echo(msg.arbitration_id, bytes(msg.data), msg.is_remote_frame):
+        echo = self._echo
+        if echo is not None and echo.is_echo(
+            msg.arbitration_id, bytes(msg.data), msg.is_remote_frame
+        ):
             return True
         frame = frame_from_message(msg)
         if self.faults is not None and not self.faults.accept(frame):

@@ -11,7 +11,9 @@ ids (``node << 5 | cmd``, any cmd) and the simulation range. On socketcan the fi
 the kernel's (``CAN_RAW_FILTER``: other traffic never wakes the process), elsewhere
 python-can applies them. A socketcan bus is canarm's ``BenchSocketcanBus``: error frames are
 counted and never read as data, and a full transmit queue (``ENOBUFS``) is retried briefly,
-then the frame dropped and counted (see ``_socketcan``).
+then the frame dropped and counted (see ``_socketcan``). A udp_multicast bus is
+``dbc.udp.BenchUdpBus``: python-can's, with a kernel filter dropping the process's own
+frames that multicast loopback would hand back.
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ from typing import Any
 import can
 
 from dbc.ids import MAX_NODE_ID, SIM_BASE, SIM_ID_MASK
+from dbc.udp import BenchUdpBus
 
 from .errors import BusError
 
@@ -104,6 +107,9 @@ def open_bus(
 
             options = {k: v for k, v in config.items() if k != "interface"}
             return BenchSocketcanBus(program="canarm", **options)
+        if config["interface"] == "udp_multicast":
+            options = {k: v for k, v in config.items() if k != "interface"}
+            return BenchUdpBus(**options)
         return can.Bus(**config)
     except (can.CanError, OSError, ValueError, TypeError, ImportError) as exc:
         raise BusSettingsError(

@@ -56,7 +56,9 @@ from dbc import (
     SimStatus,
     SimStep,
     SimStepDone,
+    echoes_own_frames,
 )
+from dbc.canmsg import BenchMessage
 from dbc.ids import CMD_GET_ENCODER_ESTIMATES, CMD_HEARTBEAT
 
 from .config import JointConfig
@@ -155,7 +157,9 @@ class ArmClient:
         self._by_node = {a.node_id: a for a in self.axes}
         self._log = log
         self._channel_name = channel_name
-        self._echo = EchoFilter()
+        # Only a bus that hands our frames back needs them recorded (udp_multicast without
+        # canarm's kernel echo filter does).
+        self._echo = EchoFilter() if echoes_own_frames(bus) else None
         self.stats = ClientStats()
         self.last_done: SimStepDone | None = None
         self.last_reset_ack: SimResetAck | None = None
@@ -173,16 +177,14 @@ class ArmClient:
 
     def send(self, msg: Message) -> None:
         frame = self.codec.encode(msg)
-        cmsg = can.Message(
-            timestamp=time.time(),
-            arbitration_id=frame.arbitration_id,
-            data=frame.data,
-            is_extended_id=frame.is_extended,
-            is_remote_frame=frame.is_remote,
-            dlc=frame.dlc if frame.dlc is not None else len(frame.data),
-            is_rx=False,
-            channel=self._channel_name,
-            check=False,
+        cmsg = BenchMessage.make(
+            frame.arbitration_id,
+            frame.data,
+            frame.is_extended,
+            frame.is_remote,
+            frame.dlc if frame.dlc is not None else len(frame.data),
+            self._channel_name,
+            time.time(),
         )
         try:
             self.bus.send(cmsg)
@@ -192,7 +194,8 @@ class ArmClient:
         self.stats.frames_sent += 1
         if not frame.is_extended and not frame.is_remote:
             self._commands_this_step += 1  # a command to a drive: the emulator counts these too
-        self._echo.sent(frame.arbitration_id, frame.data, frame.is_remote)
+        if self._echo is not None:
+            self._echo.sent(frame.arbitration_id, frame.data, frame.is_remote)
         if self._log is not None:
             self._log(cmsg)
 
@@ -204,7 +207,10 @@ class ArmClient:
             raise BusError(f"receiving from the bus failed: {exc}") from exc
         if cmsg is None:
             return None
-        if self._echo.is_echo(cmsg.arbitration_id, bytes(cmsg.data), cmsg.is_remote_frame):
+        echo = self._echo
+        if echo is not None and echo.is_echo(
+            cmsg.arbitration_id, bytes(cmsg.data), cmsg.is_remote_frame
+        ):
             self.stats.echoes_dropped += 1
             return None
         self.stats.frames_received += 1

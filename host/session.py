@@ -22,6 +22,7 @@ import can
 import numpy as np
 
 from dbc import HOST_MESSAGES, Codec, CodecError, Frame, RemoteRequest
+from dbc.udp import use_lockstep_spin
 
 from .bus import open_bus
 from .client import ArmClient, ClientStats
@@ -202,6 +203,8 @@ def run_session(
             emulator = stack.enter_context(EmulatorProcess(args, out / "emulator.log"))
             bus = open_bus("udp_multicast", local.group, None, local.port)
             stack.callback(bus.shutdown)
+        if settings.mode == "lockstep":
+            use_lockstep_spin(bus)  # udp: poll briefly before sleeping (dbc/udp.py)
         channel_name = _log_channel(bus)
         log = None
         if log_bus:

@@ -37,6 +37,8 @@ class _EmulatorTurnBus(can.BusABC):
     processes would exchange.
     """
 
+    canarm_echoes = False  # python-can's virtual bus does not hand a sender its frames back
+
     def __init__(self, inner: can.BusABC, runner: EmulatorRunner) -> None:
         self._inner = inner
         self._runner = runner

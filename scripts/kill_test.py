@@ -80,7 +80,7 @@ def _fresh_bus() -> list[str]:
 
 def _group_of(log: Path) -> str:
     first = log.read_text().splitlines()[0]
-    return first.split(" on UdpMulticastBus ")[1].split()[0]
+    return first.split(" on BenchUdpBus ")[1].split()[0]
 
 
 def _wait_moving(out: Path, proc: subprocess.Popen[bytes], timeout: float = 30.0) -> float:

@@ -85,7 +85,7 @@ def _play(out: Path, *args: str, timeout: float = 120.0) -> subprocess.Completed
 def _emulator_pids(out: Path) -> list[int]:
     """Processes still running the emulator of the run whose results are in ``out``."""
     first = (out / "emulator.log").read_text().splitlines()[0]
-    group = first.split(" on UdpMulticastBus ")[1].split()[0]
+    group = first.split(" on BenchUdpBus ")[1].split()[0]
     return emulator_pids(group)
 
 
