@@ -25,9 +25,10 @@ from dataclasses import dataclass
 import pymunk
 
 try:  # pymunk's own cffi binding of Chipmunk, for the per-substep hot path (see _Fast)
+    from pymunk._chipmunk import ffi as _ffi
     from pymunk._chipmunk import lib as _cp
 except ImportError:  # pragma: no cover - a pymunk without it takes the public API path
-    _cp = None
+    _cp = _ffi = None
 
 __all__ = ["LinkSpec", "ArmSpec", "ArmState", "PymunkArm"]
 
@@ -133,6 +134,23 @@ class PymunkArm:
         ):
             motor.max_force = link.coulomb_friction_nm + brake
 
+    def brake_nm(self, joint_index: int) -> float:
+        """The holding-brake torque engaged on a joint now (0: released)."""
+        return self._brake_nm[joint_index]
+
+    @property
+    def viscous_friction(self) -> tuple[float, float]:
+        """(joint 1, joint 2) viscous friction coefficients, N.m.s/rad, as ``step`` applies."""
+        return self._visc1, self._visc2
+
+    def fast_handles(self) -> _Fast | None:
+        """The current space's direct Chipmunk binding (None without pymunk's cffi binding).
+
+        A new one after every ``set_state`` (a fresh space): callers that use its raw
+        ``addresses`` hold this object for as long as they use them.
+        """
+        return self._fast
+
     def set_brake(self, joint_index: int, torque_nm: float) -> None:
         """Engage a holding brake of ``torque_nm`` on a joint (0 releases it)."""
         if self._brake_nm[joint_index] != torque_nm:
@@ -224,14 +242,22 @@ class _Fast:
     the reverse, frees them in the wrong order).
     """
 
-    __slots__ = ("_space", "_b1", "_b2")
+    __slots__ = ("_space", "_b1", "_b2", "addresses")
 
     def __init__(self, space: pymunk.Space, b1: pymunk.Body, b2: pymunk.Body) -> None:
         self._space, self._b1, self._b2 = space, b1, b2
+        cast = _ffi.cast
+        self.addresses: tuple[int, int, int] = (
+            int(cast("uintptr_t", space._space)),
+            int(cast("uintptr_t", b1._body)),
+            int(cast("uintptr_t", b2._body)),
+        )
+        """(cpSpace*, link 1's cpBody*, link 2's cpBody*) as integers, for compiled callers
+        (``drive_emulator.fast_substeps``); valid exactly as long as this object lives."""
 
     @classmethod
     def bind(cls, space: pymunk.Space, b1: pymunk.Body, b2: pymunk.Body) -> _Fast | None:
-        if _cp is None or not all(hasattr(o, "_body") for o in (b1, b2)):
+        if _cp is None or _ffi is None or not all(hasattr(o, "_body") for o in (b1, b2)):
             return None
         if not hasattr(space, "_space"):
             return None

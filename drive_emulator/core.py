@@ -18,15 +18,25 @@ Lockstep protocol (simulation frames on extended IDs, see ``dbc/canarm.dbc``):
   lost some); too few commands gives ``MISSING_COMMANDS`` and no step (the host resends);
   any other ``k`` gives ``OUT_OF_SEQUENCE``. So a lost or reordered datagram costs a retry,
   never a silently different run.
+
+Compiled substeps: by default each period's physics+firmware substeps run in one compiled
+call (``drive_emulator.fast_substeps``, numba), bitwise equal to the Python loop of
+:meth:`EmulatorCore._run`, which stays the reference and takes every period (or the rest of
+one) that the kernel does not run: faults injected, tip forces, an axis raising an error, a
+brake changing, ... (see that module). ``EmulatorCore(..., compiled=False)``, or
+``CANARM_EMULATOR_COMPILED=0`` in the environment (for every core of the process, whatever
+``compiled`` says), forces the Python loop; without numba, or without pymunk's cffi
+binding, the core falls back to it silently. ``EmulatorCore.compiled`` says which it runs.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
+import os
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -65,9 +75,14 @@ from .arm import ArmState, PymunkArm
 from .faults import AxisFaults, BusOffSchedule, DriveFaultPlan, FaultSpec, FeedbackDelay, new_counts
 from .scenario import DriveSpec, Scenario
 
+if TYPE_CHECKING:
+    from .fast_substeps import Substeps
+
 __all__ = ["DisarmEvent", "EmulatorCore", "EmulatorStats", "TimeMode"]
 
 AXIS_STATE_IDLE = int(AxisState.IDLE)
+COMPILED_ENV = "CANARM_EMULATOR_COMPILED"
+"""``CANARM_EMULATOR_COMPILED=0`` forces every core onto the Python substep loop."""
 _MAX_INITIAL = 1e3
 """A Sim_Reset state beyond this (rad, rad/s) is refused: no arm is there."""
 
@@ -136,7 +151,15 @@ class _AxisSlot:
 
 
 class EmulatorCore:
-    def __init__(self, scenario: Scenario, codec: Codec, mode: str, seed: int | None = None):
+    def __init__(
+        self,
+        scenario: Scenario,
+        codec: Codec,
+        mode: str,
+        seed: int | None = None,
+        *,
+        compiled: bool = True,
+    ):
         if mode not in (TimeMode.LOCKSTEP, TimeMode.REALTIME):
             raise ValueError(f"unknown time mode {mode!r}")
         self.scenario = scenario
@@ -170,6 +193,9 @@ class EmulatorCore:
         self._feedback_delay: FeedbackDelay | None = None
         self.set_faults(scenario.faults)
         self._reset_world(scenario.initial, self.seed)
+        self._substeps = _bind_substeps(self) if compiled else None
+        self.compiled = self._substeps is not None
+        """The compiled substep kernel runs the periods it can (see the module docstring)."""
 
     def set_faults(self, spec: FaultSpec) -> None:
         """Inject the simulated-time faults of ``spec``: bus-off windows, drive faults and
@@ -477,18 +503,26 @@ class EmulatorCore:
         disturbances = self.scenario.disturbances
         slots = self._slot_list
         tau = self._joint_torques
-        s = self._arm.state()
-        joints = [s.q1_rad, s.q2_rad]
-        for i in range(n):
+        start = 0
+        drawn: list[list[float]] | None = None  # the period's noise, if the kernel drew it
+        joints: list[float] | None = None
+        if self._substeps is not None:  # the compiled substeps first, as far as they go
+            start, drawn, joints = self._substeps.run(n, h, t0, rng)
+        if joints is None:
+            s = self._arm.state()
+            joints = [s.q1_rad, s.q2_rad]
+        for i in range(start, n):
             tau[0] = tau[1] = 0.0
-            for slot in slots:
+            for k, slot in enumerate(slots):
                 spec = slot.spec
                 j = slot.joint_index
-                noise = (
-                    float(rng.normal(0.0, spec.encoder_noise_counts_rms))
-                    if spec.encoder_noise_counts_rms > 0.0
-                    else 0.0
-                )
+                noise = 0.0
+                if spec.encoder_noise_counts_rms > 0.0:
+                    noise = (
+                        float(rng.normal(0.0, spec.encoder_noise_counts_rms))
+                        if drawn is None
+                        else drawn[i][k]
+                    )
                 axis = slot.axis
                 faults = slot.faults
                 if faults is None:
@@ -516,3 +550,15 @@ class EmulatorCore:
             joints[0], joints[1], _, _ = arm.advance(tau[0], tau[1], h, force)
         self.time_us += dt_us
         self._note_disarms()
+
+
+def _bind_substeps(core: EmulatorCore) -> Substeps | None:
+    """The compiled substep kernel for ``core``, or None: forced off by the environment,
+    numba or pymunk's cffi binding missing, or a scenario it never applies to."""
+    if os.environ.get(COMPILED_ENV, "1").strip() == "0":
+        return None
+    try:
+        from .fast_substeps import Substeps
+    except ImportError:  # numba (or pymunk's cffi internals) missing: the Python loop
+        return None
+    return Substeps.bind(core._slot_list, core._arm, core.scenario.disturbances)

@@ -543,6 +543,95 @@ class Axis:
         """True in CLOSED_LOOP_CONTROL (PWM on)."""
         return self._state == _CLOSED_LOOP
 
+    # --- the emulator's compiled substeps (drive_emulator.fast_substeps) -------------------
+
+    def _fast_export(self) -> tuple[float, ...] | None:
+        """The state :meth:`tick` reads and writes, as floats for the compiled substep kernel
+        (``drive_emulator.fast_substeps``, which names the columns), or None where that
+        kernel does not run this axis's tick (an arming at start-up is pending, or the
+        estimator has no first count yet: both take branches the kernel leaves to Python).
+
+        Order: PLL position and velocity (counts), position, velocity and torque setpoints,
+        integrator, Iq setpoint, Iq, watchdog count, current-loop alpha and the dt it is
+        for, current-limit hits; then what the tick only reads: input position, velocity
+        and torque, velocity and current limits, control and input mode, armed (1.0/0.0).
+        """
+        pll = self._pll
+        if self._startup_pending or not pll.initialized:
+            return None
+        return (
+            pll.pos_counts,
+            pll.vel_counts,
+            self._pos_sp,
+            self._vel_sp,
+            self._torque_sp,
+            self._integrator,
+            self._iq_sp,
+            self._iq,
+            self._wd_elapsed,
+            self._alpha,
+            self._alpha_dt,
+            float(self._limit_hits),
+            self._input_pos,
+            self._input_vel,
+            self._input_torque,
+            self._vel_limit,
+            self._current_limit,
+            float(self._control_mode),
+            float(self._input_mode),
+            1.0 if self._state == _CLOSED_LOOP else 0.0,
+        )
+
+    def _fast_import(self, row: list[float], current_limited: float) -> None:
+        """Take back the first 12 values of a :meth:`_fast_export` row (the ones the tick
+        writes) and the last tick's ``current_limited`` (nonzero: True), after the compiled
+        kernel ran ticks of this axis."""
+        pll = self._pll
+        (
+            pll.pos_counts,
+            pll.vel_counts,
+            self._pos_sp,
+            self._vel_sp,
+            self._torque_sp,
+            self._integrator,
+            self._iq_sp,
+            self._iq,
+            self._wd_elapsed,
+            self._alpha,
+            self._alpha_dt,
+            hits,
+        ) = row[:12]
+        self._limit_hits = int(hits)
+        self.current_limited = current_limited != 0.0
+
+    def _fast_constants(self) -> tuple[float, ...]:
+        """What the tick reads that never changes after construction, as floats (order: as
+        ``drive_emulator.fast_substeps`` names them)."""
+        return (
+            self._counts_per_rad,
+            self._rad_per_count,
+            self._pll.kp,
+            self._pll.ki,
+            self._pos_gain,
+            self._vel_gain,
+            self._vel_int_gain,
+            self._vel_tolerance,
+            self._pos_min,
+            self._pos_max,
+            1.0 if self._torque_mode_vel_limit else 0.0,
+            self._vel_ramp_rate,
+            self._torque_ramp_rate,
+            self._filter_kp,
+            self._filter_ki,
+            1.0 if self._wd_enabled else 0.0,
+            self._wd_limit,
+            self._torque_limit,
+            self._kt,
+            self._current_margin,
+            1.0 if self._ideal_current_loop else 0.0,
+            self._current_bw,
+        )
+
     # --- internals ---------------------------------------------------------------------------
 
     def _torque_ok(self, torque_nm: float) -> bool:

@@ -1,0 +1,306 @@
+"""The compiled substeps (drive_emulator.fast_substeps) against the Python loop, bit for bit.
+
+Every test runs one scenario through two cores, the compiled one and the reference
+(``compiled=False``), feeds both the same frames and compares, after every step, everything
+the step can change: the arm's bodies and solver impulses, every attribute of every axis
+(estimator included), the noise generator's state, the disarm log and the frames out.
+Floats are compared by their bits (``float.hex``: -0.0 is not 0.0 here, NaN equals NaN).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import sys
+from collections.abc import Callable, Iterator
+from typing import Any
+
+import numpy as np
+import pytest
+
+from dbc import (
+    AxisState,
+    ClearErrors,
+    Codec,
+    ControlMode,
+    Estop,
+    InputMode,
+    SetAxisState,
+    SetControllerMode,
+    SetInputPos,
+    SetInputTorque,
+    SetInputVel,
+    SetLimits,
+    SimAxisInit,
+    SimReset,
+    SimStep,
+)
+from drive_emulator import EmulatorCore, load_scenario
+from drive_emulator.core import COMPILED_ENV
+from drive_emulator.faults import parse_faults
+from drive_emulator.scenario import Scenario
+
+CODEC = Codec()
+STEPS = 3000
+
+Script = Callable[[int, EmulatorCore], Iterator[Any]]
+
+
+def _bits(v: Any) -> Any:
+    if isinstance(v, float):
+        return v.hex()
+    if isinstance(v, tuple | list):
+        return tuple(_bits(x) for x in v)
+    if isinstance(v, dict):
+        return tuple((k, _bits(x)) for k, x in sorted(v.items()))
+    return v
+
+
+def _snapshot(core: EmulatorCore) -> Any:
+    arm = core._arm
+    bodies = [
+        (
+            b.angle,
+            b.angular_velocity,
+            tuple(b.position),
+            tuple(b.velocity),
+            tuple(b.force),
+            b.torque,
+        )
+        for b in (arm._b1, arm._b2)
+    ]
+    solver = [(c.impulse, getattr(c, "max_force", None)) for c in arm._space.constraints]
+    axes = []
+    for node in core.node_ids:
+        axis = core.axis(node)
+        state = {k: v for k, v in vars(axis).items() if k not in ("_cfg", "_pll")}
+        pll = axis._pll
+        state["pll"] = (pll.pos_counts, pll.vel_counts, pll.initialized)
+        state["estimates"] = axis.estimates()
+        axes.append(state)
+    return _bits(
+        (
+            core.time_us,
+            dataclasses.astuple(core.arm_state),
+            bodies,
+            solver,
+            [arm.brake_nm(j) for j in (0, 1)],
+            axes,
+            core._rng.bit_generator.state,
+            [dataclasses.astuple(e) for e in core.disarms],
+        )
+    )
+
+
+def _arm_msgs(
+    node: int, control: int = ControlMode.TORQUE, inp: int = InputMode.PASSTHROUGH
+) -> Iterator[Any]:
+    yield ClearErrors(node)
+    yield SetControllerMode(node, control, inp)
+    yield SetAxisState(node, AxisState.CLOSED_LOOP_CONTROL)
+
+
+def _workout(k: int, core: EmulatorCore) -> Iterator[Any]:
+    """Torque control held near a moving target, with every transition the kernel leaves to
+    Python: saturation at the torque and current limits, zero torque, sign changes each
+    step, a disarm and re-arm, a watchdog expiry, an Estop, velocity and position limit
+    faults, the other control and input modes, and periods of another length."""
+    if k == 2260:  # a new world (new Chipmunk bodies) with joint 2 near its envelope's edge
+        yield SimAxisInit(1, 3.0, 1.0)
+        yield SimReset(5, 0)
+    s = core.arm_state
+    q, dq = (s.q1_rad, s.q2_rad), (s.dq1_rad_s, s.dq2_rad_s)
+    for node in core.node_ids:
+        cfg = core.axis(node).config
+        limit = min(cfg.effective_torque_limit_nm, 300.0)  # the ideal drives have 1e5 N.m
+        j = core.scenario.drive_for_node(node).joint - 1  # type: ignore[union-attr]
+        if k % 250 == 1:  # (re-)arm every 250 ms: recovers from any fault below
+            yield from _arm_msgs(node)
+        if k == 700 and node == 0:
+            yield SetAxisState(node, AxisState.IDLE)  # a disarm ...
+            continue
+        if 700 <= k < 720 and node == 0:
+            continue
+        if k == 720 and node == 0:
+            yield from _arm_msgs(node)  # ... and a re-arm
+        if 900 <= k < 1050 and node == 1:
+            continue  # the host goes quiet for node 1: its watchdog expires mid-period
+        if k == 1200 and node == 0:
+            yield Estop(node)
+            continue
+        if k == 1300:
+            yield from _arm_msgs(node, ControlMode.VELOCITY, InputMode.VEL_RAMP)
+        if 1300 <= k < 1450:
+            yield SetInputVel(node, 0.8 * math.sin(k / 40.0), 2.0)
+            continue
+        if k == 1450:
+            yield from _arm_msgs(node, ControlMode.POSITION, InputMode.POS_FILTER)
+        if 1450 <= k < 1600:
+            yield SetInputPos(node, 0.3 * math.sin(k / 60.0), 0.0, 0.5)
+            continue
+        if k == 1600:
+            yield from _arm_msgs(node, ControlMode.TORQUE, InputMode.TORQUE_RAMP)
+        if 1600 <= k < 1700:
+            yield SetInputTorque(node, 0.01 * (-1) ** (k // 10))
+            continue
+        if k == 1700:
+            yield from _arm_msgs(node, ControlMode.POSITION, InputMode.PASSTHROUGH)
+        if 1700 <= k < 1800:
+            yield SetInputPos(node, 0.2, 0.0, 0.0)
+            if 1750 <= k < 1770:  # a feed-forward beyond the limit: the integrator decays
+                yield SetInputTorque(node, 2.0 * limit)
+            continue
+        if k == 1800:
+            yield from _arm_msgs(node)
+            yield SetLimits(node, 0.3, cfg.current_limit_a)  # a velocity limit it will exceed
+        if k == 1900:
+            yield SetLimits(node, cfg.vel_limit_rad_s, min(0.2 * cfg.current_limit_a, 10.0))
+            yield from _arm_msgs(node)
+        if k == 1950:
+            yield SetLimits(node, cfg.vel_limit_rad_s, cfg.current_limit_a)
+        if k == 2010:  # a current limit below the current flowing: a current violation
+            yield SetLimits(node, cfg.vel_limit_rad_s, 1.0)
+        if k == 2100:
+            yield SetLimits(node, cfg.vel_limit_rad_s, cfg.current_limit_a)
+        if k == 2260:  # re-armed after the reset
+            yield from _arm_msgs(node)
+        if 2260 <= k < 2400 and node == 1:
+            yield SetInputTorque(node, 0.0)  # coasts out of the joint's envelope
+            continue
+        if 300 <= k < 330:
+            torque = (2.0 if node == 0 else -2.0) * limit  # saturation (not ideal's), both signs
+        elif 600 <= k < 610 or 2400 <= k < 2420:
+            torque = 0.0
+        elif 610 <= k < 650:
+            torque = 0.5 * limit * (-1) ** k  # sign change every step
+        elif 1990 <= k < 2010:
+            torque = 0.9 * limit
+        else:
+            target = 0.6 * math.sin(k / 300.0 + j)
+            gravity = (150.0, 30.0)[j] * math.cos(q[0] + (q[1] if j else 0.0))
+            torque = gravity + 200.0 * (target - q[j]) - 30.0 * dq[j]
+        yield SetInputTorque(node, min(max(torque, -3.0 * limit), 3.0 * limit))
+
+
+def _dt_us(k: int) -> int:
+    """1 ms periods, with stretches of 1.3 ms and 0.5 ms ones (another substep length)."""
+    if 1000 <= k < 1100:
+        return 1300
+    if 2200 <= k < 2250:
+        return 500
+    return 1000
+
+
+def _run_pair(world: Scenario, script: Script = _workout, steps: int = STEPS) -> EmulatorCore:
+    """Run both cores, comparing at every step; the compiled one, with ``current_limit_hits``
+    (the most seen over the run: a Sim_Reset zeroes it) in ``fast.hits_seen``."""
+    fast = EmulatorCore(world, CODEC, "lockstep")
+    ref = EmulatorCore(world, CODEC, "lockstep", compiled=False)
+    assert not ref.compiled
+    assert _snapshot(fast) == _snapshot(ref)
+    index = 0  # the lockstep step index: 1 again after a Sim_Reset
+    for k in range(1, steps + 1):
+        out = []
+        msgs = {id(core): list(script(k, core)) for core in (fast, ref)}
+        if any(isinstance(m, SimReset) for m in msgs[id(fast)]):
+            index = 0
+        index += 1
+        for core in (fast, ref):
+            frames = []
+            for msg in msgs[id(core)]:
+                frames.extend(core.handle(CODEC.encode(msg)))
+            frames.extend(core.handle(CODEC.encode(SimStep(index, _dt_us(k), 0))))
+            out.append([(f.arbitration_id, f.data) for f in frames])
+        assert out[0] == out[1], f"step {k}: frames differ"
+        assert _snapshot(fast) == _snapshot(ref), f"step {k}: state differs"
+        hits = max(fast.axis(n).status.current_limit_hits for n in fast.node_ids)
+        fast.hits_seen = max(hits, getattr(fast, "hits_seen", 0))  # type: ignore[attr-defined]
+    return fast
+
+
+def _kernel_share(core: EmulatorCore) -> float:
+    assert core._substeps is not None
+    total = sum(
+        math.ceil(_dt_us(k) * 1e-6 * core.scenario.substep_hz - 1e-9) for k in range(1, STEPS + 1)
+    )
+    return core._substeps.substeps_done / total
+
+
+@pytest.mark.parametrize("name", ["default", "case1", "case2", "ideal"])
+def test_the_kernel_is_bit_identical_to_the_python_loop(name: str) -> None:
+    core = _run_pair(load_scenario(name))
+    assert core.compiled
+    # it ran most substeps, and the workout's transitions sent some to Python
+    share = _kernel_share(core)
+    assert 0.8 < share < 1.0, share
+    reasons = {e.reason for e in core.disarms}
+    assert {"requested", "WATCHDOG_TIMER_EXPIRED", "ESTOP_REQUESTED"} <= reasons, reasons
+    assert "POSITION_LIMIT_VIOLATION" in reasons and "VELOCITY_LIMIT_VIOLATION" in reasons
+    if not core.axis(0).config.current_bandwidth_rad_s == math.inf:
+        assert "CURRENT_LIMIT_VIOLATION" in reasons, reasons  # ideal: the current jumps
+    assert core.hits_seen > 100  # type: ignore[attr-defined]
+
+
+def _with_noise(world: Scenario, rms: tuple[float, ...]) -> Scenario:
+    drives = tuple(
+        dataclasses.replace(d, encoder_noise_counts_rms=r)
+        for d, r in zip(world.drives, rms, strict=True)
+    )
+    return dataclasses.replace(world, drives=drives)
+
+
+@pytest.mark.parametrize("rms", [(2.0, 0.7), (0.0, 3.0)])
+def test_encoder_noise_draws_the_same_numbers(rms: tuple[float, float]) -> None:
+    core = _run_pair(_with_noise(load_scenario("case1"), rms), steps=1500)
+    assert core._substeps is not None and core._substeps.substeps_done > 10000
+
+
+def test_one_array_draw_is_the_scalar_draws_in_order() -> None:
+    """What the kernel's noise relies on: numpy's Generator draws ``normal(0, scale, (n, k))``
+    as the ``n * k`` scalar draws, row by row, each with its column's scale."""
+    scales = np.array([2.0, 0.7, 5.0])
+    a, b = np.random.default_rng(7), np.random.default_rng(7)
+    block = a.normal(0.0, scales, size=(8, 3))
+    scalar = [[float(b.normal(0.0, s)) for s in scales] for _ in range(8)]
+    assert block.tolist() == scalar
+    assert a.bit_generator.state == b.bit_generator.state
+
+
+def test_a_single_drive_arm() -> None:
+    world = load_scenario("case1")
+    core = _run_pair(dataclasses.replace(world, drives=world.drives[:1]), steps=1200)
+    assert core.compiled and core._substeps is not None and core._substeps.substeps_done > 8000
+
+
+def test_drive_faults_stay_on_the_python_loop() -> None:
+    world = dataclasses.replace(
+        load_scenario("default"),
+        faults=parse_faults({"stuck_encoder": "0.4@0", "encoder_noise_counts": 1.5}),
+    )
+    core = _run_pair(world, steps=800)
+    assert core._substeps is not None and core._substeps.substeps_done == 0
+
+
+def test_arming_at_start_up() -> None:
+    world = load_scenario("default")
+    drives = tuple(
+        dataclasses.replace(d, firmware=dataclasses.replace(d.firmware, startup_closed_loop=True))
+        for d in world.drives
+    )
+    core = _run_pair(dataclasses.replace(world, drives=drives), steps=600)
+    assert core._substeps is not None and core._substeps.substeps_done > 0
+
+
+def test_the_switch_and_the_silent_fallback(monkeypatch: pytest.MonkeyPatch) -> None:
+    world = load_scenario("default")
+    assert EmulatorCore(world, CODEC, "lockstep").compiled
+    assert not EmulatorCore(world, CODEC, "lockstep", compiled=False).compiled
+    monkeypatch.setenv(COMPILED_ENV, "0")
+    assert not EmulatorCore(world, CODEC, "lockstep").compiled
+    monkeypatch.setenv(COMPILED_ENV, "1")
+    assert EmulatorCore(world, CODEC, "lockstep").compiled
+    monkeypatch.setitem(sys.modules, "drive_emulator.fast_substeps", None)  # numba missing
+    core = EmulatorCore(world, CODEC, "lockstep")
+    assert not core.compiled
+    core._run(1000)
+    assert core.time_us == 1000
