@@ -2,10 +2,8 @@
 
 The DBC holds ODrive CANSimple 0.6 (standard ids, nodes 0 and 1; any node id 0..0x3F
 encodes with the same layout) and canarm's simulation frames (extended ids from
-0x18CA0000). The codec never imports python-can: it speaks :class:`Frame`. Two bus-side
-pieces both ends share live here too: ``dbc.echo`` (recognising one's own frames) and
-``dbc.udp`` (canarm's udp_multicast bus, whose own frames the kernel drops), the only
-modules of the package that use python-can.
+0x18CA0000). This package never imports python-can: it speaks :class:`Frame`. The bus
+side both ends share, which does, is the subpackage ``dbc.bus``.
 
     codec = Codec()
     frame = codec.encode(SetInputTorque(node_id=1, torque_nm=2.5))
@@ -13,7 +11,7 @@ modules of the package that use python-can.
 """
 
 from .codec import DBC_RESOURCE, TAU, Codec, load_database
-from .echo import EchoFilter, echoes_own_frames
+from .echo import EchoFilter
 from .errors import CodecError
 from .ids import (
     CMD_CLEAR_ERRORS,
@@ -126,7 +124,6 @@ __all__ = [
     "Message",
     "HOST_MESSAGES",
     "EchoFilter",
-    "echoes_own_frames",
     "ProcedureResult",
     "RemoteRequest",
     "SetAxisState",

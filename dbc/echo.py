@@ -8,9 +8,8 @@ frames are remembered, so on an interface that never echoes nothing grows.
 from __future__ import annotations
 
 from collections import Counter, deque
-from typing import Any
 
-__all__ = ["EchoFilter", "echoes_own_frames"]
+__all__ = ["EchoFilter"]
 
 EchoKey = tuple[int, bytes, bool]
 
@@ -44,23 +43,3 @@ class EchoFilter:
             self._count[key] = n
         else:
             del self._count[key]
-
-
-def echoes_own_frames(bus: Any) -> bool:
-    """Whether this bus may hand a sender its own frames back (True unless known not to).
-
-    False for canarm's udp_multicast bus with its kernel echo filter in place
-    (``dbc.udp.BenchUdpBus``) and for python-can's ``virtual`` bus without
-    ``receive_own_messages``; a wrapper bus can say so with a ``canarm_echoes`` attribute.
-    Where it is False a sender need not record what it sends.
-    """
-    declared = getattr(bus, "canarm_echoes", None)
-    if declared is not None:
-        return bool(declared)
-    if getattr(bus, "kernel_echo_filter", False):
-        return False
-    from can.interfaces.virtual import VirtualBus  # only here: the codec needs no python-can
-
-    if isinstance(bus, VirtualBus):
-        return bool(bus.receive_own_messages)
-    return True

@@ -156,6 +156,9 @@ class SimStepFlag(IntFlag):
 
     NONE = 0
     REPUBLISH = 0x1
+    TRUTH_OFF_BUS = 0x2
+    """Keep this step's truth frames off the bus: an emulator with a truth record writes
+    them there instead (``canarm-drive --truth-record``); one without sends them as usual."""
 
 
 # --- the raw frame ----------------------------------------------------------------

@@ -93,6 +93,13 @@ class _OneLineErrors(click.Command):
     help="Write the arm's true state at each feedback to this CSV.",
 )
 @click.option(
+    "--truth-record",
+    type=click.Path(dir_okay=False, path_type=Path),
+    help="Lockstep: write the truth frames of steps whose Sim_Step asks to keep them off "
+    "the bus to this file (one frame a line: time_us,id hex,data hex); without it they are "
+    "always sent.",
+)
+@click.option(
     "--host-timeout",
     type=float,
     default=1.0,
@@ -143,6 +150,13 @@ class _OneLineErrors(click.Command):
     metavar="1-99",
     help="Run under SCHED_FIFO at this priority (real-time mode on a busy machine).",
 )
+@click.option(
+    "--compiled/--no-compiled",
+    default=False,
+    show_default=True,
+    help="Run physics+firmware in the compiled kernel (numba; bitwise the same results, "
+    "~20 us less per simulated ms, ~0.5 s of CPU to load: for long runs).",
+)
 def main(
     interface: str | None,
     channel: str | None,
@@ -153,6 +167,7 @@ def main(
     seed: int | None,
     nodes: str | None,
     record: Path | None,
+    truth_record: Path | None,
     host_timeout: float,
     idle_timeout: float | None,
     once: bool,
@@ -162,6 +177,7 @@ def main(
     bus_check: bool,
     pace_bitrate: int | None,
     rt_priority: int | None,
+    compiled: bool,
 ) -> None:
     """Emulate ODrive-like servo drives (CANSimple 0.6) on a pymunk 2-link arm."""
     if rt_priority is not None:
@@ -198,7 +214,11 @@ def main(
     if problem is not None:
         raise click.UsageError(f"--fault: {problem}")
     try:
-        bus = open_bus(interface, channel, bitrate, port)
+        # Receive filters for our drives' ids and the simulation range (on socketcan the
+        # kernel's): another emulator's or drive's traffic on a shared bus never wakes us.
+        bus = open_bus(
+            interface, channel, bitrate, port, node_ids=[d.node_id for d in world.drives]
+        )
     except BusSettingsError as exc:
         raise click.UsageError(str(exc)) from None
     where = f"{type(bus).__name__} {getattr(bus, 'channel', None) or channel or ''}".strip()
@@ -212,7 +232,12 @@ def main(
                 f"node(s) {', '.join(map(str, taken))} already answer on {where}: another "
                 "emulator (or a drive) is on this bus; give this one its own --port or --nodes"
             )
-    core = EmulatorCore(world, Codec(), mode, seed)
+    # With --compiled, lockstep answers at once and the kernel joins when loaded; real time
+    # loads it first (a loading thread holding the GIL would make the first periods late).
+    lockstep = mode == TimeMode.LOCKSTEP
+    core = EmulatorCore(world, Codec(), mode, seed, compiled=compiled and not lockstep)
+    if compiled and lockstep:
+        core.compile_in_background()
     runner = EmulatorRunner(
         bus,
         core,
@@ -222,6 +247,7 @@ def main(
             once=once,
             parent_pid=parent_pid,
             record_path=record,
+            truth_record_path=truth_record,
             faults=faults,
             pace_bitrate=pace_bitrate,
         ),

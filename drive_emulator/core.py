@@ -34,6 +34,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
+import threading
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
@@ -66,6 +67,7 @@ from dbc import (
     SimStatus,
     SimStep,
     SimStepDone,
+    SimStepFlag,
     ids,
 )
 from dbc.errors import CodecError
@@ -185,6 +187,10 @@ class EmulatorCore:
         """Frames a host sent us (commands, requests, simulation control): liveness."""
         self.on_feedback: Callable[[int, float, float, float, float], None] | None = None
         """Called with (time_us, q1, q2, dq1, dq2) of the true state at every feedback."""
+        self.truth_sink: Callable[[int, Frame], None] | None = None
+        """Where the truth frames of a step whose Sim_Step asks to keep them off the bus
+        (``SimStepFlag.TRUTH_OFF_BUS``) go, with the simulated time they hold: the truth
+        record (host/truth.py). Without one they are sent as usual."""
         self.disarms: list[DisarmEvent] = []
         """Every time an axis left closed loop, in order (for the emulator's log)."""
         self.fault_counts = new_counts()
@@ -196,6 +202,22 @@ class EmulatorCore:
         self._substeps = _bind_substeps(self) if compiled else None
         self.compiled = self._substeps is not None
         """The compiled substep kernel runs the periods it can (see the module docstring)."""
+
+    def compile_in_background(self) -> threading.Thread:
+        """Load the compiled substeps in a thread of their own (numba's import and cache
+        load take ~0.5 s); the Python loop runs the periods until they are ready. The two are
+        bitwise equal, so a run switching between periods is the same run. For a process
+        that should answer at once (``canarm-drive``)."""
+
+        def bind() -> None:
+            substeps = _bind_substeps(self)
+            if substeps is not None:
+                self._substeps = substeps  # read once per period by _run
+                self.compiled = True
+
+        thread = threading.Thread(target=bind, name="canarm-substeps", daemon=True)
+        thread.start()
+        return thread
 
     def set_faults(self, spec: FaultSpec) -> None:
         """Inject the simulated-time faults of ``spec``: bus-off windows, drive faults and
@@ -415,12 +437,17 @@ class EmulatorCore:
         self._run(msg.dt_us)
         self._last_step = k  # stepped: a retry republishes this answer, never steps again
         self.stats.steps += 1
+        sink = self.truth_sink if msg.flags & SimStepFlag.TRUTH_OFF_BUS else None
+        truth: list[Frame] | None = [] if sink is not None else None
         try:
-            frames = self._feedback_frames()
+            frames = self._feedback_frames(truth)
             frames.extend(self._due_heartbeats())
         except CodecError:  # a state no frame can carry: the answer is its Done alone
             self.stats.encode_failures += 1
-            frames = []
+            frames = truth = []
+        if sink is not None and truth:
+            for frame in truth:  # recorded once: a republished answer has none
+                sink(self.time_us, frame)
         frames = self._on_wire(frames)
         frames.append(self._done(k, SimStatus.OK, len(frames)))
         self._cached = frames
@@ -454,7 +481,9 @@ class EmulatorCore:
         self.fault_counts["bus_off_frames"] += len(frames) - len(kept)
         return kept
 
-    def _feedback_frames(self) -> list[Frame]:
+    def _feedback_frames(self, truth_out: list[Frame] | None = None) -> list[Frame]:
+        """Encoder estimates and truth frames of the present state; the truth frames go to
+        ``truth_out`` instead when it is given."""
         state = self._arm.state()
         if self.on_feedback is not None:
             self.on_feedback(
@@ -473,7 +502,7 @@ class EmulatorCore:
                 frames.append(encoder)
             else:
                 self.fault_counts["feedback_dropout"] += 1
-            frames.append(self._truth(slot, state))
+            (frames if truth_out is None else truth_out).append(self._truth(slot, state))
         return frames
 
     def _due_heartbeats(self) -> list[Frame]:

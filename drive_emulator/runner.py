@@ -19,16 +19,15 @@ import os
 import signal
 import sys
 import time
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import IO, Any
 
 import can
 
-from dbc import EchoFilter, Frame, echoes_own_frames
-from dbc.canmsg import BenchMessage
-from dbc.udp import use_lockstep_spin
+from dbc import EchoFilter, Frame
+from dbc.bus import BenchMessage, echoes_own_frames, use_lockstep_spin
 
 from .core import EmulatorCore, TimeMode
 from .faults import DelayLine, FaultInjector, FaultSpec
@@ -37,7 +36,13 @@ from .pacing import WirePacer
 _MAX_CATCH_UP = 10
 """Real time: at most this many periods simulated in one go after falling behind."""
 
-__all__ = ["EmulatorRunner", "RunnerConfig", "frame_from_message", "message_from_frame"]
+__all__ = [
+    "EmulatorRunner",
+    "RunnerConfig",
+    "frame_from_message",
+    "message_from_frame",
+    "truth_record_writer",
+]
 
 
 def frame_from_message(msg: can.Message) -> Frame:
@@ -60,6 +65,16 @@ def message_from_frame(frame: Frame) -> can.Message:
     )
 
 
+def truth_record_writer(file: IO[str]) -> Callable[[int, Frame], None]:
+    """A ``core.truth_sink`` writing the truth record's lines (host/truth.py reads them)."""
+    write = file.write
+
+    def sink(time_us: int, frame: Frame) -> None:
+        write(f"{time_us},{frame.arbitration_id:x},{frame.data.hex()}\n")
+
+    return sink
+
+
 @dataclass(frozen=True, slots=True)
 class RunnerConfig:
     host_timeout_s: float = 1.0
@@ -70,6 +85,8 @@ class RunnerConfig:
     faults: FaultSpec = FaultSpec()
     pace_bitrate: int | None = None
     """Pace every frame at its wire time on a bus of this bitrate (see pacing.py)."""
+    truth_record_path: Path | None = None
+    """Where the truth frames a host asks to keep off the bus go (host/truth.py)."""
 
 
 class EmulatorRunner:
@@ -87,7 +104,7 @@ class EmulatorRunner:
         """Real time: periods skipped, not simulated, because the emulator fell too far behind."""
         # Interfaces such as udp_multicast hand a sender its own frames back: recognised here
         # and skipped, before decoding (and before any fault draws, so faults stay seeded).
-        # canarm's udp bus has the kernel drop them instead (dbc/udp.py).
+        # canarm's udp bus has the kernel drop them instead (dbc/bus/udp.py).
         self._echo = EchoFilter() if echoes_own_frames(bus) else None
         spec = config.faults
         if spec.any:
@@ -103,7 +120,7 @@ class EmulatorRunner:
         )
         self._disarms_logged = 0
         if core.mode == TimeMode.LOCKSTEP:
-            use_lockstep_spin(bus)  # udp: poll briefly before sleeping (dbc/udp.py)
+            use_lockstep_spin(bus)  # udp: poll briefly before sleeping (dbc/bus/udp.py)
         self.pacer = WirePacer(config.pace_bitrate) if config.pace_bitrate else None
 
     # --- lifecycle ----------------------------------------------------------------------
@@ -122,6 +139,10 @@ class EmulatorRunner:
             self._record = csv.writer(self._record_file)
             self._record.writerow(["t", "q1", "q2", "dq1", "dq2"])
             self.core.on_feedback = self._write_record
+        truth_file: IO[str] | None = None
+        if self.config.truth_record_path is not None:
+            truth_file = open(self.config.truth_record_path, "w", encoding="ascii")
+            self.core.truth_sink = truth_record_writer(truth_file)
         try:
             self.announce()
             if self.core.mode == TimeMode.LOCKSTEP:
@@ -134,6 +155,9 @@ class EmulatorRunner:
                 self._transmit(self._delay.due(float("inf")))
             if self._record_file is not None:
                 self._record_file.close()
+            if truth_file is not None:
+                self.core.truth_sink = None
+                truth_file.close()
 
     def announce(self) -> None:
         """Send the power-on heartbeats (``run`` does it first)."""

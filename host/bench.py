@@ -13,10 +13,11 @@ method it was measured by):
     sets and rules, on the same inputs, in this process. The headline is the time of one
     evaluation (one joint) per call; beside it our numpy path, both joints in one call, and
     the throughput of a 1,000-row call (labelled as such: not a latency).
-``lockstep_rtf_udp`` / ``lockstep_rtf_inprocess``
+``lockstep_rtf_udp`` / ``lockstep_rtf_udp_compiled`` / ``lockstep_rtf_inprocess``
     Real-time factor of a 1 kHz lockstep run (default scenario, circle, ctpd): host and
-    emulator as two processes over udp_multicast (``run_session``), and in one process on
-    python-can's ``virtual`` bus with the emulator's runner in a thread.
+    emulator as two processes over udp_multicast (``run_session``), once as ``canarm play``
+    runs it and once with the emulator's compiled kernel (``--compiled-emulator``), and in
+    one process on python-can's ``virtual`` bus, host and emulator in one thread.
 ``realtime``
     A real-time 1 kHz run over udp_multicast: period jitter, deadline misses; then, on fresh
     emulators, the request-to-reply round trip of RTR requests.
@@ -431,10 +432,10 @@ def bench_it2fls(points: int, rounds: int, batch_rows: int = 1000) -> dict[str, 
 # --------------------------------------------------------------------------------------------
 
 
-def bench_lockstep_udp(duration_s: float, out: Path) -> dict[str, Any]:
+def bench_lockstep_udp(duration_s: float, out: Path, compiled: bool = False) -> dict[str, Any]:
     ctrl, ref, settings, cfg = _playback(duration_s, "lockstep")
     out.mkdir(parents=True, exist_ok=True)
-    result = run_session(ctrl, ref, settings, cfg, BusChoice(), out)
+    result = run_session(ctrl, ref, settings, cfg, BusChoice(compiled_emulator=compiled), out)
     row = _rtf(result.record, settings)
     row.update(
         step_retries=result.stats.step_retries,
@@ -445,10 +446,11 @@ def bench_lockstep_udp(duration_s: float, out: Path) -> dict[str, Any]:
         method=(
             f"one {duration_s:g} s run, 1 kHz lockstep, default scenario, circle, ctpd "
             f"(default preset) through host.session.run_session: host and a spawned emulator "
-            f"(python -m drive_emulator) on a fresh ff11:: udp_multicast group and port, "
-            f"bus.log written as in canarm play; rtf = simulated time / wall time of the "
-            f"control loop (RunRecord.wall_time_s: emulator start-up, reset and bring-up "
-            f"excluded)"
+            f"(python -m drive_emulator{' --compiled' if compiled else ''}) on a fresh ff11:: "
+            f"udp_multicast group and port, bus.log written as in canarm play (the truth "
+            f"frames kept off the bus, in the emulator's truth record, as canarm play does); "
+            f"rtf = simulated time / wall time of the control loop (RunRecord.wall_time_s: "
+            f"emulator start-up, reset and bring-up excluded)"
         ),
     )
     return row
@@ -818,6 +820,12 @@ def run_bench(
     )
     _section(
         result,
+        "lockstep_rtf_udp_compiled",
+        progress,
+        lambda: bench_lockstep_udp(sizes.lockstep_s, out / "lockstep_udp_compiled", True),
+    )
+    _section(
+        result,
         "lockstep_rtf_inprocess",
         progress,
         lambda: bench_lockstep_inprocess(sizes.lockstep_s, out / "lockstep_inprocess"),
@@ -954,6 +962,7 @@ def format_table(result: dict[str, Any]) -> str:
     )
     for key, label in (
         ("lockstep_rtf_udp", "  two processes, udp_multicast"),
+        ("lockstep_rtf_udp_compiled", "  the same, emulator --compiled"),
         ("lockstep_rtf_inprocess", "  one process, virtual bus"),
     ):
         row = result.get(key, {})

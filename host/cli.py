@@ -466,6 +466,12 @@ def sweep_cmd(**options: Any) -> None:
     help="Real time: run host and emulator under SCHED_FIFO at this priority (needs root or "
     "CAP_SYS_NICE).",
 )
+@click.option(
+    "--compiled-emulator",
+    is_flag=True,
+    help="The emulator canarm starts runs physics+firmware in its compiled kernel "
+    "(canarm-drive --compiled): the same results, faster for runs over ~30 s.",
+)
 @click.option("--quiet", "-q", is_flag=True, help="No progress bar or table.")
 def play_cmd(**options: Any) -> None:
     """Play TRAJECTORY (a built-in name or a CSV file) through the bench and record the run.
@@ -516,6 +522,7 @@ class PlayOptions:
     log_format: str
     pace_bitrate: int | None
     rt_priority: int | None
+    compiled_emulator: bool
     quiet: bool
 
 
@@ -540,6 +547,11 @@ def _play(o: PlayOptions) -> int:
         raise CanarmError(
             "--pace-bitrate paces the emulator canarm starts: drop --attach (or give "
             "canarm-drive --pace-bitrate)"
+        )
+    if o.compiled_emulator and o.attach:
+        raise CanarmError(
+            "--compiled-emulator is for the emulator canarm starts: drop --attach (or give "
+            "canarm-drive --compiled)"
         )
     if o.rt_priority is not None and o.mode != "realtime":
         raise CanarmError("--rt-priority is for real-time runs: add --mode realtime")
@@ -577,6 +589,7 @@ def _play(o: PlayOptions) -> int:
         approach_s=o.approach,
         faults=o.fault,
         pace_bitrate=o.pace_bitrate,
+        compiled_emulator=o.compiled_emulator,
     )
     try:
         with _progress(len(ref.t), o.quiet) as tick:

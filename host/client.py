@@ -56,9 +56,9 @@ from dbc import (
     SimStatus,
     SimStep,
     SimStepDone,
-    echoes_own_frames,
+    SimStepFlag,
 )
-from dbc.canmsg import BenchMessage
+from dbc.bus import BenchMessage, echoes_own_frames
 from dbc.ids import CMD_GET_ENCODER_ESTIMATES, CMD_HEARTBEAT
 
 from .config import JointConfig
@@ -420,9 +420,15 @@ class ArmClient:
         self.measured(q, dq)
         return q
 
-    def truth(self, q_out: np.ndarray, dq_out: np.ndarray) -> None:
-        """The arm's true joint state from the simulation's truth frames."""
+    def truth(self, q_out: np.ndarray, dq_out: np.ndarray, fresh_only: bool = False) -> None:
+        """The arm's true joint state from the simulation's truth frames; with
+        ``fresh_only``, NaN for an axis whose truth frame was not part of the last step's
+        answer (kept off the bus: the truth record has it)."""
+        fresh = self._fresh
         for i, axis in enumerate(self.axes):
+            if fresh_only and (1, axis.node_id) not in fresh:
+                q_out[i] = dq_out[i] = float("nan")
+                continue
             q_out[i] = axis.truth_pos_rad
             dq_out[i] = axis.truth_vel_rad_s
 
@@ -453,7 +459,9 @@ class ArmClient:
                 return
         raise BusError(f"no Sim_Reset_Ack within {timeout:g} s: is the bus a simulation?")
 
-    def sim_step(self, step_index: int, dt_us: int, timeout: float = 2.0) -> None:
+    def sim_step(
+        self, step_index: int, dt_us: int, timeout: float = 2.0, truth_on_bus: bool = True
+    ) -> None:
         """Advance simulated time one control period and collect that step's feedback.
 
         ``Sim_Step`` carries the number of drive commands sent since the previous
@@ -464,14 +472,17 @@ class ArmClient:
         which the emulator answers by republishing that step. ``timeout`` bounds the total.
 
         A step's answer is complete when ``Sim_Step_Done`` and the ``n_frames`` frames it
-        counts have arrived, a truth frame from every axis among them. The drives' own frames
+        counts have arrived, a truth frame from every axis among them unless
+        ``truth_on_bus`` is off: then the step asks the emulator to write its truth frames to
+        its truth record instead (``SimStepFlag.TRUTH_OFF_BUS``). The drives' own frames
         that the step did not carry (a drive that fell silent: bus-off, a dead encoder link)
         are not asked for again: they are missing feedback, which the control loop handles.
         """
         deadline = time.monotonic() + timeout
         attempt = 0
         n_commands = self._commands_this_step
-        truths = {(1, a.node_id) for a in self.axes}
+        truths = {(1, a.node_id) for a in self.axes} if truth_on_bus else set()
+        flags = SimStepFlag.NONE if truth_on_bus else SimStepFlag.TRUTH_OFF_BUS
 
         def complete(done: SimStepDone) -> bool:
             fresh = self._fresh
@@ -489,7 +500,8 @@ class ArmClient:
             self._segment.clear()
             self.last_done = None
             self._awaiting = step_index
-            self.send(SimStep(step_index, dt_us, min(n_commands, 255), 1 if attempt else 0))
+            republish = SimStepFlag.REPUBLISH if attempt else SimStepFlag.NONE
+            self.send(SimStep(step_index, dt_us, min(n_commands, 255), int(flags | republish)))
             # Wait for the step's own feedback, not merely a count: a duplicated frame must
             # not stand in for a lost one, and a reordered one may still be on its way.
             try:

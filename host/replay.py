@@ -137,6 +137,8 @@ def replay(log: Path, scenario: str, seed: int, out: Path, timeout_s: float = 2.
     if seed:
         args += ["--seed", str(seed)]
     out.mkdir(parents=True, exist_ok=True)
+    # Steps that kept their truth off the bus then are answered the same way now.
+    args += ["--truth-record", str(out / "replay-truth.csv")]
     resets = compared = 0
     stepped: set[int] = set()  # a step asked for again (a retry) is compared again, counted once
     with EmulatorProcess(args, out / "replay-emulator.log") as emulator:

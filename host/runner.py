@@ -170,11 +170,16 @@ def run_loop(
     sim: bool = True,
     progress: Callable[[int], None] | None = None,
     record_diagnostics: bool = False,
+    truth_on_bus: bool = True,
 ) -> RunRecord:
     """Run the control loop over the whole reference; never raises for run-time failures.
 
     Failures that end a run (drive fault, bus failure, non-finite output, Ctrl-C) are
     reported through ``partial`` and ``stop_reason`` of the returned record.
+
+    With ``truth_on_bus`` off (lockstep), the steps ask the emulator to keep their truth
+    frames off the bus; the record's true state is NaN wherever none came over the bus,
+    for the caller to fill from the emulator's truth record (``host.truth``).
     """
     n = len(ref.t)
     rec = RunRecord.empty(n)
@@ -229,7 +234,7 @@ def run_loop(
                     )
                     break
             if sim:
-                client.truth(q_true, dq_true)
+                client.truth(q_true, dq_true, fresh_only=not truth_on_bus)
             else:
                 q_true[:], dq_true[:] = q_meas, dq_meas
             reference = Reference(ref.q[k], ref.dq[k], ref.ddq[k])
@@ -266,7 +271,9 @@ def run_loop(
                 )
                 break
             if lockstep:
-                client.sim_step(k + 1, dt_us, timeout=settings.feedback_timeout)
+                client.sim_step(
+                    k + 1, dt_us, timeout=settings.feedback_timeout, truth_on_bus=truth_on_bus
+                )
             fault = client.check_armed()
             if fault is not None:
                 rec.stop("drive-fault", f"drive fault at t = {ref.t[k]:.3f} s: {fault}")

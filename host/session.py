@@ -22,7 +22,7 @@ import can
 import numpy as np
 
 from dbc import HOST_MESSAGES, Codec, CodecError, Frame, RemoteRequest
-from dbc.udp import use_lockstep_spin
+from dbc.bus.udp import use_lockstep_spin
 
 from .bus import open_bus
 from .client import ArmClient, ClientStats
@@ -32,6 +32,7 @@ from .errors import BusError, CanarmError
 from .runner import RunRecord, RunSettings, run_loop
 from .spawn import EmulatorProcess, fresh_local_bus
 from .trajectories import ReferenceSamples, with_approach
+from .truth import fill_truth, read_truth_record
 
 __all__ = [
     "EMULATOR_SUMMARY",
@@ -64,6 +65,8 @@ class BusChoice:
     """Passed to the spawned emulator's --fault (its syntax, checked by it)."""
     pace_bitrate: int | None = None
     """Passed to the spawned emulator's --pace-bitrate: frames held for their wire time."""
+    compiled_emulator: bool = False
+    """The spawned emulator's --compiled: its physics+firmware in the compiled kernel."""
 
 
 @dataclass(slots=True)
@@ -101,6 +104,9 @@ def _bus_log_writer(out: Path, log_format: str, channel_name: str) -> can.Listen
         return can.BLFWriter(out / name)
     return can.CanutilsLogWriter(out / name, channel=channel_name)
 
+
+TRUTH_RECORD = "emulator-truth.csv"
+"""The spawned lockstep emulator's truth record (host/truth.py); removed once merged."""
 
 BUS_CHECK_S = 0.2
 """How long an attached host listens before it speaks: another host commanding the same
@@ -184,6 +190,10 @@ def run_session(
     b = bus_choice
     sim = not b.hardware
     started = time.monotonic()
+    # The truth frames of a lockstep run with its own emulator stay off the bus (host.truth):
+    # the emulator writes them to a file, merged into the record once it has exited.
+    lockstep_own = not b.attach and settings.mode == "lockstep"
+    truth_record = out / TRUTH_RECORD if lockstep_own else None
     with contextlib.ExitStack() as stack:
         emulator: EmulatorProcess | None = None
         if b.attach:
@@ -197,14 +207,18 @@ def run_session(
             args += ["--idle-timeout", "30", *(["--seed", str(b.seed)] if b.seed else [])]
             args += ["--fault", b.faults] if b.faults else []
             args += ["--pace-bitrate", str(b.pace_bitrate)] if b.pace_bitrate else []
+            args += ["--compiled"] if b.compiled_emulator else []
             args += ["--summary", str(out / EMULATOR_SUMMARY)]
             (out / EMULATOR_SUMMARY).unlink(missing_ok=True)
+            if truth_record is not None:  # lockstep: the truth goes to a file, not the bus
+                args += ["--truth-record", str(truth_record)]
+                truth_record.unlink(missing_ok=True)
             args += ["--no-bus-check"]  # a fresh private group and port: nobody else is there
             emulator = stack.enter_context(EmulatorProcess(args, out / "emulator.log"))
             bus = open_bus("udp_multicast", local.group, None, local.port)
             stack.callback(bus.shutdown)
         if settings.mode == "lockstep":
-            use_lockstep_spin(bus)  # udp: poll briefly before sleeping (dbc/udp.py)
+            use_lockstep_spin(bus)  # udp: poll briefly before sleeping (dbc/bus/udp.py)
         channel_name = _log_channel(bus)
         log = None
         if log_bus:
@@ -231,6 +245,7 @@ def run_session(
                 sim=sim,
                 progress=progress,
                 record_diagnostics=record_diagnostics,
+                truth_on_bus=truth_record is None,
             )
         except CanarmError as exc:
             if emulator is not None and not emulator.alive():
@@ -242,6 +257,12 @@ def run_session(
             rec.stop_reason += f" (the emulator exited: {how})"
     if emulator is not None:
         rec.emulator = read_emulator_summary(out / EMULATOR_SUMMARY)
+    if truth_record is not None:
+        nodes = [j.node_id for j in host.joints]
+        missing = fill_truth(rec, read_truth_record(truth_record), nodes, settings.period_us)
+        if missing == 0:
+            truth_record.unlink(missing_ok=True)  # all of it is in the record now
+        # else it stays, next to a trace whose true state is NaN where the record ends
     return SessionResult(rec, settings, client.stats, time.monotonic() - started)
 
 

@@ -19,12 +19,13 @@ from typing import Any
 
 import can
 
-from dbc import Codec
+from dbc import Codec, Frame
 from drive_emulator import EmulatorCore, load_scenario
 from drive_emulator.runner import EmulatorRunner, RunnerConfig
 from host.bench import _playback, _rtf
 from host.client import ArmClient
 from host.runner import run_loop
+from host.truth import fill_truth
 
 
 class _EmulatorTurnBus(can.BusABC):
@@ -66,7 +67,8 @@ def measure(duration_s: float, out: Path, threaded: bool = False) -> dict[str, A
         f"one {duration_s:g} s run, 1 kHz lockstep, default scenario, circle, ctpd (default "
         f"preset) in this process: python-can virtual bus, {how}; bus.log written by the host "
         f"as run_session does (so the host's work matches the udp run); rtf = simulated time / "
-        f"RunRecord.wall_time_s"
+        f"RunRecord.wall_time_s; the truth frames are kept off the bus and merged after the run, "
+        f"as run_session does"
     )
     ctrl, ref, settings, cfg = _playback(duration_s, "lockstep")
     channel = f"canarm-bench-{uuid.uuid4().hex}"
@@ -77,6 +79,8 @@ def measure(duration_s: float, out: Path, threaded: bool = False) -> dict[str, A
         ebus.shutdown()
         raise
     core = EmulatorCore(load_scenario("default"), Codec(), "lockstep")
+    truth: list[tuple[int, Frame]] = []
+    core.truth_sink = lambda t_us, frame: truth.append((t_us, frame))
     runner = EmulatorRunner(ebus, core, RunnerConfig(host_timeout_s=10.0, once=True))
     thread: threading.Thread | None = None
     if threaded:
@@ -93,7 +97,8 @@ def measure(duration_s: float, out: Path, threaded: bool = False) -> dict[str, A
         client.wait_present(5.0)
         client.sim_reset(ref.q[0], ref.dq[0])
         client.bring_up()
-        rec = run_loop(client, ctrl, ref, settings)
+        # As run_session does with its own emulator: the truth stays off the bus.
+        rec = run_loop(client, ctrl, ref, settings, truth_on_bus=False)
         client.idle_all()
     finally:
         if thread is not None:
@@ -106,7 +111,9 @@ def measure(duration_s: float, out: Path, threaded: bool = False) -> dict[str, A
         vbus.shutdown()
         ebus.shutdown()
         writer.stop()
+    missing = fill_truth(rec, truth, [j.node_id for j in cfg.joints], settings.period_us)
     row = _rtf(rec, settings)
+    row["cycles_without_truth"] = missing
     row["step_retries"] = client.stats.step_retries
     row["emulator_steps"] = core.stats.steps
     row["method"] = method

@@ -75,16 +75,39 @@ def main() -> None:
             core.handle(f)
         core.handle(codec.encode(SimStep(k + 1, 1000, 2, 0)))
 
-    rows.append(("emulator: 2 commands + one 1 ms step (8 substeps) + feedback", _median_us(emulator_step, n)))
+    rows.append(
+        (
+            "emulator: 2 commands + one 1 ms step (8 substeps) + feedback",
+            _median_us(emulator_step, n),
+        )
+    )
     core2 = EmulatorCore(world, codec, "lockstep")
-    rows.append(("  of which physics+firmware (8 substeps, 2 axes)", _median_us(lambda k: core2._run(1000), n)))
+    rows.append(
+        (
+            "  of which physics+firmware (8 substeps, 2 axes)",
+            _median_us(lambda k: core2._run(1000), n),
+        )
+    )
     ctrl = make_controller("ctpd", "default", cfg.arm)
     q, dq = ref.q[0].copy(), ref.dq[0].copy()
     rows.append(
-        ("host: controller step (ctpd)", _median_us(lambda k: ctrl.step(Reference(ref.q[k], ref.dq[k], ref.ddq[k]), JointState(q, dq), 1e-3), n))
+        (
+            "host: controller step (ctpd)",
+            _median_us(
+                lambda k: ctrl.step(
+                    Reference(ref.q[k], ref.dq[k], ref.ddq[k]), JointState(q, dq), 1e-3
+                ),
+                n,
+            ),
+        )
     )
     enc = [codec.encode(SetInputTorque(0, 1.0)) for _ in range(8)]
-    rows.append(("codec: decode 8 frames (one cycle's traffic)", _median_us(lambda k: [codec.decode(f) for f in enc], n)))
+    rows.append(
+        (
+            "codec: decode 8 frames (one cycle's traffic)",
+            _median_us(lambda k: [codec.decode(f) for f in enc], n),
+        )
+    )
     bus_a = can.Bus(interface="virtual", channel="profile")
     bus_b = can.Bus(interface="virtual", channel="profile")
     msg = can.Message(arbitration_id=0x00E, data=bytes(8), is_extended_id=False)
@@ -101,15 +124,27 @@ def main() -> None:
     host = ArmClient(sink, cfg.joints, codec, log=log.on_message_received, channel_name="can0")
     three = [SetInputTorque(0, 1.0), SetInputTorque(1, -1.0), SimStep(1, 1000, 2, 0)]
     reply = codec.encode(EncoderEstimates(0, 0.5, -0.25))
-    reply_msg = can.Message(arbitration_id=reply.arbitration_id, data=reply.data, is_extended_id=False)
+    reply_msg = can.Message(
+        arbitration_id=reply.arbitration_id, data=reply.data, is_extended_id=False
+    )
     client_send = host.send
 
     def client_poll() -> None:
         sink.queue.append(reply_msg)
         host.poll(0.0)
 
-    rows.append(("host: client send, 3 frames (encode, can.Message, echo record, bus.log line)", _median_us(lambda k: [client_send(m) for m in three], n)))
-    rows.append(("host: client poll, 5 frames (can.Message in, bus.log line, decode, dispatch)", _median_us(lambda k: [client_poll() for _ in range(5)], n)))
+    rows.append(
+        (
+            "host: client send, 3 frames (encode, can.Message, echo record, bus.log line)",
+            _median_us(lambda k: [client_send(m) for m in three], n),
+        )
+    )
+    rows.append(
+        (
+            "host: client poll, 5 frames (can.Message in, bus.log line, decode, dispatch)",
+            _median_us(lambda k: [client_poll() for _ in range(5)], n),
+        )
+    )
     for bus in (bus_a, bus_b, sink):
         bus.shutdown()
     whole = {}
@@ -117,12 +152,21 @@ def main() -> None:
         for threaded in (False, True):
             row = bench_inprocess.measure(n / 1000, Path(tmp) / str(threaded), threaded=threaded)
             whole[threaded] = row["us_per_cycle"]
-    rows.append(("whole cycle, in-process virtual bus, one thread (scripts/bench_inprocess.py)", whole[False]))
+    rows.append(
+        (
+            "whole cycle, in-process virtual bus, one thread (scripts/bench_inprocess.py)",
+            whole[False],
+        )
+    )
     rows.append(("whole cycle, in-process virtual bus, emulator in its own thread", whole[True]))
-    print(f"machine: {platform.machine()}, {platform.processor() or 'cpu'}, Python {platform.python_version()}; {n} cycles; load average {os.getloadavg()[0]:.2f}")
+    print(
+        f"machine: {platform.machine()}, {platform.processor() or 'cpu'}, Python {platform.python_version()}; {n} cycles; load average {os.getloadavg()[0]:.2f}"
+    )
     for name, us in rows:
         print(f"{name:<80} {us:8.1f} us")
-    print(f"in-process real-time factor: {1000.0 / whole[False]:.2f} (one thread), {1000.0 / whole[True]:.2f} (two threads)")
+    print(
+        f"in-process real-time factor: {1000.0 / whole[False]:.2f} (one thread), {1000.0 / whole[True]:.2f} (two threads)"
+    )
 
 
 if __name__ == "__main__":

@@ -101,6 +101,7 @@ def play(
     host_config: HostConfig | None = None,
     controller: str = "ctpd",
     preset: str = "default",
+    truth_on_bus: bool = True,
 ) -> RunRecord:
     cfg = host_config or HostConfig()
     settings = RunSettings(duration_s=duration_s)
@@ -108,6 +109,12 @@ def play(
     b.client.wait_present(5.0)
     b.client.sim_reset(ref.q[0], ref.dq[0])
     b.client.bring_up()
-    rec = run_loop(b.client, make_controller(controller, preset, cfg.arm), ref, settings)
+    rec = run_loop(
+        b.client,
+        make_controller(controller, preset, cfg.arm),
+        ref,
+        settings,
+        truth_on_bus=truth_on_bus,
+    )
     b.client.idle_all()
     return rec

@@ -89,7 +89,7 @@ def test_base_merges_tables_and_replaces_arrays(tmp_path: Path) -> None:
     p = tmp_path / "heavy.toml"
     p.write_text(
         'base = "default"\nname = "heavy"\n[arm]\npayload_kg = 2.0\n'
-        '[arm.link2]\nmass_kg = 7.0\nlength_m = 1.0\ncom_m = 0.5\ninertia_com_kgm2 = 0.6\n'
+        "[arm.link2]\nmass_kg = 7.0\nlength_m = 1.0\ncom_m = 0.5\ninertia_com_kgm2 = 0.6\n"
         '[[disturbance]]\nkind = "joint_torque"\njoint = 2\namplitude = 1.0\n'
     )
     s = load_scenario(str(p))

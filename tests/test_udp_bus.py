@@ -1,4 +1,4 @@
-"""dbc.udp.BenchUdpBus: python-can's udp_multicast bus whose own frames the kernel drops.
+"""dbc.bus.udp.BenchUdpBus: python-can's udp_multicast bus whose own frames the kernel drops.
 
 Real sockets on a random interface-local (ff11::) group and port: nothing leaves the
 machine; every test sends a handful of datagrams and waits at most a fraction of a second.
@@ -16,9 +16,9 @@ import can
 import pytest
 from can.interfaces.udp_multicast.utils import pack_message
 
-from dbc import echoes_own_frames
-from dbc.canmsg import BenchMessage
-from dbc.udp import BenchUdpBus, attach_filter, echo_filter_program, lockstep_spin_s
+from dbc.bus import echoes_own_frames
+from dbc.bus.message import BenchMessage
+from dbc.bus.udp import BenchUdpBus, attach_filter, echo_filter_program, lockstep_spin_s
 from host.spawn import fresh_local_bus
 
 linux_only = pytest.mark.skipif(
