@@ -69,6 +69,8 @@ __all__ = ["ArmClient", "AxisView", "ClientStats"]
 _FEEDBACK = (EncoderEstimates, SimAxisTruth, Heartbeat)
 
 _REFUSALS = frozenset({SimStatus.OUT_OF_SEQUENCE, SimStatus.NOT_LOCKSTEP})
+_LOG_QUEUE_MAX = 64
+"""Frames queued for the log at most (a client that never waits still logs as it goes)."""
 _RETRY_S = 0.02
 """Wait this long for a step's feedback before asking again. A step takes ~0.4 ms; a retry
 that was not needed only makes the emulator republish the step, so erring short is cheap."""
@@ -156,6 +158,10 @@ class ArmClient:
         self.axes = [AxisView(j) for j in joints]
         self._by_node = {a.node_id: a for a in self.axes}
         self._log = log
+        self._log_queue: list[can.Message] = []
+        """Frames sent and received, in order, not yet handed to ``log``: written while the
+        client waits for the next frame (``poll``) or at ``flush_log``, so the log's line
+        formatting is never between a frame's arrival and the control loop's answer."""
         self._channel_name = channel_name
         # Only a bus that hands our frames back needs them recorded (udp_multicast without
         # canarm's kernel echo filter does).
@@ -197,12 +203,29 @@ class ArmClient:
         if self._echo is not None:
             self._echo.sent(frame.arbitration_id, frame.data, frame.is_remote)
         if self._log is not None:
-            self._log(cmsg)
+            self._log_queue.append(cmsg)
+            if len(self._log_queue) >= _LOG_QUEUE_MAX:
+                self.flush_log()
+
+    def flush_log(self) -> None:
+        """Hand every frame sent or received so far to ``log``, in order."""
+        queue, log = self._log_queue, self._log
+        if queue and log is not None:
+            self._log_queue = []
+            for cmsg in queue:
+                log(cmsg)
 
     def poll(self, timeout: float) -> object | None:
-        """Receive and handle at most one frame; return its decoded message (or None)."""
+        """Receive and handle at most one frame; return its decoded message (or None).
+
+        A frame already waiting is taken at once; before waiting for one, the frames not
+        yet logged are written (the wait is idle time)."""
         try:
-            cmsg = self.bus.recv(timeout)
+            cmsg = self.bus.recv(0.0)
+            if cmsg is None and timeout > 0.0:
+                if self._log_queue:
+                    self.flush_log()
+                cmsg = self.bus.recv(timeout)
         except can.CanError as exc:
             raise BusError(f"receiving from the bus failed: {exc}") from exc
         if cmsg is None:
@@ -217,7 +240,9 @@ class ArmClient:
         if self._log is not None:
             if self._channel_name is not None:
                 cmsg.channel = self._channel_name
-            self._log(cmsg)
+            self._log_queue.append(cmsg)
+            if len(self._log_queue) >= _LOG_QUEUE_MAX:
+                self.flush_log()
         frame = Frame(
             arbitration_id=cmsg.arbitration_id,
             data=bytes(cmsg.data),

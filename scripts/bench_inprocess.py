@@ -100,6 +100,7 @@ def measure(duration_s: float, out: Path, threaded: bool = False) -> dict[str, A
         # As run_session does with its own emulator: the truth stays off the bus.
         rec = run_loop(client, ctrl, ref, settings, truth_on_bus=False)
         client.idle_all()
+        client.flush_log()
     finally:
         if thread is not None:
             runner.request_stop()
