@@ -65,14 +65,42 @@ def message_from_frame(frame: Frame) -> can.Message:
     )
 
 
+def truth_line(time_us: int, frame: Frame) -> str:
+    """One line of the truth record (host/truth.py reads them)."""
+    return f"{time_us},{frame.arbitration_id:x},{frame.data.hex()}\n"
+
+
 def truth_record_writer(file: IO[str]) -> Callable[[int, Frame], None]:
-    """A ``core.truth_sink`` writing the truth record's lines (host/truth.py reads them)."""
+    """A ``core.truth_sink`` writing the truth record's lines to ``file`` as they come."""
     write = file.write
 
     def sink(time_us: int, frame: Frame) -> None:
-        write(f"{time_us},{frame.arbitration_id:x},{frame.data.hex()}\n")
+        write(truth_line(time_us, frame))
 
     return sink
+
+
+class _TruthRecord:
+    """The truth record of ``RunnerConfig.truth_record_path``: lines gathered during a step
+    and written, flushed, after its answer has been sent (off the step's critical path; a
+    killed emulator loses at most the step it was answering)."""
+
+    def __init__(self, path: Path) -> None:
+        self._file = open(path, "w", encoding="ascii")
+        self._lines: list[str] = []
+
+    def sink(self, time_us: int, frame: Frame) -> None:
+        self._lines.append(truth_line(time_us, frame))
+
+    def flush(self) -> None:
+        if self._lines:
+            self._file.write("".join(self._lines))
+            self._lines.clear()
+            self._file.flush()
+
+    def close(self) -> None:
+        self.flush()
+        self._file.close()
 
 
 @dataclass(frozen=True, slots=True)
@@ -119,6 +147,7 @@ class EmulatorRunner:
             else None
         )
         self._disarms_logged = 0
+        self._truth: _TruthRecord | None = None
         if core.mode == TimeMode.LOCKSTEP:
             use_lockstep_spin(bus)  # udp: poll briefly before sleeping (dbc/bus/udp.py)
         self.pacer = WirePacer(config.pace_bitrate) if config.pace_bitrate else None
@@ -139,10 +168,9 @@ class EmulatorRunner:
             self._record = csv.writer(self._record_file)
             self._record.writerow(["t", "q1", "q2", "dq1", "dq2"])
             self.core.on_feedback = self._write_record
-        truth_file: IO[str] | None = None
         if self.config.truth_record_path is not None:
-            truth_file = open(self.config.truth_record_path, "w", encoding="ascii")
-            self.core.truth_sink = truth_record_writer(truth_file)
+            self._truth = _TruthRecord(self.config.truth_record_path)
+            self.core.truth_sink = self._truth.sink
         try:
             self.announce()
             if self.core.mode == TimeMode.LOCKSTEP:
@@ -155,9 +183,10 @@ class EmulatorRunner:
                 self._transmit(self._delay.due(float("inf")))
             if self._record_file is not None:
                 self._record_file.close()
-            if truth_file is not None:
+            if self._truth is not None:
                 self.core.truth_sink = None
-                truth_file.close()
+                self._truth.close()
+                self._truth = None
 
     def announce(self) -> None:
         """Send the power-on heartbeats (``run`` does it first)."""
@@ -256,6 +285,8 @@ class EmulatorRunner:
             self.pacer.received(frame, time.monotonic() - min(max(age, 0.0), 1.0))
         before = self.core.host_frames
         self._send(self.core.handle(frame))
+        if self._truth is not None:
+            self._truth.flush()
         if self.core.host_frames != before:
             self._last_host = time.monotonic()
         return True

@@ -26,6 +26,8 @@ from typing import Any
 
 import numpy as np
 
+from dbc.bus import no_spin_in_this_process_tree
+
 from .arm_model import ArmParams
 from .config import HostConfig
 from .controllers import CONTROLLERS, make_controller
@@ -399,7 +401,9 @@ def run_compare(
             (out / "scenarios" / f"case{case}-{name}.toml").write_text(scenario_toml(case, value))
     workers = workers or max(1, os.cpu_count() or 1)
     rows: list[dict[str, Any]] = []
-    with ProcessPoolExecutor(max_workers=workers) as pool:
+    # Throughput, not latency: no active waits for frames (dbc/bus/udp.py) in the workers.
+    init = no_spin_in_this_process_tree
+    with ProcessPoolExecutor(max_workers=workers, initializer=init) as pool:
         futures = [pool.submit(execute, spec, out) for spec in specs]
         for future in as_completed(futures):
             row = future.result()

@@ -31,6 +31,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from dbc.bus import no_spin_in_this_process_tree
+
 from .compare import record_metrics, run_through_bench, write_csv
 from .config import HostConfig
 from .errors import CanarmError
@@ -84,6 +86,9 @@ def execute_task(task: RunTask) -> dict[str, Any]:
     """One run through the bench, in a Dask worker; never raises for a run that fails."""
     p = task.params
     started = time.monotonic()
+    # Throughput, not latency: no active waits for frames (dbc/bus/udp.py), which would take
+    # the CPU the other workers' runs need.
+    no_spin_in_this_process_tree()
     with tempfile.TemporaryDirectory(prefix=f"canarm-sweep-{task.key}-") as tmp:
         work = Path(tmp)
         scenario = work / "scenario.toml"

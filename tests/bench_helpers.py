@@ -6,6 +6,7 @@ import threading
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import can
@@ -63,6 +64,7 @@ def bench(
     drop_emulator_every: int = 0,
     faults: FaultSpec | None = None,
     pace_bitrate: int | None = None,
+    truth_record: Path | None = None,
 ) -> Iterator[Bench]:
     ebus: can.BusABC = can.Bus(interface="virtual", channel=channel)
     hbus: can.BusABC = can.Bus(interface="virtual", channel=channel)
@@ -79,6 +81,7 @@ def bench(
             once=True,
             faults=faults or FaultSpec(),
             pace_bitrate=pace_bitrate,
+            truth_record_path=truth_record,
         ),
     )
     thread = threading.Thread(target=runner.run, daemon=True)

@@ -155,3 +155,42 @@ def test_a_recorded_answer_split_by_a_retry_is_still_the_answer() -> None:
     log += [msg(m, True) for m in batch[1:]] + [msg(done, True)]  # republished, one lost
     want = [(codec.encode(m).arbitration_id, codec.encode(m).data) for m in [*batch, done]]
     assert _recorded_answers(log, codec)[("step", 1)] == want
+
+
+def test_the_client_logs_every_frame_in_order_while_it_waits() -> None:
+    """Log lines are written when the client is about to wait, in send/receive order; none
+    is dropped, and ``flush_log`` hands over the rest."""
+    from dbc import Codec, Heartbeat, RemoteRequest, SetInputTorque
+    from host.client import ArmClient
+
+    channel = f"log-order-{os.getpid()}"
+    host_bus = can.Bus(interface="virtual", channel=channel)
+    drive_bus = can.Bus(interface="virtual", channel=channel)
+    logged: list[can.Message] = []
+    try:
+        client = ArmClient(host_bus, HostConfig().joints, log=logged.append, channel_name="can0")
+        codec = Codec()
+        client.send(RemoteRequest(0, 0x01))
+        beat = codec.encode(Heartbeat(0, 0, 8, 0, False))
+        drive_bus.send(
+            can.Message(arbitration_id=beat.arbitration_id, data=beat.data, is_extended_id=False)
+        )
+        assert client.poll(0.5) is not None  # taken at once: nothing logged yet
+        assert logged == []
+        client.send(SetInputTorque(0, 0.5))
+        assert client.poll(0.01) is None  # about to wait: everything so far is written
+        assert [(m.arbitration_id, m.is_rx) for m in logged] == [
+            (0x001, False),
+            (0x001, True),
+            (0x00E, False),
+        ]
+        assert all(m.channel == "can0" for m in logged)
+        client.send(SetInputTorque(0, 0.25))
+        client.flush_log()
+        assert len(logged) == 4 and logged[-1].arbitration_id == 0x00E
+        for _ in range(100):  # a client that never waits still logs as it goes
+            client.send(SetInputTorque(0, 0.0))
+        assert len(logged) >= 4 + 100 - 64
+    finally:
+        host_bus.shutdown()
+        drive_bus.shutdown()

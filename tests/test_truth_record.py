@@ -99,3 +99,18 @@ def test_the_record_file_round_trips_and_a_torn_line_is_skipped(tmp_path: Path) 
     assert rec.q[0, 0] == 7.0
     assert rec.q[3, 1] == float(np.float32(0.1 * 3 + 1))  # what the frame carries
     assert math.isnan(rec.q[4, 0])
+
+
+def test_the_runner_writes_the_record_after_each_answer(tmp_path: Path) -> None:
+    """canarm-drive --truth-record: the file holds every step's truth once the emulator has
+    stopped, and already while it runs (flushed after each answer is sent)."""
+    world = load_scenario("default")
+    with bench(world, f"truth-on-{uuid.uuid4().hex}") as b:
+        on = play(b, duration_s=0.5).trimmed()
+    path = tmp_path / "truth.csv"
+    with bench(world, f"truth-file-{uuid.uuid4().hex}", truth_record=path) as b:
+        off = play(b, duration_s=0.5, truth_on_bus=False).trimmed()
+        while_running = read_truth_record(path)
+    assert len(while_running) >= 2 * (off.cycles - 1)  # every answered step, flushed
+    assert fill_truth(off, read_truth_record(path), [0, 1], 1000) == 0
+    assert np.array_equal(off.q, on.q) and np.array_equal(off.dq, on.dq)

@@ -18,7 +18,14 @@ from can.interfaces.udp_multicast.utils import pack_message
 
 from dbc.bus import echoes_own_frames
 from dbc.bus.message import BenchMessage
-from dbc.bus.udp import BenchUdpBus, attach_filter, echo_filter_program, lockstep_spin_s
+from dbc.bus.udp import (
+    BenchUdpBus,
+    attach_filter,
+    echo_filter_program,
+    lockstep_spin_s,
+    no_spin_in_this_process_tree,
+    spin_fits,
+)
 from host.spawn import fresh_local_bus
 
 linux_only = pytest.mark.skipif(
@@ -200,6 +207,15 @@ def test_lockstep_spin_setting(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.delenv("CANARM_UDP_SPIN_US")
     monkeypatch.setattr("os.sched_getaffinity", lambda pid: {0})
     assert lockstep_spin_s() == 0.0  # one core: the peer would wait for the spinner
+    assert spin_fits(1, cores=2) and not spin_fits(2, cores=2) and spin_fits(2, cores=4)
+    # A pool worker's initializer turns it off for its process tree, unless the user set it.
+    monkeypatch.setattr("os.sched_getaffinity", lambda pid: {0, 1})
+    assert lockstep_spin_s() > 0.0
+    no_spin_in_this_process_tree()
+    assert lockstep_spin_s() == 0.0
+    monkeypatch.setenv("CANARM_UDP_SPIN_US", "80")
+    no_spin_in_this_process_tree()
+    assert lockstep_spin_s() == pytest.approx(80e-6)
 
 
 def test_bench_message_is_a_can_message_that_copies_cheaply() -> None:

@@ -15,13 +15,21 @@ from typing import Any
 from can.interfaces.virtual import VirtualBus
 
 from .message import BenchMessage
-from .udp import BenchUdpBus, lockstep_spin_s, use_lockstep_spin
+from .udp import (
+    BenchUdpBus,
+    lockstep_spin_s,
+    no_spin_in_this_process_tree,
+    spin_fits,
+    use_lockstep_spin,
+)
 
 __all__ = [
     "BenchMessage",
     "BenchUdpBus",
     "echoes_own_frames",
     "lockstep_spin_s",
+    "no_spin_in_this_process_tree",
+    "spin_fits",
     "use_lockstep_spin",
 ]
 

@@ -178,20 +178,41 @@ def lockstep_spin_s() -> float:
     frame on both sides (on this project's 2-core VM more than the work of a frame), so a
     party that has just received a frame keeps polling the socket without blocking for up
     to ``LOCKSTEP_SPIN_S`` before it sleeps. That only pays where the peer has a core of its
-    own meanwhile: 0 on a machine (or CPU affinity) of fewer than 2 cores.
+    own meanwhile: 0 on a machine (or CPU affinity) of fewer than 2 cores, and tools that
+    run several lockstep runs at once turn it off for them (``spin_fits``).
     ``CANARM_UDP_SPIN_US`` overrides it (0 turns it off).
     """
-    raw = os.environ.get("CANARM_UDP_SPIN_US")
+    raw = os.environ.get(SPIN_ENV)
     if raw is not None:
         try:
             return max(0.0, float(raw)) * 1e-6
         except ValueError:
             pass
+    return LOCKSTEP_SPIN_S if spin_fits(1) else 0.0
+
+
+SPIN_ENV = "CANARM_UDP_SPIN_US"
+
+
+def usable_cores() -> int:
     try:
-        cores = len(os.sched_getaffinity(0))
+        return len(os.sched_getaffinity(0))
     except (AttributeError, OSError):
-        cores = os.cpu_count() or 1
-    return LOCKSTEP_SPIN_S if cores >= 2 else 0.0
+        return os.cpu_count() or 1
+
+
+def spin_fits(parallel_runs: int, cores: int | None = None) -> bool:
+    """Whether ``parallel_runs`` lockstep runs at once (a host and an emulator each) leave
+    every spinning party a core: only then does the active wait pay. Beyond that it takes
+    the CPU another run needs (measured here: 2 sweep workers on 2 cores, 0.45x the
+    throughput of 1)."""
+    return 2 * parallel_runs <= (usable_cores() if cores is None else cores)
+
+
+def no_spin_in_this_process_tree() -> None:
+    """Turn the active wait off for this process and the emulators it starts (a pool
+    worker's initializer), unless the user chose ``CANARM_UDP_SPIN_US`` themselves."""
+    os.environ.setdefault(SPIN_ENV, "0")
 
 
 def use_lockstep_spin(bus: object) -> None:
