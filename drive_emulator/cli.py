@@ -232,12 +232,10 @@ def main(
                 f"node(s) {', '.join(map(str, taken))} already answer on {where}: another "
                 "emulator (or a drive) is on this bus; give this one its own --port or --nodes"
             )
-    # With --compiled, lockstep answers at once and the kernel joins when loaded; real time
-    # loads it first (a loading thread holding the GIL would make the first periods late).
-    lockstep = mode == TimeMode.LOCKSTEP
-    core = EmulatorCore(world, Codec(), mode, seed, compiled=compiled and not lockstep)
-    if compiled and lockstep:
-        core.compile_in_background()
+    # --compiled loads the kernel before the first frame is answered: loading it in a thread
+    # beside the running loop (tried) held the GIL and made a 10 s lockstep run slower
+    # (RTF 3.17 against 3.62 without it) and real-time periods late.
+    core = EmulatorCore(world, Codec(), mode, seed, compiled=compiled)
     runner = EmulatorRunner(
         bus,
         core,

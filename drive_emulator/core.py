@@ -34,7 +34,6 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
-import threading
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
@@ -202,22 +201,6 @@ class EmulatorCore:
         self._substeps = _bind_substeps(self) if compiled else None
         self.compiled = self._substeps is not None
         """The compiled substep kernel runs the periods it can (see the module docstring)."""
-
-    def compile_in_background(self) -> threading.Thread:
-        """Load the compiled substeps in a thread of their own (numba's import and cache
-        load take ~0.5 s); the Python loop runs the periods until they are ready. The two are
-        bitwise equal, so a run switching between periods is the same run. For a process
-        that should answer at once (``canarm-drive``)."""
-
-        def bind() -> None:
-            substeps = _bind_substeps(self)
-            if substeps is not None:
-                self._substeps = substeps  # read once per period by _run
-                self.compiled = True
-
-        thread = threading.Thread(target=bind, name="canarm-substeps", daemon=True)
-        thread.start()
-        return thread
 
     def set_faults(self, spec: FaultSpec) -> None:
         """Inject the simulated-time faults of ``spec``: bus-off windows, drive faults and
