@@ -262,3 +262,41 @@ def test_sockets_are_interface_local() -> None:
     """The groups the tests use are ff11:: (never leave the machine)."""
     group = fresh_local_bus().group
     assert socket.inet_pton(socket.AF_INET6, group)[:2] == b"\xff\x11"
+
+
+@linux_only
+def test_the_direct_receive_path_gives_python_cans_messages(group_port: tuple[str, int]) -> None:
+    """Every frame python-can's own path accepts comes out the same (fields and payload),
+    and what it refuses is refused the same way (CanOperationError), via its own checks."""
+    group, port = group_port
+    sender = can.Bus(interface="udp_multicast", channel=group, port=port, fd=True)
+    ours = BenchUdpBus(channel=group, port=port, fd=False)
+    theirs = can.Bus(interface="udp_multicast", channel=group, port=port, fd=False)
+    fields = [s for s in can.Message.__slots__ if s not in ("__weakref__", "timestamp")]
+    sent = [
+        can.Message(arbitration_id=0x00C, data=b"\x01" * 8, is_extended_id=False),
+        can.Message(arbitration_id=0x7FF, data=b"", is_extended_id=False),
+        can.Message(arbitration_id=0x001, is_extended_id=False, is_remote_frame=True, dlc=8),
+        can.Message(arbitration_id=0x18CA07E1, data=b"\x02" * 8, is_extended_id=True),
+        can.Message(arbitration_id=0x1FFFFFFF, data=b"\x03", is_extended_id=True),
+        can.Message(arbitration_id=0x123, data=b"\x04" * 12, is_fd=True),  # dropped by both
+    ]
+    try:
+        assert ours._sock is not None  # the direct path is the one under test
+        for msg in sent:
+            sender.send(msg)
+        mine, yours = _drain(ours), _drain(theirs)
+        assert len(mine) == len(yours) == 5
+        for a, b in zip(mine, yours, strict=True):
+            assert {f: getattr(a, f) for f in fields} == {f: getattr(b, f) for f in fields}
+            assert a.timestamp == pytest.approx(b.timestamp, abs=0.05)
+        # A frame python-can itself refuses (DLC above 8 on a classic frame): both raise.
+        bad = can.Message(arbitration_id=0x10, data=b"\x00" * 8, is_extended_id=False)
+        bad.dlc = 9
+        sender.send(bad)
+        for bus in (ours, theirs):
+            with pytest.raises(can.CanOperationError):
+                bus.recv(0.3)
+    finally:
+        for bus in (sender, ours, theirs):
+            bus.shutdown()

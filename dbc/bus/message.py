@@ -31,8 +31,10 @@ class BenchMessage(can.Message):
         dlc: int,
         channel: str | int | None = None,
         timestamp: float = 0.0,
+        is_rx: bool = False,
     ) -> BenchMessage:
-        """What ``can.Message(..., is_rx=False, check=False)`` with these fields builds."""
+        """What ``can.Message(..., check=False)`` with these fields builds (a frame to send
+        unless ``is_rx``)."""
         m = object.__new__(cls)
         m.timestamp = timestamp
         m.arbitration_id = arbitration_id
@@ -43,7 +45,7 @@ class BenchMessage(can.Message):
         m.dlc = dlc
         m.data = bytearray(data)
         m.is_fd = False
-        m.is_rx = False
+        m.is_rx = is_rx
         m.bitrate_switch = False
         m.error_state_indicator = False
         return m

@@ -35,14 +35,19 @@ from __future__ import annotations
 import ctypes
 import os
 import secrets
+import select
 import socket
+import struct
 import sys
 import time
 from typing import Any
 
 import can
+import msgpack
 from can.interfaces.udp_multicast import UdpMulticastBus
-from can.interfaces.udp_multicast.utils import pack_message
+from can.interfaces.udp_multicast.utils import pack_message, unpack_message
+
+from .message import BenchMessage
 
 __all__ = [
     "BenchUdpBus",
@@ -53,6 +58,7 @@ __all__ = [
 ]
 
 SO_ATTACH_FILTER = 26
+_SO_TIMESTAMPNS = 35
 
 # Payload offsets in python-can's msgpack layout (udp_multicast/utils.py pack_message): a
 # fixmap of 11 entries; "timestamp" (fixstr 9) -> float64; "arbitration_id" (fixstr 14) ->
@@ -232,6 +238,14 @@ class BenchUdpBus(UdpMulticastBus):
         """Before sleeping for a frame, poll without blocking this long, while frames flow."""
         self._last_rx = -1e9
         sock = getattr(self._multicast, "_socket", None)
+        mc = self._multicast
+        self._sock: socket.socket | None = None
+        """The socket, where its datagrams can be read directly (see ``_take``)."""
+        if isinstance(sock, socket.socket) and getattr(mc, "timestamp_nanosecond", False):
+            self._sock = sock
+            self._max_buffer = int(mc.max_buffer)
+            self._ancillary_size = int(mc.received_ancillary_buffer_size)
+            self._stamp_struct = str(mc.received_timestamp_struct)
         wanted = os.environ.get("CANARM_UDP_ECHO_FILTER", "1") != "0"
         if wanted and sys.platform.startswith("linux") and isinstance(sock, socket.socket):
             try:
@@ -242,6 +256,82 @@ class BenchUdpBus(UdpMulticastBus):
                 self.kernel_echo_filter = True
 
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+        if self._sock is None:  # not python-can's Linux socket as we know it
+            return self._recv_spinning(timeout)
+        msg = self._take()  # one already waiting: no select
+        if msg is None and timeout != 0.0:
+            clock = time.perf_counter
+            now = clock()
+            spin = self.spin_s
+            if spin > 0.0 and now - self._last_rx <= _ACTIVE_S:  # frames flowing: poll
+                end = now + (spin if timeout is None else min(spin, timeout))
+                while msg is None and clock() < end:
+                    msg = self._take()
+            while msg is None:
+                left = None if timeout is None else timeout - (clock() - now)
+                if left is not None and left <= 0.0:
+                    break
+                try:
+                    ready, _, _ = select.select([self._sock], [], [], left)
+                except OSError as exc:
+                    raise can.CanOperationError(f"failed to wait for the socket: {exc}") from exc
+                if not ready:
+                    break
+                msg = self._take()  # None only for a datagram python-can would drop too
+        if msg is not None:
+            self._last_rx = time.perf_counter()
+        return msg, False
+
+    def _take(self) -> can.Message | None:
+        """The next datagram as a message, without waiting (None: none, or one dropped).
+
+        python-can's receive path without its ``select`` per datagram and its keyword-driven
+        ``Message`` construction: the same message for every classic frame it would accept
+        (tests/test_udp_bus.py compares them); anything else (an FD or error frame, a field
+        out of range) goes through python-can's own unpacking and checks.
+        """
+        assert self._sock is not None
+        try:
+            data, ancillary, _, _ = self._sock.recvmsg(
+                self._max_buffer, self._ancillary_size, socket.MSG_DONTWAIT
+            )
+        except (BlockingIOError, InterruptedError):
+            return None
+        except OSError as exc:
+            raise can.CanOperationError(f"failed to receive via socket: {exc}") from exc
+        if len(ancillary) == 1 and ancillary[0][:2] == (socket.SOL_SOCKET, _SO_TIMESTAMPNS):
+            seconds, nanoseconds = struct.unpack(self._stamp_struct, ancillary[0][2])
+            stamp = seconds + nanoseconds * 1.0e-9
+        else:
+            raise can.CanOperationError("no receive timestamp with the datagram")
+        try:
+            d = msgpack.unpackb(data, raw=False)
+            ident, payload, dlc = d["arbitration_id"], d["data"], d["dlc"]
+            ext, rtr = d["is_extended_id"], d["is_remote_frame"]
+            # What python-can's Message(check=True) accepts of a classic frame.
+            if (
+                len(d) == 11
+                and d["is_fd"] is False
+                and d["is_error_frame"] is False
+                and d["bitrate_switch"] is False
+                and d["error_state_indicator"] is False
+                and (ext is True or ext is False)
+                and (rtr is True or rtr is False)
+                and type(ident) is int
+                and 0 <= ident < (0x20000000 if ext else 0x800)
+                and type(payload) is bytes
+                and type(dlc) is int
+                and 0 <= dlc <= 8
+                and (not payload if rtr else len(payload) == dlc)
+            ):
+                return BenchMessage.make(ident, payload, ext, rtr, dlc, d["channel"], stamp, True)
+            msg = unpack_message(data, replace={"timestamp": stamp}, check=True)
+        except Exception as exception:  # as python-can reports what it cannot unpack
+            raise can.CanOperationError("could not unpack received message") from exception
+        return None if msg.is_fd else msg
+
+    def _recv_spinning(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+        """python-can's own receive path, with the active wait."""
         spin = self.spin_s
         if spin <= 0.0 or timeout == 0.0:
             return super()._recv_internal(timeout)
