@@ -2,8 +2,7 @@
 
 The DBC holds ODrive CANSimple 0.6 (standard ids, nodes 0 and 1; any node id 0..0x3F
 encodes with the same layout) and canarm's simulation frames (extended ids from
-0x18CA0000). This package never imports python-can: it speaks :class:`Frame`. The bus
-side both ends share, which does, is the subpackage ``dbc.bus``.
+0x18CA0000). This package never imports python-can: it speaks :class:`Frame`.
 
     codec = Codec()
     frame = codec.encode(SetInputTorque(node_id=1, torque_nm=2.5))

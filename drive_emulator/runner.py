@@ -27,8 +27,8 @@ from typing import IO, Any
 import can
 
 from dbc import EchoFilter, Frame
-from dbc.bus import BenchMessage, echoes_own_frames, use_lockstep_spin
 
+from ._udpbus import BenchMessage, echoes_own_frames, use_lockstep_spin
 from .core import EmulatorCore, TimeMode
 from .faults import DelayLine, FaultInjector, FaultSpec
 from .pacing import WirePacer
@@ -132,7 +132,7 @@ class EmulatorRunner:
         """Real time: periods skipped, not simulated, because the emulator fell too far behind."""
         # Interfaces such as udp_multicast hand a sender its own frames back: recognised here
         # and skipped, before decoding (and before any fault draws, so faults stay seeded).
-        # canarm's udp bus has the kernel drop them instead (dbc/bus/udp.py).
+        # canarm's udp bus has the kernel drop them instead (_udpbus.py).
         self._echo = EchoFilter() if echoes_own_frames(bus) else None
         spec = config.faults
         if spec.any:
@@ -149,7 +149,7 @@ class EmulatorRunner:
         self._disarms_logged = 0
         self._truth: _TruthRecord | None = None
         if core.mode == TimeMode.LOCKSTEP:
-            use_lockstep_spin(bus)  # udp: poll briefly before sleeping (dbc/bus/udp.py)
+            use_lockstep_spin(bus)  # udp: poll briefly before sleeping (_udpbus.py)
         self.pacer = WirePacer(config.pace_bitrate) if config.pace_bitrate else None
 
     # --- lifecycle ----------------------------------------------------------------------

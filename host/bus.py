@@ -12,7 +12,7 @@ the kernel's (``CAN_RAW_FILTER``: other traffic never wakes the process), elsewh
 python-can applies them. A socketcan bus is canarm's ``BenchSocketcanBus``: error frames are
 counted and never read as data, and a full transmit queue (``ENOBUFS``) is retried briefly,
 then the frame dropped and counted (see ``_socketcan``). A udp_multicast bus is
-``dbc.bus.udp.BenchUdpBus``: python-can's, with a kernel filter dropping the process's own
+``_udpbus.BenchUdpBus``: python-can's, with a kernel filter dropping the process's own
 frames that multicast loopback would hand back.
 """
 
@@ -24,9 +24,9 @@ from typing import Any
 
 import can
 
-from dbc.bus.udp import BenchUdpBus
 from dbc.ids import MAX_NODE_ID, SIM_BASE, SIM_ID_MASK
 
+from ._udpbus import BenchUdpBus
 from .errors import BusError
 
 __all__ = ["DEFAULT_UDP_GROUP", "DEFAULT_UDP_PORT", "BusSettingsError", "node_filters", "open_bus"]

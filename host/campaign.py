@@ -38,8 +38,7 @@ from typing import Any
 
 import numpy as np
 
-from dbc.bus import no_spin_in_this_process_tree
-
+from ._udpbus import no_spin_in_this_process_tree
 from .arm_model import ArmParams
 from .compare import run_through_bench, write_csv
 from .config import HostConfig
@@ -352,7 +351,7 @@ def run_campaign(
     for stage, n_workers in stages:
         if not stage:
             continue
-        # Throughput, not latency: no active waits for frames (dbc/bus/udp.py) in the workers.
+        # Throughput, not latency: no active waits for frames (_udpbus.py) in the workers.
         init = no_spin_in_this_process_tree
         with ProcessPoolExecutor(max_workers=n_workers, initializer=init) as pool:
             futures = {pool.submit(execute, spec, out, rt_priority): spec for spec in stage}

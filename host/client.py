@@ -58,9 +58,9 @@ from dbc import (
     SimStepDone,
     SimStepFlag,
 )
-from dbc.bus import BenchMessage, echoes_own_frames
 from dbc.ids import CMD_GET_ENCODER_ESTIMATES, CMD_HEARTBEAT
 
+from ._udpbus import BenchMessage, echoes_own_frames
 from .config import JointConfig
 from .errors import BusError, DriveFault, DriveNotFound
 

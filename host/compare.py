@@ -26,8 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from dbc.bus import no_spin_in_this_process_tree
-
+from ._udpbus import no_spin_in_this_process_tree
 from .arm_model import ArmParams
 from .config import HostConfig
 from .controllers import CONTROLLERS, make_controller
@@ -401,7 +400,7 @@ def run_compare(
             (out / "scenarios" / f"case{case}-{name}.toml").write_text(scenario_toml(case, value))
     workers = workers or max(1, os.cpu_count() or 1)
     rows: list[dict[str, Any]] = []
-    # Throughput, not latency: no active waits for frames (dbc/bus/udp.py) in the workers.
+    # Throughput, not latency: no active waits for frames (_udpbus.py) in the workers.
     init = no_spin_in_this_process_tree
     with ProcessPoolExecutor(max_workers=workers, initializer=init) as pool:
         futures = [pool.submit(execute, spec, out) for spec in specs]

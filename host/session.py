@@ -22,8 +22,8 @@ import can
 import numpy as np
 
 from dbc import HOST_MESSAGES, Codec, CodecError, Frame, RemoteRequest
-from dbc.bus.udp import use_lockstep_spin
 
+from ._udpbus import use_lockstep_spin
 from .bus import open_bus
 from .client import ArmClient, ClientStats
 from .config import HostConfig, JointConfig
@@ -218,7 +218,7 @@ def run_session(
             bus = open_bus("udp_multicast", local.group, None, local.port)
             stack.callback(bus.shutdown)
         if settings.mode == "lockstep":
-            use_lockstep_spin(bus)  # udp: poll briefly before sleeping (dbc/bus/udp.py)
+            use_lockstep_spin(bus)  # udp: poll briefly before sleeping (_udpbus.py)
         channel_name = _log_channel(bus)
         log = None
         if log_bus:

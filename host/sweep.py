@@ -31,8 +31,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from dbc.bus import no_spin_in_this_process_tree
-
+from ._udpbus import no_spin_in_this_process_tree
 from .compare import record_metrics, run_through_bench, write_csv
 from .config import HostConfig
 from .errors import CanarmError
@@ -86,7 +85,7 @@ def execute_task(task: RunTask) -> dict[str, Any]:
     """One run through the bench, in a Dask worker; never raises for a run that fails."""
     p = task.params
     started = time.monotonic()
-    # Throughput, not latency: no active waits for frames (dbc/bus/udp.py), which would take
+    # Throughput, not latency: no active waits for frames (_udpbus.py), which would take
     # the CPU the other workers' runs need.
     no_spin_in_this_process_tree()
     with tempfile.TemporaryDirectory(prefix=f"canarm-sweep-{task.key}-") as tmp:

@@ -694,7 +694,6 @@ def test_value_objects_are_frozen_slotted_and_in_si_units() -> None:
 
 
 def test_dbc_package_never_imports_python_can() -> None:
-    """The codec's modules; the bus side both ends share is the subpackage dbc.bus."""
     for path in DBC_PATH.parent.glob("*.py"):
         tree = ast.parse(path.read_text(encoding="utf-8"))
         for node in ast.walk(tree):

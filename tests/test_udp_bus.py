@@ -1,4 +1,5 @@
-"""dbc.bus.udp.BenchUdpBus: python-can's udp_multicast bus whose own frames the kernel drops.
+"""_udpbus.BenchUdpBus (host/ and drive_emulator/ carry the same file): python-can's
+udp_multicast bus whose own frames the kernel drops.
 
 Real sockets on a random interface-local (ff11::) group and port: nothing leaves the
 machine; every test sends a handful of datagrams and waits at most a fraction of a second.
@@ -11,17 +12,18 @@ import socket
 import sys
 import time
 from collections.abc import Iterator
+from pathlib import Path
 
 import can
 import pytest
 from can.interfaces.udp_multicast.utils import pack_message
 
-from dbc.bus import echoes_own_frames
-from dbc.bus.message import BenchMessage
-from dbc.bus.udp import (
+from host._udpbus import (
+    BenchMessage,
     BenchUdpBus,
     attach_filter,
     echo_filter_program,
+    echoes_own_frames,
     lockstep_spin_s,
     no_spin_in_this_process_tree,
     spin_fits,
@@ -199,6 +201,25 @@ def test_the_active_wait_still_delivers_and_still_times_out(
         b.shutdown()
 
 
+@linux_only
+def test_the_active_wait_backs_off_on_a_contended_core(group_port: tuple[str, int]) -> None:
+    group, port = group_port
+    bus = BenchUdpBus(channel=group, port=port, fd=False)
+    try:
+        bus.spin_s = 0.0005
+        now = time.perf_counter()
+        bus._last_rx = now  # frames flowing
+        assert bus._spin_now(now)
+        assert not bus._preempted(now + 50e-6, now)  # an ordinary gap between two polls
+        assert bus._preempted(now + 300e-6, now)  # the core was taken meanwhile
+        assert bus.spin_backoffs == 1
+        assert not bus._spin_now(now + 0.5)  # no active wait for a second
+        bus._last_rx = now + 1.5
+        assert bus._spin_now(now + 1.5)
+    finally:
+        bus.shutdown()
+
+
 def test_lockstep_spin_setting(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setenv("CANARM_UDP_SPIN_US", "120")
     assert lockstep_spin_s() == pytest.approx(120e-6)
@@ -300,3 +321,11 @@ def test_the_direct_receive_path_gives_python_cans_messages(group_port: tuple[st
     finally:
         for bus in (sender, ours, theirs):
             bus.shutdown()
+
+
+def test_the_two_udp_helpers_are_one_file() -> None:
+    """host and drive_emulator never import each other: each carries the same file."""
+    root = Path(__file__).resolve().parents[1]
+    assert (root / "host" / "_udpbus.py").read_bytes() == (
+        root / "drive_emulator" / "_udpbus.py"
+    ).read_bytes()

@@ -1,5 +1,11 @@
-"""python-can's udp_multicast bus without the echoes: the kernel drops a process's own frames.
+"""canarm's python-can buses' shared pieces: the udp_multicast bus without echoes, a cheap
+``can.Message``, and whether a bus echoes.
 
+The host and the emulator each carry this file (``host/_udpbus.py``,
+``drive_emulator/_udpbus.py``, byte for byte the same: a test checks it), as they do the
+socketcan helper: the two never import each other, and ``dbc`` stays free of python-can.
+
+The udp_multicast bus without the echoes: the kernel drops a process's own frames.
 Multicast loopback delivers every datagram to every socket on the machine that joined the
 group, the sender's own included, so on python-can's ``udp_multicast`` interface every frame
 a process sends comes back to it. Before this, canarm recognised its echoes in Python
@@ -28,6 +34,15 @@ inherit it), for comparing against python-can's plain behaviour.
 
 In lockstep both ends also wait actively for a moment before sleeping (``spin_s``, set by
 ``use_lockstep_spin``): see ``lockstep_spin_s``.
+
+``BenchMessage`` is a ``can.Message`` that is cheap to make and to deep-copy: python-can's
+``virtual`` bus deep-copies every frame it sends, once per receiver, and
+``can.Message.__deepcopy__`` goes through the full constructor and ``copy.deepcopy`` of the
+payload (~4 us, half of all the virtual bus costs per frame). A ``BenchMessage`` is a
+``can.Message`` in every respect (same slots, same behaviour everywhere python-can or a log
+writer looks at it); only its deep copy sets the slots directly, copying the one mutable
+field (``data``), and ``make`` builds one the same way without the constructor's argument
+handling. Both ends of the bench send these.
 """
 
 from __future__ import annotations
@@ -46,16 +61,69 @@ import can
 import msgpack
 from can.interfaces.udp_multicast import UdpMulticastBus
 from can.interfaces.udp_multicast.utils import pack_message, unpack_message
-
-from .message import BenchMessage
+from can.interfaces.virtual import VirtualBus
 
 __all__ = [
-    "BenchUdpBus",
     "LOCKSTEP_SPIN_S",
+    "BenchMessage",
+    "BenchUdpBus",
     "echo_filter_program",
+    "echoes_own_frames",
     "lockstep_spin_s",
+    "no_spin_in_this_process_tree",
+    "spin_fits",
     "use_lockstep_spin",
 ]
+
+
+class BenchMessage(can.Message):
+    __slots__ = ()
+
+    @classmethod
+    def make(
+        cls,
+        arbitration_id: int,
+        data: bytes | bytearray,
+        is_extended_id: bool,
+        is_remote_frame: bool,
+        dlc: int,
+        channel: str | int | None = None,
+        timestamp: float = 0.0,
+        is_rx: bool = False,
+    ) -> BenchMessage:
+        """What ``can.Message(..., check=False)`` with these fields builds (a frame to send
+        unless ``is_rx``)."""
+        m = object.__new__(cls)
+        m.timestamp = timestamp
+        m.arbitration_id = arbitration_id
+        m.is_extended_id = is_extended_id
+        m.is_remote_frame = is_remote_frame
+        m.is_error_frame = False
+        m.channel = channel
+        m.dlc = dlc
+        m.data = bytearray(data)
+        m.is_fd = False
+        m.is_rx = is_rx
+        m.bitrate_switch = False
+        m.error_state_indicator = False
+        return m
+
+    def __deepcopy__(self, memo: dict[int, Any] | None) -> BenchMessage:
+        m = object.__new__(BenchMessage)
+        m.timestamp = self.timestamp
+        m.arbitration_id = self.arbitration_id
+        m.is_extended_id = self.is_extended_id
+        m.is_remote_frame = self.is_remote_frame
+        m.is_error_frame = self.is_error_frame
+        m.channel = self.channel  # str, int or None: immutable
+        m.dlc = self.dlc
+        m.data = bytearray(self.data)
+        m.is_fd = self.is_fd
+        m.is_rx = self.is_rx
+        m.bitrate_switch = self.bitrate_switch
+        m.error_state_indicator = self.error_state_indicator
+        return m
+
 
 SO_ATTACH_FILTER = 26
 _SO_TIMESTAMPNS = 35
@@ -168,6 +236,16 @@ def attach_filter(sock: socket.socket, program: list[tuple[int, int, int, int]])
     sock.setsockopt(socket.SOL_SOCKET, SO_ATTACH_FILTER, bytes(fprog))
 
 
+_yield = getattr(os, "sched_yield", lambda: None)
+"""Each poll of the active wait yields the core first: where the peer shares it (another
+job holds the other one), the peer runs instead of waiting for the spin to end."""
+
+_PREEMPTED_S = 100e-6
+"""A gap between two polls of the active wait (each ~2-3 us) beyond which the core was
+taken: the machine is loaded, and spinning would take turns from the peer."""
+_BACKOFF_S = 1.0
+"""No active wait for this long after such a gap."""
+
 _ACTIVE_S = 0.002
 """Wait actively only while frames are flowing: one was received within this long."""
 
@@ -237,6 +315,9 @@ class BenchUdpBus(UdpMulticastBus):
         self.spin_s = 0.0
         """Before sleeping for a frame, poll without blocking this long, while frames flow."""
         self._last_rx = -1e9
+        self._calm_at = 0.0
+        self.spin_backoffs = 0
+        """How often the active wait stopped because the core was contended (``_preempted``)."""
         sock = getattr(self._multicast, "_socket", None)
         mc = self._multicast
         self._sock: socket.socket | None = None
@@ -262,10 +343,15 @@ class BenchUdpBus(UdpMulticastBus):
         if msg is None and timeout != 0.0:
             clock = time.perf_counter
             now = clock()
-            spin = self.spin_s
-            if spin > 0.0 and now - self._last_rx <= _ACTIVE_S:  # frames flowing: poll
-                end = now + (spin if timeout is None else min(spin, timeout))
-                while msg is None and clock() < end:
+            if self._spin_now(now):
+                end = now + (self.spin_s if timeout is None else min(self.spin_s, timeout))
+                last = now
+                while msg is None:
+                    t = clock()
+                    if t >= end or self._preempted(t, last):
+                        break
+                    last = t
+                    _yield()  # a peer waiting for this core (a loaded machine) runs now
                     msg = self._take()
             while msg is None:
                 left = None if timeout is None else timeout - (clock() - now)
@@ -281,6 +367,19 @@ class BenchUdpBus(UdpMulticastBus):
         if msg is not None:
             self._last_rx = time.perf_counter()
         return msg, False
+
+    def _spin_now(self, now: float) -> bool:
+        """Wait actively now? Only with frames flowing and no sign of a contended core."""
+        return self.spin_s > 0.0 and now - self._last_rx <= _ACTIVE_S and now >= self._calm_at
+
+    def _preempted(self, now: float, last: float) -> bool:
+        """A poll of the active wait came much later than the one before: another task had
+        the core, which the wait then only takes from the peer. No active wait for a while."""
+        if now - last <= _PREEMPTED_S:
+            return False
+        self._calm_at = now + _BACKOFF_S
+        self.spin_backoffs += 1
+        return True
 
     def _take(self) -> can.Message | None:
         """The next datagram as a message, without waiting (None: none, or one dropped).
@@ -332,19 +431,22 @@ class BenchUdpBus(UdpMulticastBus):
 
     def _recv_spinning(self, timeout: float | None) -> tuple[can.Message | None, bool]:
         """python-can's own receive path, with the active wait."""
-        spin = self.spin_s
-        if spin <= 0.0 or timeout == 0.0:
+        if timeout == 0.0:
             return super()._recv_internal(timeout)
         clock = time.perf_counter
         now = clock()
-        if now - self._last_rx > _ACTIVE_S:  # nothing going on: just sleep
+        if not self._spin_now(now):  # nothing going on, or no core to spare: just sleep
             msg, filtered = super()._recv_internal(timeout)
         else:
-            end = now + (spin if timeout is None else min(spin, timeout))
+            end = now + (self.spin_s if timeout is None else min(self.spin_s, timeout))
+            last = now
             while True:
+                _yield()
                 msg, filtered = super()._recv_internal(0.0)
-                if msg is not None or clock() >= end:
+                t = clock()
+                if msg is not None or t >= end or self._preempted(t, last):
                     break
+                last = t
             if msg is None:
                 left = None if timeout is None else max(0.0, timeout - (clock() - now))
                 msg, filtered = super()._recv_internal(left)
@@ -363,3 +465,21 @@ class BenchUdpBus(UdpMulticastBus):
         finally:
             msg.channel = channel
         self._multicast.send(data, timeout)
+
+
+def echoes_own_frames(bus: Any) -> bool:
+    """Whether this bus may hand a sender its own frames back (True unless known not to).
+
+    False for canarm's udp_multicast bus with its kernel echo filter in place
+    (``BenchUdpBus``) and for python-can's ``virtual`` bus without
+    ``receive_own_messages``; a wrapper bus can say so with a ``canarm_echoes`` attribute.
+    Where it is False a sender need not record what it sends.
+    """
+    declared = getattr(bus, "canarm_echoes", None)
+    if declared is not None:
+        return bool(declared)
+    if getattr(bus, "kernel_echo_filter", False):
+        return False
+    if isinstance(bus, VirtualBus):
+        return bool(bus.receive_own_messages)
+    return True
