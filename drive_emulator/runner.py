@@ -19,7 +19,7 @@ import os
 import signal
 import sys
 import time
-from collections.abc import Callable, Iterable
+from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import IO, Any
@@ -41,7 +41,7 @@ __all__ = [
     "RunnerConfig",
     "frame_from_message",
     "message_from_frame",
-    "truth_record_writer",
+    "TruthRecord",
 ]
 
 
@@ -70,17 +70,7 @@ def truth_line(time_us: int, frame: Frame) -> str:
     return f"{time_us},{frame.arbitration_id:x},{frame.data.hex()}\n"
 
 
-def truth_record_writer(file: IO[str]) -> Callable[[int, Frame], None]:
-    """A ``core.truth_sink`` writing the truth record's lines to ``file`` as they come."""
-    write = file.write
-
-    def sink(time_us: int, frame: Frame) -> None:
-        write(truth_line(time_us, frame))
-
-    return sink
-
-
-class _TruthRecord:
+class TruthRecord:
     """The truth record of ``RunnerConfig.truth_record_path``: lines gathered during a step
     and written, flushed, after its answer has been sent (off the step's critical path; a
     killed emulator loses at most the step it was answering)."""
@@ -147,7 +137,7 @@ class EmulatorRunner:
             else None
         )
         self._disarms_logged = 0
-        self._truth: _TruthRecord | None = None
+        self._truth: TruthRecord | None = None
         if core.mode == TimeMode.LOCKSTEP:
             use_lockstep_spin(bus)  # udp: poll briefly before sleeping (_udpbus.py)
         self.pacer = WirePacer(config.pace_bitrate) if config.pace_bitrate else None
@@ -169,7 +159,7 @@ class EmulatorRunner:
             self._record.writerow(["t", "q1", "q2", "dq1", "dq2"])
             self.core.on_feedback = self._write_record
         if self.config.truth_record_path is not None:
-            self._truth = _TruthRecord(self.config.truth_record_path)
+            self._truth = TruthRecord(self.config.truth_record_path)
             self.core.truth_sink = self._truth.sink
         try:
             self.announce()

@@ -203,9 +203,12 @@ class ArmClient:
         if self._echo is not None:
             self._echo.sent(frame.arbitration_id, frame.data, frame.is_remote)
         if self._log is not None:
-            self._log_queue.append(cmsg)
-            if len(self._log_queue) >= _LOG_QUEUE_MAX:
-                self.flush_log()
+            self._to_log(cmsg)
+
+    def _to_log(self, cmsg: can.Message) -> None:
+        self._log_queue.append(cmsg)
+        if len(self._log_queue) >= _LOG_QUEUE_MAX:
+            self.flush_log()
 
     def flush_log(self) -> None:
         """Hand every frame sent or received so far to ``log``, in order."""
@@ -240,9 +243,7 @@ class ArmClient:
         if self._log is not None:
             if self._channel_name is not None:
                 cmsg.channel = self._channel_name
-            self._log_queue.append(cmsg)
-            if len(self._log_queue) >= _LOG_QUEUE_MAX:
-                self.flush_log()
+            self._to_log(cmsg)
         frame = Frame(
             arbitration_id=cmsg.arbitration_id,
             data=bytes(cmsg.data),

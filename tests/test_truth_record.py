@@ -16,7 +16,7 @@ import numpy as np
 
 from dbc import Codec, Frame, SimAxisTruth, SimStep, SimStepFlag, is_sim_id
 from drive_emulator import EmulatorCore, load_scenario
-from drive_emulator.runner import truth_record_writer
+from drive_emulator.runner import TruthRecord
 from host.runner import RunRecord
 from host.truth import fill_truth, read_truth_record
 from tests.bench_helpers import bench, play
@@ -80,10 +80,11 @@ def test_the_record_file_round_trips_and_a_torn_line_is_skipped(tmp_path: Path) 
         for k in range(4)
         for node in (0, 1)
     ]
-    with path.open("w", encoding="ascii") as f:
-        sink = truth_record_writer(f)
-        for t, frame in frames:
-            sink(t, frame)
+    record = TruthRecord(path)
+    for t, frame in frames:
+        record.sink(t, frame)
+    record.close()
+    with path.open("a", encoding="ascii") as f:
         f.write("4000,18ca07e0,00")  # a killed emulator's last line, cut short
     back = read_truth_record(path)
     assert [(t, f.arbitration_id, f.data) for t, f in back[:8]] == [
