@@ -238,13 +238,9 @@ def attach_filter(sock: socket.socket, program: list[tuple[int, int, int, int]])
 
 _yield = getattr(os, "sched_yield", lambda: None)
 """Each poll of the active wait yields the core first: where the peer shares it (another
-job holds the other one), the peer runs instead of waiting for the spin to end."""
-
-_PREEMPTED_S = 100e-6
-"""A gap between two polls of the active wait (each ~2-3 us) beyond which the core was
-taken: the machine is loaded, and spinning would take turns from the peer."""
-_BACKOFF_S = 1.0
-"""No active wait for this long after such a gap."""
+job holds the other one), the peer runs instead of waiting for the spin to end. (Backing
+off for a second after a poll that came >100 us late was tried too: it fired on the quiet
+machine as well, and halved the lockstep RTF, 3.24 against 1.84.)"""
 
 _ACTIVE_S = 0.002
 """Wait actively only while frames are flowing: one was received within this long."""
@@ -315,9 +311,6 @@ class BenchUdpBus(UdpMulticastBus):
         self.spin_s = 0.0
         """Before sleeping for a frame, poll without blocking this long, while frames flow."""
         self._last_rx = -1e9
-        self._calm_at = 0.0
-        self.spin_backoffs = 0
-        """How often the active wait stopped because the core was contended (``_preempted``)."""
         sock = getattr(self._multicast, "_socket", None)
         mc = self._multicast
         self._sock: socket.socket | None = None
@@ -345,12 +338,7 @@ class BenchUdpBus(UdpMulticastBus):
             now = clock()
             if self._spin_now(now):
                 end = now + (self.spin_s if timeout is None else min(self.spin_s, timeout))
-                last = now
-                while msg is None:
-                    t = clock()
-                    if t >= end or self._preempted(t, last):
-                        break
-                    last = t
+                while msg is None and clock() < end:
                     _yield()  # a peer waiting for this core (a loaded machine) runs now
                     msg = self._take()
             while msg is None:
@@ -369,17 +357,8 @@ class BenchUdpBus(UdpMulticastBus):
         return msg, False
 
     def _spin_now(self, now: float) -> bool:
-        """Wait actively now? Only with frames flowing and no sign of a contended core."""
-        return self.spin_s > 0.0 and now - self._last_rx <= _ACTIVE_S and now >= self._calm_at
-
-    def _preempted(self, now: float, last: float) -> bool:
-        """A poll of the active wait came much later than the one before: another task had
-        the core, which the wait then only takes from the peer. No active wait for a while."""
-        if now - last <= _PREEMPTED_S:
-            return False
-        self._calm_at = now + _BACKOFF_S
-        self.spin_backoffs += 1
-        return True
+        """Wait actively now? Only while frames are flowing."""
+        return self.spin_s > 0.0 and now - self._last_rx <= _ACTIVE_S
 
     def _take(self) -> can.Message | None:
         """The next datagram as a message, without waiting (None: none, or one dropped).
@@ -439,14 +418,11 @@ class BenchUdpBus(UdpMulticastBus):
             msg, filtered = super()._recv_internal(timeout)
         else:
             end = now + (self.spin_s if timeout is None else min(self.spin_s, timeout))
-            last = now
             while True:
                 _yield()
                 msg, filtered = super()._recv_internal(0.0)
-                t = clock()
-                if msg is not None or t >= end or self._preempted(t, last):
+                if msg is not None or clock() >= end:
                     break
-                last = t
             if msg is None:
                 left = None if timeout is None else max(0.0, timeout - (clock() - now))
                 msg, filtered = super()._recv_internal(left)

@@ -201,25 +201,6 @@ def test_the_active_wait_still_delivers_and_still_times_out(
         b.shutdown()
 
 
-@linux_only
-def test_the_active_wait_backs_off_on_a_contended_core(group_port: tuple[str, int]) -> None:
-    group, port = group_port
-    bus = BenchUdpBus(channel=group, port=port, fd=False)
-    try:
-        bus.spin_s = 0.0005
-        now = time.perf_counter()
-        bus._last_rx = now  # frames flowing
-        assert bus._spin_now(now)
-        assert not bus._preempted(now + 50e-6, now)  # an ordinary gap between two polls
-        assert bus._preempted(now + 300e-6, now)  # the core was taken meanwhile
-        assert bus.spin_backoffs == 1
-        assert not bus._spin_now(now + 0.5)  # no active wait for a second
-        bus._last_rx = now + 1.5
-        assert bus._spin_now(now + 1.5)
-    finally:
-        bus.shutdown()
-
-
 def test_lockstep_spin_setting(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setenv("CANARM_UDP_SPIN_US", "120")
     assert lockstep_spin_s() == pytest.approx(120e-6)
