@@ -330,9 +330,11 @@ class BenchUdpBus(UdpMulticastBus):
                 self.kernel_echo_filter = True
 
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
-        if self._sock is None:  # not python-can's Linux socket as we know it
-            return self._recv_spinning(timeout)
-        msg = self._take()  # one already waiting: no select
+        # Straight off the socket where it is python-can's Linux one as we know it, else
+        # through python-can's own receive; the active wait is the same either way.
+        direct = self._sock is not None
+        take = self._take if direct else self._take_plain
+        msg = take()  # one already waiting: taken at once
         if msg is None and timeout != 0.0:
             clock = time.perf_counter
             now = clock()
@@ -340,21 +342,38 @@ class BenchUdpBus(UdpMulticastBus):
                 end = now + (self.spin_s if timeout is None else min(self.spin_s, timeout))
                 while msg is None and clock() < end:
                     _yield()  # a peer waiting for this core (a loaded machine) runs now
-                    msg = self._take()
-            while msg is None:
+                    msg = take()
+            if msg is None:
                 left = None if timeout is None else timeout - (clock() - now)
-                if left is not None and left <= 0.0:
-                    break
-                try:
-                    ready, _, _ = select.select([self._sock], [], [], left)
-                except OSError as exc:
-                    raise can.CanOperationError(f"failed to wait for the socket: {exc}") from exc
-                if not ready:
-                    break
-                msg = self._take()  # None only for a datagram python-can would drop too
+                if left is None or left > 0.0:
+                    msg = self._wait(left) if direct else self._wait_plain(left)
         if msg is not None:
             self._last_rx = time.perf_counter()
         return msg, False
+
+    def _wait(self, timeout: float | None) -> can.Message | None:
+        """Sleep in ``select`` until a message arrives or ``timeout`` has passed."""
+        assert self._sock is not None
+        end = None if timeout is None else time.perf_counter() + timeout
+        while True:
+            left = None if end is None else end - time.perf_counter()
+            if left is not None and left <= 0.0:
+                return None
+            try:
+                ready, _, _ = select.select([self._sock], [], [], left)
+            except OSError as exc:
+                raise can.CanOperationError(f"failed to wait for the socket: {exc}") from exc
+            if not ready:
+                return None
+            msg = self._take()  # None only for a datagram python-can would drop too
+            if msg is not None:
+                return msg
+
+    def _take_plain(self) -> can.Message | None:
+        return super()._recv_internal(0.0)[0]
+
+    def _wait_plain(self, timeout: float | None) -> can.Message | None:
+        return super()._recv_internal(timeout)[0]
 
     def _spin_now(self, now: float) -> bool:
         """Wait actively now? Only while frames are flowing."""
@@ -407,28 +426,6 @@ class BenchUdpBus(UdpMulticastBus):
         except Exception as exception:  # as python-can reports what it cannot unpack
             raise can.CanOperationError("could not unpack received message") from exception
         return None if msg.is_fd else msg
-
-    def _recv_spinning(self, timeout: float | None) -> tuple[can.Message | None, bool]:
-        """python-can's own receive path, with the active wait."""
-        if timeout == 0.0:
-            return super()._recv_internal(timeout)
-        clock = time.perf_counter
-        now = clock()
-        if not self._spin_now(now):  # nothing going on, or no core to spare: just sleep
-            msg, filtered = super()._recv_internal(timeout)
-        else:
-            end = now + (self.spin_s if timeout is None else min(self.spin_s, timeout))
-            while True:
-                _yield()
-                msg, filtered = super()._recv_internal(0.0)
-                if msg is not None or clock() >= end:
-                    break
-            if msg is None:
-                left = None if timeout is None else max(0.0, timeout - (clock() - now))
-                msg, filtered = super()._recv_internal(left)
-        if msg is not None:
-            self._last_rx = clock()
-        return msg, filtered
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
         if msg.is_fd:

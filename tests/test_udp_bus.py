@@ -310,3 +310,25 @@ def test_the_two_udp_helpers_are_one_file() -> None:
     assert (root / "host" / "_udpbus.py").read_bytes() == (
         root / "drive_emulator" / "_udpbus.py"
     ).read_bytes()
+
+
+@linux_only
+def test_python_cans_own_receive_path_waits_the_same_way(group_port: tuple[str, int]) -> None:
+    """Where the socket is not read directly, python-can's receive carries the same active
+    wait: frames arrive, the timeout holds."""
+    group, port = group_port
+    a = BenchUdpBus(channel=group, port=port, fd=False)
+    b = BenchUdpBus(channel=group, port=port, fd=False)
+    b._sock = None  # as on a platform without python-can's Linux socket
+    b.spin_s = 0.0005
+    try:
+        for i in range(20):
+            a.send(BenchMessage.make(i, b"\x00" * 8, False, False, 8))
+            got = b.recv(0.5)
+            assert got is not None and got.arbitration_id == i
+        t0 = time.monotonic()
+        assert b.recv(0.05) is None
+        assert time.monotonic() - t0 >= 0.05
+    finally:
+        a.shutdown()
+        b.shutdown()
