@@ -28,6 +28,7 @@ import can
 
 from dbc import EchoFilter, Frame
 
+from ._gcpause import CollectorPause
 from ._udpbus import BenchMessage, echoes_own_frames, use_lockstep_spin
 from .core import EmulatorCore, TimeMode
 from .faults import DelayLine, FaultInjector, FaultSpec
@@ -141,6 +142,8 @@ class EmulatorRunner:
         if core.mode == TimeMode.LOCKSTEP:
             use_lockstep_spin(bus)  # udp: poll briefly before sleeping (_udpbus.py)
         self.pacer = WirePacer(config.pace_bitrate) if config.pace_bitrate else None
+        self.gc = CollectorPause()
+        """The cyclic collector runs only at ``gc.due`` points while ``run`` runs (_gcpause.py)."""
 
     # --- lifecycle ----------------------------------------------------------------------
 
@@ -161,12 +164,14 @@ class EmulatorRunner:
         if self.config.truth_record_path is not None:
             self._truth = TruthRecord(self.config.truth_record_path)
             self.core.truth_sink = self._truth.sink
+        self.gc.start()
         try:
             self.announce()
             if self.core.mode == TimeMode.LOCKSTEP:
                 return self._run_lockstep()
             return self._run_realtime()
         finally:
+            self.gc.stop()
             self.core.disarm_all()
             self._log_disarms()
             if self._delay is not None:  # what is still on its way goes out now
@@ -299,7 +304,10 @@ class EmulatorRunner:
         while True:
             self._receive(0.05)
             self._log_disarms()
-            reason = self._host_check(time.monotonic(), started)
+            now = time.monotonic()
+            if self.gc.due(now):  # between two frames: at most once a second
+                self.gc.collect()
+            reason = self._host_check(now, started)
             if reason is not None:
                 if self._on_host_loss(reason) is not None:
                     return reason
@@ -334,6 +342,9 @@ class EmulatorRunner:
                 if self._on_host_loss(reason) is not None:
                     return reason
                 started = time.monotonic()
+            now = time.monotonic()
+            if self.gc.due(now) and deadline - now > 0.5 * period:
+                self.gc.collect()
             # Sleep until the deadline, handing over frames that arrive meanwhile (and
             # releasing delayed frames as they fall due).
             while (left := deadline - time.monotonic()) > 0:

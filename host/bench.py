@@ -76,7 +76,7 @@ from .controllers import CONTROLLERS, JointState, Reference, make_controller
 from .controllers.at2fsmc import AT2FSMC
 from .controllers.at2fsmc import PRESETS as AT2FSMC_PRESETS
 from .errors import CanarmError
-from .runner import RunRecord, RunSettings
+from .runner import RunRecord, RunSettings, _sleep_until
 from .session import BusChoice, run_session
 from .spawn import EmulatorProcess, fresh_local_bus
 from .trajectories import ReferenceSamples, load_trajectory
@@ -554,13 +554,71 @@ def _round_trips(
     return row
 
 
+TIMER_BASELINE_MAX_S = 20.0
+
+
+def _jitter_stats(jitter_us: Sequence[float] | np.ndarray) -> dict[str, Any]:
+    jitter = np.abs(np.asarray(jitter_us, dtype=np.float64))
+    return {
+        "p50": _num(np.percentile(jitter, 50), 1) if jitter.size else None,
+        "p99": _num(np.percentile(jitter, 99), 1) if jitter.size else None,
+        "max": _num(jitter.max(), 1) if jitter.size else None,
+        "n": int(jitter.size),
+    }
+
+
+def _period_stats(starts: np.ndarray, start: float, period_s: float) -> dict[str, Any]:
+    """Jitter and deadline misses of cycle starts, as ``run_loop`` counts them."""
+    late = starts - (start + np.arange(starts.size) * period_s)
+    misses = int(np.count_nonzero(late > period_s))
+    return {
+        "period_jitter_us": _jitter_stats((np.diff(starts) - period_s) * 1e6),
+        "deadline_misses": misses,
+        "deadline_miss_share": _num(misses / starts.size, 6) if starts.size else None,
+    }
+
+
+def bench_timer_baseline(duration_s: float) -> dict[str, Any]:
+    """What the machine alone does to a 1 kHz loop: the host's own wait, with no work.
+
+    The real-time run's cycle starts come from ``runner._sleep_until`` (a wait on the bus
+    socket, then a short spin). Here the same wait runs on an ``ArmClient`` over a fresh
+    udp_multicast group that nobody else uses, so no frame ever comes, and the loop does
+    nothing else: the lateness left is the kernel's and the hypervisor's (cyclictest's
+    measure, with Python's wake-up path). Same statistics as the run, in the same
+    scheduling class, right before it.
+    """
+    n = max(2, round(duration_s * RATE_HZ))
+    period = 1.0 / RATE_HZ
+    local = fresh_local_bus()
+    bus = open_bus("udp_multicast", local.group, None, local.port)
+    try:
+        client = ArmClient(bus, HostConfig().joints)
+        starts = np.empty(n)
+        clock = time.monotonic
+        start = clock() + period
+        for k in range(n):
+            _sleep_until(client, start + k * period)
+            starts[k] = clock()
+    finally:
+        bus.shutdown()
+    row = {"duration_s": n / RATE_HZ, **_period_stats(starts, start, period)}
+    row["method"] = (
+        f"{n} periods of 1 ms: host.runner._sleep_until (the real-time loop's wait) on an "
+        f"ArmClient over a fresh ff11:: udp_multicast group with no other member, doing "
+        f"nothing between waits; cycle starts on time.monotonic, statistics as the run's "
+        f"(min(run, {TIMER_BASELINE_MAX_S:g} s) long, measured just before it)"
+    )
+    return row
+
+
 def bench_realtime(duration_s: float, sizes: _Sizes, out: Path) -> dict[str, Any]:
+    baseline = _guarded(lambda: bench_timer_baseline(min(duration_s, TIMER_BASELINE_MAX_S)))
     ctrl, ref, settings, cfg = _playback(duration_s, "realtime")
     run_dir = out / "realtime"
     run_dir.mkdir(parents=True, exist_ok=True)
     result = run_session(ctrl, ref, settings, cfg, BusChoice(), run_dir)
     rec = result.record
-    jitter = np.abs(np.asarray(rec.period_jitter_us, dtype=np.float64))
     row: dict[str, Any] = {
         "duration_s": duration_s,
         "repetitions": 1,
@@ -568,15 +626,11 @@ def bench_realtime(duration_s: float, sizes: _Sizes, out: Path) -> dict[str, Any
         "cycles_planned": settings.cycles,
         "partial": rec.partial,
         "stop_reason": rec.stop_reason,
-        "period_jitter_us": {
-            "p50": _num(np.percentile(jitter, 50), 1) if jitter.size else None,
-            "p99": _num(np.percentile(jitter, 99), 1) if jitter.size else None,
-            "max": _num(jitter.max(), 1) if jitter.size else None,
-            "n": int(jitter.size),
-        },
+        "period_jitter_us": _jitter_stats(rec.period_jitter_us),
         "deadline_misses": rec.deadline_misses,
         "deadline_miss_share": _num(rec.deadline_misses / rec.cycles, 6) if rec.cycles else None,
         "emulator_overruns": _emulator_overruns(run_dir / "emulator.log"),
+        "timer_baseline": baseline,
         "method": (
             f"one {duration_s:g} s real-time run at 1 kHz (RunSettings(mode='realtime')), "
             f"default scenario, circle, ctpd, through run_session with a spawned real-time "
@@ -994,6 +1048,18 @@ def format_table(result: dict[str, Any]) -> str:
             f"({_fmt(None if share is None else share * 100, '.3f', ' %')}); emulator "
             f"overruns {_fmt(rt.get('emulator_overruns'), 'd')}"
         )
+        base = rt.get("timer_baseline", {})
+        label = "the wait alone, no work"
+        if "error" in base:
+            lines.append(f"  {label:<28}FAILED: {base['error']}")
+        elif base:
+            bj, bshare = base["period_jitter_us"], base["deadline_miss_share"]
+            lines.append(
+                f"  {label:<28}p50 {_fmt(bj['p50'])}   p99 {_fmt(bj['p99'])}   "
+                f"max {_fmt(bj['max'])}   misses "
+                f"{_fmt(None if bshare is None else bshare * 100, '.3f', ' %')} "
+                f"({bj['n']} periods, {base['duration_s']:g} s)"
+            )
         for key, label in (
             ("round_trip_us", "RTR round trip, idle emu"),
             ("round_trip_under_load_us", "RTR round trip, real-time"),

@@ -33,6 +33,7 @@ import numpy as np
 
 from dbc import CodecError
 
+from ._gcpause import CollectorPause
 from .client import ArmClient
 from .controllers.base import Controller, JointState, Reference
 from .errors import CanarmError
@@ -194,12 +195,14 @@ def run_loop(
     q_true = np.zeros(2)
     dq_true = np.zeros(2)
     perf = time.perf_counter
-    start = time.monotonic()
-    next_deadline = start
     last_start = None
     jitter: list[float] = []
     hold = _Hold(client, settings)
     following = settings.max_following_error_rad
+    pause = CollectorPause()
+    pause.start()
+    start = time.monotonic()
+    next_deadline = start
     try:
         for k in range(n):
             if not lockstep:
@@ -280,10 +283,17 @@ def run_loop(
                 break
             if progress is not None:
                 progress(k + 1)
+            # The collector's turn (_gcpause.py): between steps in lockstep; in real time
+            # only with over half a period to spare before the next deadline.
+            now = time.monotonic()
+            if pause.due(now) and (lockstep or start + (k + 1) * dt - now > 0.5 * dt):
+                pause.collect()
     except CanarmError as exc:
         rec.stop("bus", str(exc))
     except KeyboardInterrupt:
         rec.stop("interrupted", "interrupted")
+    finally:
+        pause.stop()
     rec.implausible_estimates = hold.implausible
     rec.wall_time_s = time.monotonic() - start
     rec.period_jitter_us = jitter

@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import Any
 
 import can
+import numpy as np
 import pytest
 
 from dbc import (
@@ -22,7 +23,7 @@ from dbc import (
 )
 from dbc.ids import CMD_HEARTBEAT
 from dbc.wire import frame_bits
-from host.bench import BENCH_FILE, bench_bus_load, format_table, run_bench
+from host.bench import BENCH_FILE, _period_stats, bench_bus_load, format_table, run_bench
 from host.controllers import CONTROLLERS
 
 SECTIONS = (
@@ -85,6 +86,11 @@ def test_quick_bench(tmp_path: Path) -> None:
     j = rt["period_jitter_us"]
     assert 0 <= j["p50"] <= j["p99"] <= j["max"] and j["n"] in (rt["cycles"] - 1, rt["cycles"])
     assert 0 <= rt["deadline_miss_share"] <= 1 and rt["deadline_misses"] >= 0
+    base = rt["timer_baseline"]
+    assert "error" not in base and base["method"]
+    assert base["duration_s"] == 1.0 and base["period_jitter_us"]["n"] == 999
+    bj = base["period_jitter_us"]
+    assert 0 <= bj["p50"] <= bj["p99"] <= bj["max"] and 0 <= base["deadline_miss_share"] <= 1
     for key in ("round_trip_us", "round_trip_under_load_us"):
         r = rt[key]
         assert r["requests"] == 200 and r["n"] + r["lost"] == 200
@@ -115,6 +121,20 @@ def test_quick_bench(tmp_path: Path) -> None:
     for name in CONTROLLERS:
         assert name in table
     assert "FAILED" not in table
+
+
+def test_period_statistics_count_as_the_run_loop_does() -> None:
+    # Starts on time but for cycle 3, 1.5 ms late: two periods off by 1.5 ms, one miss
+    # (late by more than a period); cycle 6 is 0.9 ms late: off by 0.9 ms twice, no miss.
+    period = 1e-3
+    starts = 100.0 + np.arange(10) * period
+    starts[3] += 1.5e-3
+    starts[6] += 0.9e-3
+    row = _period_stats(starts, 100.0, period)
+    j = row["period_jitter_us"]
+    assert j["n"] == 9 and j["max"] == pytest.approx(1500.0, abs=1e-3)
+    assert j["p50"] == pytest.approx(0.0, abs=1e-3)
+    assert row["deadline_misses"] == 1 and row["deadline_miss_share"] == 0.1
 
 
 def test_bad_duration(tmp_path: Path) -> None:
