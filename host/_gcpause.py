@@ -6,12 +6,14 @@ The host and the emulator each carry this file (``host/_gcpause.py``,
 
 CPython's collector runs whenever the count of container objects grows by 700 (generation
 0), every 10th of those also over generation 1, and now and then over everything. In a
-canarm process everything is a lot: python-can, cantools' database, pymunk, numpy and, with
-the compiled emulator, numba hold ~65,000 tracked objects, so a full collection takes
-65-115 ms, and a generation-1 one up to 1-4 ms. Each falls inside some control cycle: a
-missed 1 kHz deadline, a spike in a lockstep run's cycle time. Measured in one process
-(``scripts/bench_inprocess.py`` under ``gc.callbacks``), the collector took 15-30 % of a
-lockstep run's wall time.
+canarm process everything is a lot (python-can, cantools' database, pymunk, numpy and, with
+the compiled emulator, numba: ~65,000 tracked objects), so a full collection takes 20-100 ms
+and a generation-1 one 1-2.5 ms, each inside some control cycle. Measured with
+``gc.callbacks`` in a 10 s udp lockstep run with the compiled emulator: the host's loop
+made no collection, the emulator's loop (~3 s of wall time) 282 + 26 + 2 of them, 139 ms
+in all, the two full ones 22 and 59 ms; in a 10 s real-time run, the emulator's made 99 + 9
+(up to 1.7 ms each). Whole-run throughput hardly changes (A/B: within the machine's noise);
+what goes is the stalls.
 
 A control cycle makes no reference cycles (tests/test_gc_pause.py checks that the garbage
 left to the collector does not grow with the number of cycles): every object it makes is
@@ -24,8 +26,8 @@ freed by reference counting. So while a loop runs under ``CollectorPause``:
 * the loop calls ``due`` at the one point of its cycle where a pause costs nothing (a
   lockstep host between steps, a real-time loop with time to spare before its next
   deadline) and, when ``due`` says so (once per ``every_s`` of the loop's own clock),
-  ``collect``: the young generations only, which hold just what the loop made since the
-  last one and kept alive. Any cycle a rare path makes (an exception's traceback) is still
+  ``collect``: a full collection of what is not frozen, which is only what the loop made
+  and kept alive (measured: 0.02-0.4 ms). Any cycle a rare path makes (an exception's traceback) is still
   collected there, so memory stays bounded in a run of any length.
 
 On exit the collector is as it was. A pause inside another (host and emulator in one
