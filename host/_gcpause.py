@@ -27,8 +27,8 @@ freed by reference counting. So while a loop runs under ``CollectorPause``:
   lockstep host between steps, a real-time loop with time to spare before its next
   deadline) and, when ``due`` says so (once per ``every_s`` of the loop's own clock),
   ``collect``: a full collection of what is not frozen, which is only what the loop made
-  and kept alive (measured: 0.02-0.4 ms). Any cycle a rare path makes (an exception's traceback) is still
-  collected there, so memory stays bounded in a run of any length.
+  and kept alive (measured: 0.02-0.4 ms). Any cycle a rare path makes (an exception's
+  traceback) is still collected there, so memory stays bounded in a run of any length.
 
 On exit the collector is as it was. A pause inside another (host and emulator in one
 process, either file's copy) leaves the collector to the outer one.
