@@ -76,6 +76,7 @@ from .controllers import CONTROLLERS, JointState, Reference, make_controller
 from .controllers.at2fsmc import AT2FSMC
 from .controllers.at2fsmc import PRESETS as AT2FSMC_PRESETS
 from .errors import CanarmError
+from .rtsched import CpuWakeupLatency
 from .runner import RunRecord, RunSettings, _sleep_until
 from .session import BusChoice, run_session
 from .spawn import EmulatorProcess, fresh_local_bus
@@ -845,6 +846,18 @@ def run_bench(
     rt_s = realtime_duration_s
     sizes = _QUICK if quick else _FULL
     out.mkdir(parents=True, exist_ok=True)
+    # As every run does (run_session): idle CPUs quick to wake, here for the whole bench, so
+    # the in-process run and the timer baseline are measured as the runs are.
+    with CpuWakeupLatency() as latency:
+        result = _run_sections(out, quick, rt_s, sizes, progress)
+    result["machine"]["cpu_wakeup_latency"] = latency.status
+    (out / BENCH_FILE).write_text(json.dumps(result, indent=2) + "\n", encoding="utf-8")
+    return result
+
+
+def _run_sections(
+    out: Path, quick: bool, rt_s: float, sizes: _Sizes, progress: Progress | None
+) -> dict[str, Any]:
     started = time.monotonic()
     result: dict[str, Any] = {
         "schema": SCHEMA,
@@ -898,7 +911,6 @@ def run_bench(
     except OSError:
         pass
     result["total_wall_s"] = round(time.monotonic() - started, 1)
-    (out / BENCH_FILE).write_text(json.dumps(result, indent=2) + "\n", encoding="utf-8")
     return result
 
 
@@ -935,7 +947,8 @@ def format_table(result: dict[str, Any]) -> str:
     lines.append("  " + ", ".join(f"{k} {v}" for k, v in pk.items() if v))
     lines.append(
         f"  {m.get('platform')}; started {result.get('started_utc')}; "
-        f"scheduling {m.get('scheduling', 'unknown')}"
+        f"scheduling {m.get('scheduling', 'unknown')}; CPU wake-up latency "
+        f"{m.get('cpu_wakeup_latency') or 'unknown'}"
     )
 
     def failed(key: str, title: str) -> bool:

@@ -115,6 +115,8 @@ class RunRecord:
     emulator: dict[str, Any] | None = None
     """The emulator's own summary (its counts, faults injected, disarms), when the session
     started it and it wrote one."""
+    cpu_wakeup_latency: str = ""
+    """The session's PM QoS CPU latency request: held, or why not (rtsched.py)."""
 
     def stop(self, kind: str, reason: str) -> None:
         self.partial = True
@@ -160,6 +162,7 @@ class RunRecord:
             step_time_us=self.step_time_us[:n],
             diagnostics={k: v[:n] for k, v in self.diagnostics.items()},
             emulator=self.emulator,
+            cpu_wakeup_latency=self.cpu_wakeup_latency,
         )
 
 

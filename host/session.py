@@ -29,6 +29,7 @@ from .client import ArmClient, ClientStats
 from .config import HostConfig, JointConfig
 from .controllers.base import Controller
 from .errors import BusError, CanarmError
+from .rtsched import CpuWakeupLatency
 from .runner import RunRecord, RunSettings, run_loop
 from .spawn import EmulatorProcess, fresh_local_bus
 from .trajectories import ReferenceSamples, with_approach
@@ -195,6 +196,8 @@ def run_session(
     lockstep_own = not b.attach and settings.mode == "lockstep"
     truth_record = out / TRUTH_RECORD if lockstep_own else None
     with contextlib.ExitStack() as stack:
+        # Idle CPUs stay quick to wake while the run lasts (emulator start-up included).
+        latency = stack.enter_context(CpuWakeupLatency())
         emulator: EmulatorProcess | None = None
         if b.attach:
             nodes = [j.node_id for j in host.joints]  # receive filters: our drives only
@@ -252,6 +255,7 @@ def run_session(
             if emulator is not None and not emulator.alive():
                 raise CanarmError(f"{exc} (the emulator exited: {emulator.log_tail()})") from None
             raise
+        rec.cpu_wakeup_latency = latency.status
         code = emulator.proc.poll() if emulator is not None and emulator.proc else None
         if rec.partial and code is not None:
             how = f"killed by signal {-code}" if code < 0 else f"exit code {code}"

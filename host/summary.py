@@ -100,6 +100,7 @@ def run_metrics(
         malformed_frames=s.malformed_frames,
         step_retries=s.step_retries,
         deadline_misses=rec.deadline_misses,
+        cpu_wakeup_latency=rec.cpu_wakeup_latency,
         period_jitter_us_p50=_percentile(np.abs(rec.period_jitter_us), 50),
         period_jitter_us_p99=_percentile(np.abs(rec.period_jitter_us), 99),
         stop_kind=rec.stop_kind,

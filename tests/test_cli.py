@@ -104,6 +104,8 @@ def test_lockstep_playback_over_udp_multicast(tmp_path: Path) -> None:
     assert m["rms_cartesian_error_m"] <= 2e-3
     # (its speed is the benchmark's to report, not a test's: the machine may be loaded)
     assert m["real_time_factor"] > 0.0 and m["wall_time_s"] > 0.0
+    # the run's CPU wake-up latency request, held or why not (host/rtsched.py)
+    assert m["cpu_wakeup_latency"].startswith(("0 us requested", "not ", "refused"))
     for name in ("metrics.json", "trace.csv", "bus.log", "tracking.png"):
         assert (a / name).stat().st_size > 0
     # Same scenario and seed: byte-identical traces (simulated time only).
