@@ -71,6 +71,7 @@ __all__ = [
     "echoes_own_frames",
     "lockstep_spin_s",
     "no_spin_in_this_process_tree",
+    "ClassicPacker",
     "spin_fits",
     "use_lockstep_spin",
 ]
@@ -123,6 +124,104 @@ class BenchMessage(can.Message):
         m.bitrate_switch = self.bitrate_switch
         m.error_state_indicator = self.error_state_indicator
         return m
+
+
+_FIELDS = (
+    "timestamp",
+    "arbitration_id",
+    "is_extended_id",
+    "is_remote_frame",
+    "is_error_frame",
+    "channel",
+    "dlc",
+    "data",
+    "is_fd",
+    "bitrate_switch",
+    "error_state_indicator",
+)
+"""python-can's datagram: a msgpack map of these fields, in this order (``pack_message``)."""
+_KEY = {name: msgpack.packb(name) for name in _FIELDS}
+_BYTE = [bytes((i,)) for i in range(256)]
+_FALSE, _TRUE = msgpack.packb(False), msgpack.packb(True)
+
+
+def _uint(v: int) -> bytes:
+    """msgpack's encoding of an int 0 <= v < 2**32: the shortest it has (as ``packb``)."""
+    if v < 0x80:
+        return _BYTE[v]
+    if v < 0x100:
+        return b"\xcc" + _BYTE[v]
+    if v < 0x10000:
+        return b"\xcd" + v.to_bytes(2, "big")
+    return b"\xce" + v.to_bytes(4, "big")
+
+
+class ClassicPacker:
+    """``pack_message(msg)`` with ``channel`` in place of ``msg.channel``, byte for byte,
+    for plain classic frames, without msgpack's generic walk over a dict (~3x faster).
+
+    ``pack`` returns None for anything else (an FD or error frame, a field of an unusual
+    type or range), which python-can's own ``pack_message`` then packs. tests/test_udp_bus.py
+    checks the bytes against ``pack_message`` on generated messages.
+    """
+
+    __slots__ = ("_flags", "_head", "_tail")
+
+    def __init__(self, channel: str) -> None:
+        k = _KEY
+        self._head = bytes((0x80 | len(_FIELDS),)) + k["timestamp"] + b"\xcb"  # float 64
+        mid = k["is_error_frame"] + _FALSE + k["channel"] + msgpack.packb(channel) + k["dlc"]
+        self._flags = [  # by is_extended_id * 2 + is_remote_frame, up to the dlc's value
+            k["is_extended_id"]
+            + (_TRUE if ext else _FALSE)
+            + k["is_remote_frame"]
+            + (_TRUE if rtr else _FALSE)
+            + mid
+            for ext in (False, True)
+            for rtr in (False, True)
+        ]
+        self._tail = b"".join(
+            k[name] + _FALSE for name in ("is_fd", "bitrate_switch", "error_state_indicator")
+        )
+
+    def pack(self, msg: can.Message) -> bytes | None:
+        ts, ident, data, dlc = msg.timestamp, msg.arbitration_id, msg.data, msg.dlc
+        ext, rtr = msg.is_extended_id, msg.is_remote_frame
+        if (
+            type(ts) is not float
+            or type(ident) is not int
+            or not 0 <= ident < 0x1_0000_0000
+            or type(dlc) is not int
+            or not 0 <= dlc < 0x80
+            or type(ext) is not bool
+            or type(rtr) is not bool
+            or type(data) not in (bytearray, bytes)
+            or len(data) > 0xFF
+            or msg.is_error_frame is not False
+            or msg.is_fd is not False
+            or msg.bitrate_switch is not False
+            or msg.error_state_indicator is not False
+        ):
+            return None
+        return b"".join(
+            (
+                self._head,
+                _F64(ts),
+                _ARBITRATION_ID,
+                _uint(ident),
+                self._flags[ext * 2 + rtr],
+                _BYTE[dlc],
+                _DATA_BIN8,
+                _BYTE[len(data)],
+                data,
+                self._tail,
+            )
+        )
+
+
+_ARBITRATION_ID = _KEY["arbitration_id"]
+_DATA_BIN8 = _KEY["data"] + b"\xc4"
+_F64 = struct.Struct(">d").pack
 
 
 SO_ATTACH_FILTER = 26
@@ -307,6 +406,7 @@ class BenchUdpBus(UdpMulticastBus):
     def __init__(self, *args: Any, **kwargs: Any) -> None:
         super().__init__(*args, **kwargs)
         self.sender_tag = secrets.token_hex(_TAG_LEN // 2)
+        self._packer = ClassicPacker(self.sender_tag)
         self.kernel_echo_filter = False
         self.spin_s = 0.0
         """Before sleeping for a frame, poll without blocking this long, while frames flow."""
@@ -431,12 +531,14 @@ class BenchUdpBus(UdpMulticastBus):
         if msg.is_fd:
             super().send(msg, timeout)  # python-can's own refusal
             return
-        channel = msg.channel
-        msg.channel = self.sender_tag
-        try:
-            data = pack_message(msg)
-        finally:
-            msg.channel = channel
+        data = self._packer.pack(msg)
+        if data is None:  # not a plain classic frame: python-can packs it
+            channel = msg.channel
+            msg.channel = self.sender_tag
+            try:
+                data = pack_message(msg)
+            finally:
+                msg.channel = channel
         self._multicast.send(data, timeout)
 
 

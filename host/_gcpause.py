@@ -26,9 +26,11 @@ freed by reference counting. So while a loop runs under ``CollectorPause``:
 * the loop calls ``due`` at the one point of its cycle where a pause costs nothing (a
   lockstep host between steps, a real-time loop with time to spare before its next
   deadline) and, when ``due`` says so (once per ``every_s`` of the loop's own clock),
-  ``collect``: a full collection of what is not frozen, which is only what the loop made
-  and kept alive (measured: 0.02-0.4 ms). Any cycle a rare path makes (an exception's
-  traceback) is still collected there, so memory stays bounded in a run of any length.
+  ``collect``: the young generations, which hold only what the loop made since the last
+  one and kept alive (measured: 0.02-0.4 ms), and every ``FULL_EVERY``-th time everything
+  not frozen (what the loop kept alive longer: a record still growing costs more each
+  time, so not every second). Any cycle a rare path makes (an exception's traceback) is
+  still collected, so memory stays bounded in a run of any length.
 
 On exit the collector is as it was. A pause inside another (host and emulator in one
 process, either file's copy) leaves the collector to the outer one.
@@ -42,7 +44,10 @@ import gc
 import os
 import time
 
-__all__ = ["CollectorPause"]
+__all__ = ["FULL_EVERY", "CollectorPause"]
+
+FULL_EVERY = 30
+"""One collection in this many looks at everything not frozen; the others, the young."""
 
 
 class CollectorPause:
@@ -87,7 +92,7 @@ class CollectorPause:
         """Collect now (what is not frozen: only what the loop made and kept alive) and set
         when the next collection is due."""
         t0 = time.perf_counter()
-        gc.collect()
-        self.collect_s += time.perf_counter() - t0
         self.collections += 1
+        gc.collect(2 if self.collections % FULL_EVERY == 0 else 1)
+        self.collect_s += time.perf_counter() - t0
         self._next = time.monotonic() + self.every_s

@@ -13,7 +13,7 @@ import pytest
 
 from drive_emulator import load_scenario
 from drive_emulator._gcpause import CollectorPause as EmulatorCopy
-from host._gcpause import CollectorPause
+from host._gcpause import FULL_EVERY, CollectorPause
 from tests.bench_helpers import bench, play
 
 
@@ -58,6 +58,22 @@ def test_the_pause_freezes_and_restores_the_collector(collector_on: None) -> Non
         assert pause.collections == 1
     assert gc.isenabled()
     assert gc.get_freeze_count() == frozen_before
+
+
+def test_what_outlived_a_young_collection_is_collected_by_the_full_one(
+    collector_on: None,
+) -> None:
+    with CollectorPause() as pause:
+        a, b = _Node(), _Node()
+        a.other, b.other = b, a
+        pause.collect()  # young: a and b are alive, and move to the oldest generation
+        garbage = weakref.ref(a)
+        del a, b
+        while pause.collections < FULL_EVERY - 1:
+            pause.collect()
+        assert garbage() is not None  # the young collections do not look there
+        pause.collect()
+        assert pause.collections == FULL_EVERY and garbage() is None
 
 
 def test_automatic_collection_is_off_during_the_pause(collector_on: None) -> None:

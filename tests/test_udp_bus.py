@@ -17,10 +17,13 @@ from pathlib import Path
 import can
 import pytest
 from can.interfaces.udp_multicast.utils import pack_message
+from hypothesis import given
+from hypothesis import strategies as st
 
 from host._udpbus import (
     BenchMessage,
     BenchUdpBus,
+    ClassicPacker,
     attach_filter,
     echo_filter_program,
     echoes_own_frames,
@@ -332,3 +335,62 @@ def test_python_cans_own_receive_path_waits_the_same_way(group_port: tuple[str, 
     finally:
         a.shutdown()
         b.shutdown()
+
+
+# --- the datagram packer: python-can's bytes, exactly ---------------------------------------
+
+
+@given(
+    ident=st.one_of(
+        st.sampled_from([0, 0x7F, 0x80, 0xFF, 0x100, 0x7FF, 0xFFFF, 0x10000, 0x1FFFFFFF]),
+        st.integers(0, 0x1FFFFFFF),
+    ),
+    data=st.binary(max_size=8),
+    as_bytearray=st.booleans(),
+    ext=st.booleans(),
+    rtr=st.booleans(),
+    dlc=st.integers(0, 15),
+    timestamp=st.floats(allow_nan=True, allow_infinity=True),
+    tag=st.text(alphabet="0123456789abcdef", min_size=1, max_size=31),
+)
+def test_the_packer_gives_python_cans_bytes(
+    ident: int,
+    data: bytes,
+    as_bytearray: bool,
+    ext: bool,
+    rtr: bool,
+    dlc: int,
+    timestamp: float,
+    tag: str,
+) -> None:
+    payload = bytearray(data) if as_bytearray else data
+    msg = can.Message(
+        timestamp=timestamp,
+        arbitration_id=ident,
+        is_extended_id=ext,
+        is_remote_frame=rtr,
+        dlc=dlc,
+        data=payload,
+        channel=tag,
+        check=False,
+    )
+    msg.data = payload  # as given (can.Message makes a bytearray of it)
+    assert ClassicPacker(tag).pack(msg) == pack_message(msg)
+
+
+def test_the_packer_leaves_unusual_frames_to_python_can() -> None:
+    packer = ClassicPacker("abcdefgh")
+    plain = dict(arbitration_id=0x0C, data=b"\x01\x02", check=False)
+    assert packer.pack(can.Message(**plain)) is not None
+    for unusual in (
+        can.Message(is_fd=True, **plain),
+        can.Message(is_error_frame=True, **plain),
+        can.Message(bitrate_switch=True, **plain),
+        can.Message(error_state_indicator=True, **plain),
+        can.Message(timestamp=5, **plain),  # an int timestamp: msgpack packs an int
+        can.Message(is_extended_id=1, **plain),  # an int flag: msgpack packs an int
+    ):
+        assert packer.pack(unusual) is None
+    big = can.Message(**plain)
+    big.arbitration_id = 1 << 32
+    assert packer.pack(big) is None
