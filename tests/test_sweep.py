@@ -263,7 +263,8 @@ def test_interrupted_sweep_loses_no_finished_run_and_resumes_only_the_missing(
     proc.send_signal(signal.SIGINT)
     _, stderr = proc.communicate(timeout=60)
     assert proc.returncode == 130, stderr
-    assert "sweep interrupted" in stderr and "Traceback" not in stderr
+    assert "sweep interrupted" in stderr, stderr
+    assert "Traceback" not in stderr, stderr
     first = _snapshot(out)
     with open(out / "sweep.csv", newline="") as fh:
         assert sorted(r["key"] for r in csv.DictReader(fh)) == sorted(first)
