@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from enum import IntEnum, IntFlag
-from typing import TypeAlias
+from typing import NamedTuple, TypeAlias
 
 __all__ = [
     "AxisError",
@@ -164,12 +164,15 @@ class SimStepFlag(IntFlag):
 # --- the raw frame ----------------------------------------------------------------
 
 
-@dataclass(frozen=True, slots=True)
-class Frame:
+class Frame(NamedTuple):
     """One CAN frame, independent of any CAN library.
 
     ``dlc`` is None for data frames (the length is ``len(data)``); remote (RTR) frames
     carry no data and give the requested length in ``dlc``.
+
+    A named tuple, not a frozen dataclass as the messages are: as immutable, but made in a
+    third of the time (~0.27 against ~0.75 us), and every cycle of a lockstep run makes
+    about fourteen of them on its critical path.
     """
 
     arbitration_id: int

@@ -247,11 +247,11 @@ def bus_load(bits_per_second: Iterable[float], bitrate: float) -> float:
 
 
 def _frame_bits_of(frame: FrameLike | FrameTuple) -> int:
-    if isinstance(frame, tuple):
-        arbitration_id, data, is_extended, is_remote = frame
-        return frame_bits(arbitration_id, data, is_extended, is_remote)
-    dlc = getattr(frame, "dlc", None)
-    return frame_bits(frame.arbitration_id, frame.data, frame.is_extended, frame.is_remote, dlc)
+    if isinstance(frame, FrameLike):  # attributes first: a dbc.Frame is a tuple too
+        dlc = getattr(frame, "dlc", None)
+        return frame_bits(frame.arbitration_id, frame.data, frame.is_extended, frame.is_remote, dlc)
+    arbitration_id, data, is_extended, is_remote = frame
+    return frame_bits(arbitration_id, data, is_extended, is_remote)
 
 
 def schedule_load(

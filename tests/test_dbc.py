@@ -682,9 +682,10 @@ def test_value_objects_are_frozen_slotted_and_in_si_units() -> None:
     with pytest.raises(FrozenInstanceError):
         msg.torque_nm = 2.0  # type: ignore[misc]
     assert not hasattr(msg, "__dict__")
-    frame = Frame(1, b"")
-    with pytest.raises(FrozenInstanceError):
+    frame = Frame(1, b"")  # a named tuple: immutable too, and slotted
+    with pytest.raises(AttributeError):
         frame.data = b"x"  # type: ignore[misc]
+    assert not hasattr(frame, "__dict__")
     unit_suffixes = ("_rad", "_rad_s", "_nm", "_a", "_v")
     for cls in [EncoderEstimates, SetInputPos, SetInputVel, SetInputTorque, SetLimits, GetIq,
                 GetBusVoltageCurrent, GetTorques, SimAxisTruth, SimAxisInit]:  # fmt: skip
