@@ -189,7 +189,9 @@ class EmulatorCore:
         self.truth_sink: Callable[[int, Frame], None] | None = None
         """Where the truth frames of a step whose Sim_Step asks to keep them off the bus
         (``SimStepFlag.TRUTH_OFF_BUS``) go, with the simulated time they hold: the truth
-        record (host/truth.py). Without one they are sent as usual."""
+        record (host/truth.py). Without one they are sent as usual. They reach it at
+        ``flush_truth`` (or the next ``handle``), not during the step."""
+        self._pending_truth: tuple[int, ArmState] | None = None
         self.disarms: list[DisarmEvent] = []
         """Every time an axis left closed loop, in order (for the emulator's log)."""
         self.fault_counts = new_counts()
@@ -262,6 +264,8 @@ class EmulatorCore:
 
     def handle(self, frame: Frame) -> list[Frame]:
         """Process one received frame; return the frames to send in reply (maybe none)."""
+        if self._pending_truth is not None:
+            self.flush_truth()
         self.stats.frames_in += 1
         try:
             msg = self.codec.decode(frame)
@@ -420,17 +424,14 @@ class EmulatorCore:
         self._run(msg.dt_us)
         self._last_step = k  # stepped: a retry republishes this answer, never steps again
         self.stats.steps += 1
-        sink = self.truth_sink if msg.flags & SimStepFlag.TRUTH_OFF_BUS else None
-        truth: list[Frame] | None = [] if sink is not None else None
+        off_bus = self.truth_sink is not None and bool(msg.flags & SimStepFlag.TRUTH_OFF_BUS)
         try:
-            frames = self._feedback_frames(truth)
+            frames = self._feedback_frames(truth_off_bus=off_bus)
             frames.extend(self._due_heartbeats())
         except CodecError:  # a state no frame can carry: the answer is its Done alone
             self.stats.encode_failures += 1
-            frames = truth = []
-        if sink is not None and truth:
-            for frame in truth:  # recorded once: a republished answer has none
-                sink(self.time_us, frame)
+            frames = []
+            self._pending_truth = None
         frames = self._on_wire(frames)
         frames.append(self._done(k, SimStatus.OK, len(frames)))
         self._cached = frames
@@ -464,9 +465,9 @@ class EmulatorCore:
         self.fault_counts["bus_off_frames"] += len(frames) - len(kept)
         return kept
 
-    def _feedback_frames(self, truth_out: list[Frame] | None = None) -> list[Frame]:
-        """Encoder estimates and truth frames of the present state; the truth frames go to
-        ``truth_out`` instead when it is given."""
+    def _feedback_frames(self, truth_off_bus: bool = False) -> list[Frame]:
+        """Encoder estimates and truth frames of the present state; with ``truth_off_bus``
+        the truth is kept for ``flush_truth`` instead (encoded there, after the answer)."""
         state = self._arm.state()
         if self.on_feedback is not None:
             self.on_feedback(
@@ -485,8 +486,31 @@ class EmulatorCore:
                 frames.append(encoder)
             else:
                 self.fault_counts["feedback_dropout"] += 1
-            (frames if truth_out is None else truth_out).append(self._truth(slot, state))
+            if not truth_off_bus:
+                frames.append(self._truth(slot, state))
+        if truth_off_bus:  # recorded once: a republished answer has none
+            self._pending_truth = (self.time_us, state)
         return frames
+
+    def flush_truth(self) -> None:
+        """Hand the last step's truth frames, kept off the bus, to ``truth_sink``.
+
+        Encoded here rather than in the step, so that a runner that calls this after
+        sending the step's answer takes their encoding off the step's critical path.
+        ``handle`` calls it first too, so none is lost or reordered if no one else does.
+        """
+        pending, self._pending_truth = self._pending_truth, None
+        sink = self.truth_sink
+        if pending is None or sink is None:
+            return
+        time_us, state = pending
+        try:
+            truth = [self._truth(slot, state) for slot in self._slot_list]
+        except CodecError:  # a state beyond float32: counted, as in the step
+            self.stats.encode_failures += 1
+            return
+        for frame in truth:
+            sink(time_us, frame)
 
     def _due_heartbeats(self) -> list[Frame]:
         frames: list[Frame] = []

@@ -280,6 +280,7 @@ class EmulatorRunner:
             self.pacer.received(frame, time.monotonic() - min(max(age, 0.0), 1.0))
         before = self.core.host_frames
         self._send(self.core.handle(frame))
+        self.core.flush_truth()  # after the answer went out (core.flush_truth)
         if self._truth is not None:
             self._truth.flush()
         if self.core.host_frames != before:

@@ -501,7 +501,7 @@ def test_a_step_whose_feedback_no_frame_can_carry_is_answered_once() -> None:
 
     core = EmulatorCore(load_scenario("default"), CODEC, "lockstep")
 
-    def unencodable(*_: object) -> list[Frame]:
+    def unencodable(*_: object, **__: object) -> list[Frame]:
         raise CodecError("no frame carries this")
 
     core._feedback_frames = unencodable  # type: ignore[method-assign]

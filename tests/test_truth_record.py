@@ -39,10 +39,27 @@ def test_the_flag_moves_the_truth_frames_to_the_sink_and_nothing_else_changes() 
         assert len(truth_a) == 2 and _truth_frames(b, codec) == []
         assert [f for f in a if f not in truth_a][:-1] == b[:-1]  # the drives' frames
         assert codec.decode(b[-1]).n_frames == len(b) - 1  # Done counts what was sent
+        # encoded after the answer, when the runner asks (or at the next frame at the latest)
+        assert [f for t, f in sink if t == k * 1000] == []
+        off_bus.flush_truth()
         assert [f for t, f in sink if t == k * 1000] == truth_a  # the same frames, recorded
     # A republish (retry) sends the step's frames again; its truth was recorded once.
     again = off_bus.handle(codec.encode(SimStep(5, 1000, 0, 3)))
+    off_bus.flush_truth()
     assert _truth_frames(again, codec) == [] and len(sink) == 10
+
+
+def test_a_step_whose_truth_was_not_flushed_hands_it_over_at_the_next_frame() -> None:
+    codec = Codec()
+    core = EmulatorCore(load_scenario("default"), codec, "lockstep")
+    sink: list[tuple[int, Frame]] = []
+    core.truth_sink = lambda t_us, f: sink.append((t_us, f))
+    core.handle(codec.encode(SimStep(1, 1000, 0, int(SimStepFlag.TRUTH_OFF_BUS))))
+    assert sink == []
+    core.handle(codec.encode(SimStep(2, 1000, 0, int(SimStepFlag.TRUTH_OFF_BUS))))
+    assert [t for t, _ in sink] == [1000, 1000]  # step 1's, before step 2 ran
+    core.flush_truth()
+    assert [t for t, _ in sink] == [1000, 1000, 2000, 2000]
 
 
 def test_without_a_sink_the_flag_is_ignored() -> None:
