@@ -44,7 +44,7 @@ from .compare import run_through_bench, write_csv
 from .config import HostConfig
 from .errors import CanarmError
 from .metrics import cartesian_error_m
-from .rtsched import use_fifo
+from .rtsched import throughput_worker, use_fifo
 from .runner import RunRecord, RunSettings
 
 __all__ = [
@@ -351,8 +351,9 @@ def run_campaign(
     for stage, n_workers in stages:
         if not stage:
             continue
-        # Throughput, not latency: no active waits for frames (_udpbus.py) in the workers.
-        init = no_spin_in_this_process_tree
+        # Lockstep runs in parallel: throughput, not latency (rtsched.py); the real-time
+        # runs, one at a time, keep the CPU wake-up latency request.
+        init = throughput_worker if n_workers > 1 else no_spin_in_this_process_tree
         with ProcessPoolExecutor(max_workers=n_workers, initializer=init) as pool:
             futures = {pool.submit(execute, spec, out, rt_priority): spec for spec in stage}
             for future in as_completed(futures):

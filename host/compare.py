@@ -26,12 +26,12 @@ from typing import Any
 
 import numpy as np
 
-from ._udpbus import no_spin_in_this_process_tree
 from .arm_model import ArmParams
 from .config import HostConfig
 from .controllers import CONTROLLERS, make_controller
 from .errors import CanarmError
 from .metrics import compute_metrics, hf_power_fraction
+from .rtsched import throughput_worker
 from .runner import RunRecord, RunSettings
 from .session import BusChoice, SessionResult, run_session
 from .trajectories import load_trajectory
@@ -400,9 +400,8 @@ def run_compare(
             (out / "scenarios" / f"case{case}-{name}.toml").write_text(scenario_toml(case, value))
     workers = workers or max(1, os.cpu_count() or 1)
     rows: list[dict[str, Any]] = []
-    # Throughput, not latency: no active waits for frames (_udpbus.py) in the workers.
-    init = no_spin_in_this_process_tree
-    with ProcessPoolExecutor(max_workers=workers, initializer=init) as pool:
+    # Throughput, not latency: the other workers' runs need the CPU (rtsched.py).
+    with ProcessPoolExecutor(max_workers=workers, initializer=throughput_worker) as pool:
         futures = [pool.submit(execute, spec, out) for spec in specs]
         for future in as_completed(futures):
             row = future.result()

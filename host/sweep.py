@@ -31,10 +31,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from ._udpbus import no_spin_in_this_process_tree
 from .compare import record_metrics, run_through_bench, write_csv
 from .config import HostConfig
 from .errors import CanarmError
+from .rtsched import throughput_worker
 from .runner import RunSettings
 from .sweep_spec import (
     METRIC_COLUMNS,
@@ -85,9 +85,8 @@ def execute_task(task: RunTask) -> dict[str, Any]:
     """One run through the bench, in a Dask worker; never raises for a run that fails."""
     p = task.params
     started = time.monotonic()
-    # Throughput, not latency: no active waits for frames (_udpbus.py), which would take
-    # the CPU the other workers' runs need.
-    no_spin_in_this_process_tree()
+    # Throughput, not latency: the other workers' runs need the CPU (rtsched.py).
+    throughput_worker()
     with tempfile.TemporaryDirectory(prefix=f"canarm-sweep-{task.key}-") as tmp:
         work = Path(tmp)
         scenario = work / "scenario.toml"

@@ -11,7 +11,13 @@ from pathlib import Path
 import pytest
 
 from host.errors import ConfigError
-from host.rtsched import CPU_LATENCY_DEVICE, CPU_LATENCY_ENV, CpuWakeupLatency, use_fifo
+from host.rtsched import (
+    CPU_LATENCY_DEVICE,
+    CPU_LATENCY_ENV,
+    CpuWakeupLatency,
+    throughput_worker,
+    use_fifo,
+)
 
 needs_sched = pytest.mark.skipif(
     not hasattr(os, "sched_setscheduler"), reason="no POSIX real-time scheduling here"
@@ -119,3 +125,19 @@ def test_the_real_device_takes_the_request(monkeypatch: pytest.MonkeyPatch) -> N
     monkeypatch.delenv(CPU_LATENCY_ENV, raising=False)
     with CpuWakeupLatency() as req:
         assert req.held, req.status
+
+
+def test_a_throughput_worker_drops_the_spin_and_the_request_unless_chosen(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    from host._udpbus import SPIN_ENV
+
+    monkeypatch.delenv(CPU_LATENCY_ENV, raising=False)
+    monkeypatch.delenv(SPIN_ENV, raising=False)
+    throughput_worker()
+    assert os.environ[CPU_LATENCY_ENV] == "off" and os.environ[SPIN_ENV] == "0"
+    assert CpuWakeupLatency().status == f"not requested ({CPU_LATENCY_ENV}=off)"
+    monkeypatch.setenv(CPU_LATENCY_ENV, "0")  # the user's choice stands
+    monkeypatch.setenv(SPIN_ENV, "300")
+    throughput_worker()
+    assert os.environ[CPU_LATENCY_ENV] == "0" and os.environ[SPIN_ENV] == "300"
