@@ -158,7 +158,7 @@ def _uint(v: int) -> bytes:
 
 class ClassicPacker:
     """``pack_message(msg)`` with ``channel`` in place of ``msg.channel``, byte for byte,
-    for plain classic frames, without msgpack's generic walk over a dict (~3x faster).
+    for plain classic frames, without msgpack's generic walk over a dict (~0.9 against ~2.0 us).
 
     ``pack`` returns None for anything else (an FD or error frame, a field of an unusual
     type or range), which python-can's own ``pack_message`` then packs. tests/test_udp_bus.py
@@ -171,7 +171,7 @@ class ClassicPacker:
         k = _KEY
         self._head = bytes((0x80 | len(_FIELDS),)) + k["timestamp"] + b"\xcb"  # float 64
         mid = k["is_error_frame"] + _FALSE + k["channel"] + msgpack.packb(channel) + k["dlc"]
-        self._flags = [  # by is_extended_id * 2 + is_remote_frame, up to the dlc's value
+        self._flags = [  # by is_extended_id * 2 + is_remote_frame: the two flags to dlc's key
             k["is_extended_id"]
             + (_TRUE if ext else _FALSE)
             + k["is_remote_frame"]
