@@ -603,6 +603,7 @@ def _play(o: PlayOptions) -> int:
                 o.initial_error,
                 progress=tick,
                 log_format=o.log_format,
+                meanwhile=_load_result_modules,
             )
     except KeyboardInterrupt:
         click.echo("canarm: interrupted before the run started; drives set to IDLE", err=True)
@@ -633,6 +634,16 @@ def _play(o: PlayOptions) -> int:
         click.echo(f"canarm: run stopped early ({rec.stop_reason}); results kept", err=True)
         return EXIT_PARTIAL
     return 0
+
+
+def _load_result_modules() -> None:
+    """Load what the results need (scipy.signal for the metrics, matplotlib for the figure,
+    ~0.8 s together) while the emulator starts up, instead of after the run."""
+    import matplotlib
+    import scipy.signal  # noqa: F401
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot  # noqa: F401
 
 
 @contextlib.contextmanager

@@ -29,7 +29,6 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 import numpy.typing as npt
-from scipy.signal import welch
 
 from host.arm_model import ArmParams, FloatArray
 
@@ -162,6 +161,8 @@ def hf_power_fraction(
     # noise, whose spectrum is meaningless.
     if xa.size < 2 or float(np.ptp(xa)) <= 1e-12 * max(1.0, float(np.max(np.abs(xa)))):
         return 0.0
+    from scipy.signal import welch  # here, not at import: scipy.signal takes ~0.4 s to load
+
     nperseg = int(min(xa.size, max(16, round(segment_s * fs_hz))))
     f, p = welch(xa, fs=fs_hz, nperseg=nperseg, detrend="constant", scaling="density")
     high = float(np.sum(p[f > cutoff_hz])) * float(f[1] - f[0])

@@ -183,6 +183,7 @@ def run_session(
     record_diagnostics: bool = False,
     log_bus: bool = True,
     log_format: str = "log",
+    meanwhile: Callable[[], None] | None = None,
 ) -> SessionResult:
     """Run once; raises CanarmError if the run cannot start, KeyboardInterrupt if stopped
     before it started. Failures during the run end it early and are in the record.
@@ -231,6 +232,8 @@ def run_session(
         client = ArmClient(bus, host.joints, log=log, channel_name=channel_name)
         stack.callback(client.flush_log)  # before the writer stops, after the last frames
         stack.callback(_make_safe, client, emulator)
+        if meanwhile is not None:
+            meanwhile()
         try:
             client.wait_present(
                 20.0 if emulator else 3.0, process_alive=emulator.alive if emulator else None

@@ -21,7 +21,6 @@ from typing import Protocol
 
 import numpy as np
 import numpy.typing as npt
-from scipy.interpolate import CubicSpline
 
 from host.arm_model import IK_BOUNDARY_MARGIN_M, ArmParams, FloatArray
 from host.errors import ConfigError, TrajectoryError
@@ -433,6 +432,10 @@ class _SplinePlayback:
     __slots__ = ("_spline", "_d1", "_d2", "_t0", "_t1", "_y0", "_y1")
 
     def __init__(self, t: FloatArray, y: FloatArray) -> None:
+        # Here, not at import: scipy.interpolate takes ~0.4 s to load, and only CSV
+        # trajectories need it.
+        from scipy.interpolate import CubicSpline
+
         self._spline = CubicSpline(t, y, axis=0, bc_type="clamped")
         self._d1 = self._spline.derivative(1)
         self._d2 = self._spline.derivative(2)

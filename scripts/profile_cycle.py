@@ -8,6 +8,10 @@ cycles, perf_counter), then the whole run over python-can's virtual bus in this 
 so the pieces can be read as shares of the whole. Cross-process udp_multicast adds socket
 I/O and two process wake-ups per cycle on top; `canarm play` reports that run's
 real_time_factor in metrics.json.
+
+Then the floor: the parts no cycle can do without (the six frames through python-can's
+virtual bus, Chipmunk's eight substeps, the codec on the six frames, the controller), each
+measured at its cheapest, against the 66.7 us a cycle that a real-time factor of 15 allows.
 """
 
 from __future__ import annotations
@@ -25,8 +29,10 @@ import bench_inprocess  # scripts/, beside this file
 import can
 import numpy as np
 
-from dbc import Codec, EncoderEstimates, SetInputTorque, SimStep
+from dbc import Codec, EncoderEstimates, SetInputTorque, SimStep, SimStepDone
 from drive_emulator import EmulatorCore, load_scenario
+from drive_emulator._udpbus import BenchMessage
+from drive_emulator.arm import _cp, _ffi
 from host.client import ArmClient
 from host.config import HostConfig
 from host.controllers import make_controller
@@ -67,7 +73,8 @@ def main() -> None:
     ref = load_trajectory("circle", cfg.arm).sample(np.arange(n) / 1000.0)
     rows: list[tuple[str, float]] = []
 
-    core = EmulatorCore(world, codec, "lockstep")
+    # --- the pieces of one cycle, each alone -------------------------------------------
+    core = EmulatorCore(world, codec, "lockstep")  # compiled kernel, as the bench's run
     frames_in = [codec.encode(SetInputTorque(node, 0.0)) for node in (0, 1)]
 
     def emulator_step(k: int) -> None:
@@ -77,76 +84,106 @@ def main() -> None:
 
     rows.append(
         (
-            "emulator: 2 commands + one 1 ms step (8 substeps) + feedback",
+            "emulator: 2 commands + one 1 ms step (8 substeps) + its answer frames",
             _median_us(emulator_step, n),
         )
     )
     core2 = EmulatorCore(world, codec, "lockstep")
     rows.append(
         (
-            "  of which physics+firmware (8 substeps, 2 axes)",
+            "  of which physics+firmware (8 substeps, 2 axes, compiled kernel)",
             _median_us(lambda k: core2._run(1000), n),
+        )
+    )
+    core3 = EmulatorCore(world, codec, "lockstep", compiled=False)
+    rows.append(
+        (
+            "  the same on the Python path (the spawned emulator's default)",
+            _median_us(lambda k: core3._run(1000), n),
         )
     )
     ctrl = make_controller("ctpd", "default", cfg.arm)
     q, dq = ref.q[0].copy(), ref.dq[0].copy()
-    rows.append(
-        (
-            "host: controller step (ctpd)",
-            _median_us(
-                lambda k: ctrl.step(
-                    Reference(ref.q[k], ref.dq[k], ref.ddq[k]), JointState(q, dq), 1e-3
-                ),
-                n,
-            ),
-        )
-    )
-    enc = [codec.encode(SetInputTorque(0, 1.0)) for _ in range(8)]
-    rows.append(
-        (
-            "codec: decode 8 frames (one cycle's traffic)",
-            _median_us(lambda k: [codec.decode(f) for f in enc], n),
-        )
-    )
-    bus_a = can.Bus(interface="virtual", channel="profile")
-    bus_b = can.Bus(interface="virtual", channel="profile")
-    msg = can.Message(arbitration_id=0x00E, data=bytes(8), is_extended_id=False)
 
-    def virtual_io(k: int) -> None:
-        for _ in range(8):
-            bus_a.send(msg)
-            bus_b.recv(0)
+    def controller_step(k: int) -> None:
+        ctrl.step(Reference(ref.q[k], ref.dq[k], ref.ddq[k]), JointState(q, dq), 1e-3)
 
-    rows.append(("python-can virtual: 8 send+recv", _median_us(virtual_io, n)))
+    controller_us = _median_us(controller_step, n)
+    rows.append(("host: controller step (ctpd)", controller_us))
 
     sink = _Sink()
     log = can.CanutilsLogWriter(io.StringIO(), channel="can0")
     host = ArmClient(sink, cfg.joints, codec, log=log.on_message_received, channel_name="can0")
     three = [SetInputTorque(0, 1.0), SetInputTorque(1, -1.0), SimStep(1, 1000, 2, 0)]
-    reply = codec.encode(EncoderEstimates(0, 0.5, -0.25))
-    reply_msg = can.Message(
-        arbitration_id=reply.arbitration_id, data=reply.data, is_extended_id=False
-    )
-    client_send = host.send
+    answer = [EncoderEstimates(0, 0.5, -0.25), EncoderEstimates(1, 0.1, 0.2), SimStepDone(1, 0, 2)]
+    answer_msgs = [
+        BenchMessage.make(
+            f.arbitration_id, f.data, f.is_extended, False, len(f.data), None, 0.0, True
+        )
+        for f in map(codec.encode, answer)
+    ]
 
-    def client_poll() -> None:
-        sink.queue.append(reply_msg)
-        host.poll(0.0)
+    def client_poll(k: int) -> None:
+        sink.queue.extend(reversed(answer_msgs))
+        for _ in answer_msgs:
+            host.poll(0.0)
+        host.flush_log()
 
     rows.append(
         (
-            "host: client send, 3 frames (encode, can.Message, echo record, bus.log line)",
-            _median_us(lambda k: [client_send(m) for m in three], n),
+            "host: client send, 3 frames (encode, message, bus.log queue)",
+            _median_us(lambda k: [host.send(m) for m in three], n),
         )
     )
     rows.append(
         (
-            "host: client poll, 5 frames (can.Message in, bus.log line, decode, dispatch)",
-            _median_us(lambda k: [client_poll() for _ in range(5)], n),
+            "host: client poll, the 3 answer frames (decode, dispatch, bus.log lines)",
+            _median_us(client_poll, n),
         )
     )
+
+    # --- the floor: the parts a cycle cannot do without, at their cheapest ----------------
+    # What 15x (66.7 us a cycle) would leave for everything else of both sides: codec
+    # dispatch, firmware input handling, the run's record, the bus log, the loops.
+    bus_a = can.Bus(interface="virtual", channel="profile")
+    bus_b = can.Bus(interface="virtual", channel="profile")
+    six = [codec.encode(m) for m in (*three, *answer)]
+
+    def virtual_six(k: int) -> None:
+        for f in six:
+            bus_a.send(
+                BenchMessage.make(f.arbitration_id, f.data, f.is_extended, False, len(f.data))
+            )
+            bus_b.recv(0.0)
+
+    floor: list[tuple[str, float]] = []
+    floor.append(
+        (
+            "python-can virtual bus: the cycle's 6 frames, made, sent, received",
+            _median_us(virtual_six, n),
+        )
+    )
+    fast = core3._arm.fast_handles()
+    if _cp is not None and fast is not None:
+        space = fast.addresses[0]
+        space_ptr = _ffi.cast("cpSpace *", space)
+        h = 1.0 / world.substep_hz
+
+        def chipmunk(k: int) -> None:
+            for _ in range(8):
+                _cp.cpSpaceStep(space_ptr, h)
+
+        floor.append(("Chipmunk alone: 8 cpSpaceStep of the default arm", _median_us(chipmunk, n)))
+
+    def codec_six(k: int) -> None:
+        for m in (*three, *answer):
+            codec.decode(codec.encode(m))
+
+    floor.append(("codec: each of the 6 frames encoded and decoded once", _median_us(codec_six, n)))
+    floor.append(("controller step (ctpd)", controller_us))
     for bus in (bus_a, bus_b, sink):
         bus.shutdown()
+
     whole = {}
     with tempfile.TemporaryDirectory() as tmp:
         for threaded in (False, True):
@@ -167,6 +204,15 @@ def main() -> None:
     print(
         f"in-process real-time factor: {1000.0 / whole[False]:.2f} (one thread), {1000.0 / whole[True]:.2f} (two threads)"
     )
+    print("the floor: what a cycle cannot do without, each at its cheapest")
+    for name, us in floor:
+        print(f"  {name:<78} {us:8.1f} us")
+    total = sum(us for _, us in floor)
+    print(f"  {'sum':<78} {total:8.1f} us")
+    print(
+        f"  {'RTF 15 allows a cycle 66.7 us; left for all else of host and emulator':<78} {66.7 - total:8.1f} us"
+    )
+    print(f"  {'the one-thread cycle spends on all else':<78} {whole[False] - total:8.1f} us")
 
 
 if __name__ == "__main__":

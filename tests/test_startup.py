@@ -1,0 +1,55 @@
+"""A run's start-up: what the host loads before its emulator is started, and what it does
+while the emulator starts (``run_session``'s ``meanwhile``)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from host.config import HostConfig
+from host.controllers import make_controller
+from host.runner import RunSettings
+from host.session import BusChoice, run_session
+from host.trajectories import load_trajectory
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_the_cli_starts_without_scipy_or_matplotlib() -> None:
+    # ~1 s of imports that only the results need: loaded while the emulator starts.
+    code = (
+        "import json, sys; import host.cli; "
+        "print(json.dumps(sorted({m.split('.')[0] for m in sys.modules} & "
+        "{'scipy', 'matplotlib', 'dask', 'drive_emulator'})))"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, check=True
+    )
+    assert json.loads(out.stdout) == []
+
+
+@pytest.mark.crossprocess
+def test_meanwhile_runs_once_after_the_emulator_started_and_before_the_run(
+    tmp_path: Path,
+) -> None:
+    cfg = HostConfig()
+    settings = RunSettings(duration_s=0.1)
+    ref = load_trajectory("circle", cfg.arm).sample(np.arange(settings.cycles) / 1000.0)
+    ctrl = make_controller("ctpd", "default", cfg.arm)
+    seen: list[bool] = []
+
+    def meanwhile() -> None:
+        # The emulator's log is opened when its process is started.
+        seen.append((tmp_path / "emulator.log").exists())
+
+    result = run_session(
+        ctrl, ref, settings, cfg, BusChoice(), tmp_path, log_bus=False, meanwhile=meanwhile
+    )
+    assert seen == [True]
+    assert not result.record.partial, result.record.stop_reason
+    assert result.record.cycles == settings.cycles
