@@ -329,6 +329,7 @@ def _write_summary(
         "mode": mode,
         "seed": core.seed,
         "nodes": list(core.node_ids),
+        "compiled": core.compiled,
         "stats": {
             **asdict(core.stats),
             "send_errors": runner.send_errors,

@@ -13,11 +13,12 @@ method it was measured by):
     sets and rules, on the same inputs, in this process. The headline is the time of one
     evaluation (one joint) per call; beside it our numpy path, both joints in one call, and
     the throughput of a 1,000-row call (labelled as such: not a latency).
-``lockstep_rtf_udp`` / ``lockstep_rtf_udp_compiled`` / ``lockstep_rtf_inprocess``
+``lockstep_rtf_udp`` / ``lockstep_rtf_udp_python`` / ``lockstep_rtf_inprocess``
     Real-time factor of a 1 kHz lockstep run (default scenario, circle, ctpd): host and
     emulator as two processes over udp_multicast (``run_session``), once as ``canarm play``
-    runs it and once with the emulator's compiled kernel (``--compiled-emulator``), and in
-    one process on python-can's ``virtual`` bus, host and emulator in one thread.
+    runs it (the emulator's compiled kernel) and once with the emulator in Python
+    (``--python-emulator``), and in one process on python-can's ``virtual`` bus, host and
+    emulator in one thread.
 ``realtime``
     A real-time 1 kHz run over udp_multicast: period jitter, deadline misses; then, on fresh
     emulators, the request-to-reply round trip of RTR requests.
@@ -433,7 +434,7 @@ def bench_it2fls(points: int, rounds: int, batch_rows: int = 1000) -> dict[str, 
 # --------------------------------------------------------------------------------------------
 
 
-def bench_lockstep_udp(duration_s: float, out: Path, compiled: bool = False) -> dict[str, Any]:
+def bench_lockstep_udp(duration_s: float, out: Path, compiled: bool) -> dict[str, Any]:
     ctrl, ref, settings, cfg = _playback(duration_s, "lockstep")
     out.mkdir(parents=True, exist_ok=True)
     result = run_session(ctrl, ref, settings, cfg, BusChoice(compiled_emulator=compiled), out)
@@ -883,13 +884,13 @@ def _run_sections(
         result,
         "lockstep_rtf_udp",
         progress,
-        lambda: bench_lockstep_udp(sizes.lockstep_s, out / "lockstep_udp"),
+        lambda: bench_lockstep_udp(sizes.lockstep_s, out / "lockstep_udp", True),
     )
     _section(
         result,
-        "lockstep_rtf_udp_compiled",
+        "lockstep_rtf_udp_python",
         progress,
-        lambda: bench_lockstep_udp(sizes.lockstep_s, out / "lockstep_udp_compiled", True),
+        lambda: bench_lockstep_udp(sizes.lockstep_s, out / "lockstep_udp_python", False),
     )
     _section(
         result,
@@ -1029,7 +1030,7 @@ def format_table(result: dict[str, Any]) -> str:
     )
     for key, label in (
         ("lockstep_rtf_udp", "  two processes, udp_multicast"),
-        ("lockstep_rtf_udp_compiled", "  the same, emulator --compiled"),
+        ("lockstep_rtf_udp_python", "  the same, emulator in Python"),
         ("lockstep_rtf_inprocess", "  one process, virtual bus"),
     ):
         row = result.get(key, {})

@@ -467,10 +467,12 @@ def sweep_cmd(**options: Any) -> None:
     "CAP_SYS_NICE).",
 )
 @click.option(
-    "--compiled-emulator",
-    is_flag=True,
+    "--compiled-emulator/--python-emulator",
+    default=None,
     help="The emulator canarm starts runs physics+firmware in its compiled kernel "
-    "(canarm-drive --compiled): the same results, faster for runs over ~30 s.",
+    "(canarm-drive --compiled) or in Python: the same results, bit for bit. Default: "
+    "compiled in lockstep (~20 % faster; its ~0.5 s load overlaps canarm's own start-up), "
+    "Python in real time.",
 )
 @click.option("--quiet", "-q", is_flag=True, help="No progress bar or table.")
 def play_cmd(**options: Any) -> None:
@@ -522,7 +524,7 @@ class PlayOptions:
     log_format: str
     pace_bitrate: int | None
     rt_priority: int | None
-    compiled_emulator: bool
+    compiled_emulator: bool | None
     quiet: bool
 
 
@@ -548,10 +550,11 @@ def _play(o: PlayOptions) -> int:
             "--pace-bitrate paces the emulator canarm starts: drop --attach (or give "
             "canarm-drive --pace-bitrate)"
         )
-    if o.compiled_emulator and o.attach:
+    if o.compiled_emulator is not None and o.attach:
+        flag = "--compiled-emulator" if o.compiled_emulator else "--python-emulator"
         raise CanarmError(
-            "--compiled-emulator is for the emulator canarm starts: drop --attach (or give "
-            "canarm-drive --compiled)"
+            f"{flag} is for the emulator canarm starts; an attached canarm-drive takes "
+            "--compiled itself"
         )
     if o.rt_priority is not None and o.mode != "realtime":
         raise CanarmError("--rt-priority is for real-time runs: add --mode realtime")
@@ -589,7 +592,12 @@ def _play(o: PlayOptions) -> int:
         approach_s=o.approach,
         faults=o.fault,
         pace_bitrate=o.pace_bitrate,
-        compiled_emulator=o.compiled_emulator,
+        # Lockstep runs as fast as the emulator steps: its compiled kernel is the default
+        # there. In real time the emulator only has to keep up, which Python does.
+        compiled_emulator=(
+            not o.attach
+            and (o.compiled_emulator if o.compiled_emulator is not None else o.mode == "lockstep")
+        ),
     )
     try:
         with _progress(len(ref.t), o.quiet) as tick:

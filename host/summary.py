@@ -119,7 +119,7 @@ def run_metrics(
         m.update(
             faults=emu.get("faults", {}),
             faults_injected={k: v for k, v in counts.items() if v},
-            emulator={k: emu.get(k) for k in ("reason", "stats", "disarms")},
+            emulator={k: emu.get(k) for k in ("reason", "compiled", "stats", "disarms")},
         )
     return m
 

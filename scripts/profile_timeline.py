@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """The timeline of a lockstep cycle over udp_multicast: who works when, host and emulator.
 
-Usage: .venv/bin/python scripts/profile_timeline.py [--duration S] [--compiled-emulator]
+Usage: .venv/bin/python scripts/profile_timeline.py [--duration S] [--python-emulator]
 
 Runs the demo's playback (default scenario, circle, ctpd, 1 kHz lockstep, bus.log written)
 through ``run_session`` with both sides instrumented from the outside: in this process the
@@ -159,6 +159,6 @@ if __name__ == "__main__":
     else:
         ap = argparse.ArgumentParser()
         ap.add_argument("--duration", type=float, default=10.0)
-        ap.add_argument("--compiled-emulator", action="store_true")
+        ap.add_argument("--python-emulator", action="store_true")
         a = ap.parse_args()
-        _host(a.duration, a.compiled_emulator)
+        _host(a.duration, not a.python_emulator)

@@ -30,7 +30,7 @@ SECTIONS = (
     "controller_step_us",
     "it2fls_speedup_vs_pyit2fls",
     "lockstep_rtf_udp",
-    "lockstep_rtf_udp_compiled",
+    "lockstep_rtf_udp_python",
     "lockstep_rtf_inprocess",
     "realtime",
     "bus_load",
@@ -73,7 +73,7 @@ def test_quick_bench(tmp_path: Path) -> None:
     else:
         assert fls["speedup"] is None and fls["reason"]
 
-    for key in ("lockstep_rtf_udp", "lockstep_rtf_udp_compiled", "lockstep_rtf_inprocess"):
+    for key in ("lockstep_rtf_udp", "lockstep_rtf_udp_python", "lockstep_rtf_inprocess"):
         row = result[key]
         assert not row["partial"], row["stop_reason"]
         assert row["rtf"] > 0 and row["cycles"] == 2000 and row["us_per_cycle"] > 0

@@ -47,6 +47,8 @@ def test_trajectories_lists_the_builtins() -> None:
         (["play", "--rt-priority", "50"], "add --mode realtime"),
         (["play", "--mode", "realtime", "--rt-priority", "0"], "priorities are 1..99"),
         (["play", "--attach", "--pace-bitrate", "500000"], "drop --attach"),
+        (["play", "--attach", "--python-emulator"], "--python-emulator is for the emulator"),
+        (["play", "--attach", "--compiled-emulator"], "--compiled-emulator is for the emulator"),
         (["play", "--pace-bitrate", "5000000"], "--pace-bitrate"),
         (["play", "--log-format", "pcap"], "'--log-format': 'pcap' is not one of"),
         (["play", "--feedback-hold", "-1"], "--feedback-hold"),
@@ -96,10 +98,12 @@ def _metrics(out: Path) -> dict:  # type: ignore[type-arg]
 @pytest.mark.crossprocess
 def test_lockstep_playback_over_udp_multicast(tmp_path: Path) -> None:
     a, b = tmp_path / "a", tmp_path / "b"
-    for out in (a, b):
-        res = _play(out, "--duration", "3")
+    for out, kernel in ((a, ()), (b, ("--python-emulator",))):
+        res = _play(out, "--duration", "3", *kernel)
         assert res.returncode == 0, res.stderr
     m = _metrics(a)
+    # Lockstep's default emulator runs the compiled kernel; b's ran the Python loop.
+    assert m["emulator"]["compiled"] is True and _metrics(b)["emulator"]["compiled"] is False
     assert m["cycles"] == 3000 and m["partial"] is False and m["mode"] == "lockstep"
     assert m["rms_cartesian_error_m"] <= 2e-3
     # (its speed is the benchmark's to report, not a test's: the machine may be loaded)
@@ -108,7 +112,8 @@ def test_lockstep_playback_over_udp_multicast(tmp_path: Path) -> None:
     assert m["cpu_wakeup_latency"].startswith(("0 us requested", "not ", "refused"))
     for name in ("metrics.json", "trace.csv", "bus.log", "tracking.png"):
         assert (a / name).stat().st_size > 0
-    # Same scenario and seed: byte-identical traces (simulated time only).
+    # Same scenario and seed: byte-identical traces (simulated time only), whichever loop
+    # ran the emulator's physics and firmware.
     assert (a / "trace.csv").read_bytes() == (b / "trace.csv").read_bytes()
     # Every frame of the log decodes with the DBC.
     db = cantools.database.load_file(ROOT / "dbc" / "canarm.dbc")
@@ -158,6 +163,7 @@ def test_realtime_playback(tmp_path: Path) -> None:
     assert res.returncode == 0, res.stderr
     m = _metrics(tmp_path)
     assert m["mode"] == "realtime" and m["cycles"] == 2000
+    assert m["emulator"]["compiled"] is False  # real time's default: the Python loop
     assert m["rms_cartesian_error_m"] <= 5e-3  # looser: a shared 2-core machine can be late
     assert 0.8 < m["real_time_factor"] < 1.2
     assert _emulator_pids(tmp_path) == []
