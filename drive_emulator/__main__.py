@@ -1,3 +1,21 @@
+import os
+import sys
+
 from .cli import main
 
-main()
+try:
+    main()
+except SystemExit as exc:
+    if exc.code is None or isinstance(exc.code, int):
+        code = exc.code or 0
+    else:
+        print(exc.code, file=sys.stderr)
+        code = 1
+else:
+    code = 0
+# Everything is written and closed by now (the runner's records, the summary, the bus):
+# leave without the interpreter's teardown of numpy, pymunk and numba, which took 80 ms
+# (Python loop) to 230 ms (compiled kernel) of every run's end, the host waiting on it.
+sys.stdout.flush()
+sys.stderr.flush()
+os._exit(code)

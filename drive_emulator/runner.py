@@ -108,6 +108,11 @@ class RunnerConfig:
     """Where the truth frames a host asks to keep off the bus go (host/truth.py)."""
 
 
+_IDLE_WAIT_S = 0.01
+"""The lockstep loop's longest wait for a frame: how late it may see a stop request (at the
+end of a run the host waits on it) against ~100 idle wake-ups a second (~0.3 % of a core)."""
+
+
 class EmulatorRunner:
     def __init__(self, bus: can.BusABC, core: EmulatorCore, config: RunnerConfig) -> None:
         self.bus = bus
@@ -303,7 +308,9 @@ class EmulatorRunner:
     def _run_lockstep(self) -> str:
         started = time.monotonic()
         while True:
-            self._receive(0.05)
+            # A stop request (SIGTERM) is seen within this wait: the signal may reach
+            # another of the process's threads, leaving this one asleep for all of it.
+            self._receive(_IDLE_WAIT_S)
             self._log_disarms()
             now = time.monotonic()
             if self.gc.due(now):  # between two frames: at most once a second

@@ -65,6 +65,23 @@ def main() -> None:
     """canarm: a drive firmware-in-the-loop bench over CAN for robot-arm controllers."""
 
 
+class _Finished(SystemExit):
+    """The end of a command that has written and closed everything it made (its files, its
+    buses, its emulator): the program may leave at once (``entry``)."""
+
+
+def entry() -> None:
+    """The ``canarm`` program: ``main``; after a command that ends with ``_Finished`` (play),
+    out without the interpreter's teardown of numpy, scipy, matplotlib and numba, ~0.2 s
+    that nothing needs."""
+    try:
+        main()
+    except _Finished as done:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(done.code if isinstance(done.code, int) else 1)
+
+
 @main.command("trajectories")
 def trajectories_cmd() -> None:
     """List the built-in trajectories."""
@@ -488,7 +505,7 @@ def play_cmd(**options: Any) -> None:
         raise _CliError(str(exc)) from None
     finally:
         signal.signal(signal.SIGTERM, previous)
-    sys.exit(code)
+    raise _Finished(code)  # every result is written and closed, the emulator is gone
 
 
 def _terminate(signum: int, frame: object) -> None:

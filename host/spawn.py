@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import os
 import random
+import select
 import signal
 import subprocess
 import sys
@@ -50,6 +51,27 @@ def emulator_pids(channel: str) -> list[int]:
             if "drive_emulator" in cmd and channel in cmd:
                 pids.append(int(entry.name))
     return pids
+
+
+def _wait_exactly(proc: subprocess.Popen[bytes], timeout: float) -> bool:
+    """Wait up to ``timeout`` for ``proc`` to exit, returning the moment it does: a pidfd
+    where the kernel has them (``Popen.wait(timeout)`` polls with sleeps of up to 50 ms)."""
+    try:
+        fd = os.pidfd_open(proc.pid)
+    except (AttributeError, OSError):  # no pidfd (not Linux >= 5.3): Popen's own polling
+        try:
+            proc.wait(timeout)
+        except subprocess.TimeoutExpired:
+            return False
+        return True
+    try:
+        ready, _, _ = select.select([fd], [], [], timeout)
+    finally:
+        os.close(fd)
+    if not ready:
+        return False
+    proc.wait()
+    return True
 
 
 class EmulatorProcess:
@@ -100,9 +122,7 @@ class EmulatorProcess:
             return None
         if proc.poll() is None:
             proc.send_signal(signal.SIGTERM)
-            try:
-                proc.wait(timeout)
-            except subprocess.TimeoutExpired:
+            if not _wait_exactly(proc, timeout):
                 proc.kill()
                 proc.wait()
         self.returncode = proc.returncode

@@ -53,3 +53,40 @@ def test_meanwhile_runs_once_after_the_emulator_started_and_before_the_run(
     assert seen == [True]
     assert not result.record.partial, result.record.stop_reason
     assert result.record.cycles == settings.cycles
+
+
+ENTRY = [sys.executable, "-c", "from host.cli import entry; entry()"]
+
+
+@pytest.mark.crossprocess
+def test_the_program_leaves_at_once_with_every_result_whole(tmp_path: Path) -> None:
+    # ``canarm`` (host.cli:entry) skips the interpreter's teardown after play: everything
+    # must already be on disk, complete, and the exit code kept.
+    res = subprocess.run(
+        [*ENTRY, "play", "--duration", "0.3", "--out", str(tmp_path), "--quiet"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert res.returncode == 0, res.stderr
+    m = json.loads((tmp_path / "metrics.json").read_text())
+    assert m["cycles"] == 300 and m["partial"] is False
+    log_lines = (tmp_path / "bus.log").read_text().splitlines()
+    assert len(log_lines) == m["frames_sent"] + m["frames_received"]
+    trace_rows = (tmp_path / "trace.csv").read_text().splitlines()
+    assert len(trace_rows) == 1 + 300
+    assert (tmp_path / "tracking.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_the_program_keeps_bad_input_to_one_line_and_exit_2(tmp_path: Path) -> None:
+    res = subprocess.run(
+        [*ENTRY, "play", "--controller", "nope", "--out", str(tmp_path)],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert res.returncode == 2
+    assert res.stderr.strip().splitlines() == [res.stderr.strip()]
+    assert "unknown controller 'nope'" in res.stderr
