@@ -98,7 +98,7 @@ def main() -> None:
     core3 = EmulatorCore(world, codec, "lockstep", compiled=False)
     rows.append(
         (
-            "  the same on the Python path (the spawned emulator's default)",
+            "  the same on the Python path (canarm-drive without --compiled)",
             _median_us(lambda k: core3._run(1000), n),
         )
     )
