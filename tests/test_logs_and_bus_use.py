@@ -3,16 +3,19 @@
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import can
 import numpy as np
 import pytest
 
+from dbc import load_database
 from host.config import HostConfig
 from host.controllers import make_controller
 from host.replay import replay
@@ -41,6 +44,48 @@ def test_asc_and_blf_bus_logs_hold_every_frame_and_replay(tmp_path: Path, fmt: s
     assert sum(m.is_rx for m in frames) == s.frames_received  # directions kept
     again = replay(log, "default", 0, tmp_path / "replay")
     assert again.identical and again.steps == 200, again.first_divergence
+
+
+# python-can's BLFWriter compresses its frames in containers of 128 KiB of 48-byte objects.
+BLF_CONTAINER_FRAMES = 128 * 1024 // 48
+
+
+@pytest.mark.crossprocess
+def test_a_blf_log_stays_readable_when_the_host_is_killed(tmp_path: Path) -> None:
+    # SIGKILL leaves no chance to finish the file: what the writer had compressed and
+    # written is readable, and only the container it was filling (and the client's queue
+    # of at most 64 frames) is lost.
+    proc = subprocess.Popen(
+        [*CANARM, "play", "--duration", "30", "--log-format", "blf", "--out", str(tmp_path)],
+        cwd=ROOT,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    truth = tmp_path / "emulator-truth.csv"
+    deadline = time.monotonic() + 60.0
+    try:
+        # ~3,000 steps in (two truth lines a step): ~18,000 frames, several containers.
+        while not (truth.exists() and truth.stat().st_size > 6000 * 34):
+            assert proc.poll() is None and time.monotonic() < deadline
+            time.sleep(0.05)
+    finally:
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(10)
+    summary = tmp_path / "emulator.json"  # the emulator stops on its parent's death
+    while not summary.exists():
+        assert time.monotonic() < deadline
+        time.sleep(0.05)
+    stats = json.loads(summary.read_text())["stats"]
+    on_bus = stats["frames_in"] + stats["frames_out"]
+    frames = list(can.BLFReader(str(tmp_path / "bus.blf")))
+    assert stats["steps"] < 30000  # killed during the run
+    assert BLF_CONTAINER_FRAMES <= len(frames) <= on_bus + 6  # (+ frames still in flight)
+    assert on_bus - len(frames) <= BLF_CONTAINER_FRAMES + 64 + 6
+    db = load_database()
+    for m in frames:  # whole frames, every one of the DBC's
+        spec = db.get_message_by_frame_id(m.arbitration_id)
+        if not m.is_remote_frame:
+            db.decode_message(spec.frame_id, m.data)
 
 
 def _bus() -> list[str]:
