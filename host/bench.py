@@ -1029,7 +1029,7 @@ def format_table(result: dict[str, Any]) -> str:
         f"{'Lockstep 1 kHz, default/circle/ctpd':<40}{'RTF':>9}{'us/cycle':>10}{'cycles':>8}"
     )
     for key, label in (
-        ("lockstep_rtf_udp", "  two processes, udp_multicast"),
+        ("lockstep_rtf_udp", "  two processes, udp (as canarm play)"),
         ("lockstep_rtf_udp_python", "  the same, emulator in Python"),
         ("lockstep_rtf_inprocess", "  one process, virtual bus"),
     ):
