@@ -18,7 +18,9 @@ method it was measured by):
     emulator as two processes over udp_multicast (``run_session``), once as ``canarm play``
     runs it (the emulator's compiled kernel) and once with the emulator in Python
     (``--python-emulator``), and in one process on python-can's ``virtual`` bus, host and
-    emulator in one thread.
+    emulator in one thread; beside the last, its floor: what such a cycle cannot do without
+    (the six frames through the bus, Chipmunk's substeps, the codec, the controller), each
+    alone at its cheapest, and the real-time factor that would leave were all else free.
 ``realtime``
     A real-time 1 kHz run over udp_multicast: period jitter, deadline misses; then, on fresh
     emulators, the request-to-reply round trip of RTR requests.
@@ -1044,6 +1046,19 @@ def format_table(result: dict[str, Any]) -> str:
                 f"{label:<40}{_fmt(row['rtf'], '.2f', 'x'):>9}{_fmt(row['us_per_cycle']):>10}"
                 f"{row['cycles']:>8}{partial}"
             )
+            floor = row.get("floor")
+            if floor and floor.get("complete"):
+                parts = (
+                    f"bus {floor['virtual_bus_6_frames_us']:.1f} + Chipmunk "
+                    f"{floor['chipmunk_8_substeps_us']:.1f} + codec "
+                    f"{floor['codec_6_frames_us']:.1f} + controller "
+                    f"{floor['controller_step_us']:.1f}"
+                )
+                lines.append(
+                    f"    its floor: {parts} = {floor['sum_us']:.1f} us (RTF "
+                    f"{floor['rtf_were_all_else_free']:.1f} were all else free; all else "
+                    f"{_fmt(floor.get('all_else_us'))} us)"
+                )
 
     lines.append("")
     rt = result.get("realtime", {})

@@ -3,7 +3,9 @@
 
 Usage: .venv/bin/python scripts/bench_inprocess.py DURATION_S OUT_DIR [--threaded]
 (prints one JSON line). By default host and emulator share one thread; ``--threaded`` runs
-the emulator in a thread of its own, as the earlier figure did, for comparison.
+the emulator in a thread of its own, as the earlier figure did, for comparison. The line
+holds the floor of such a cycle too (``measure_floor``): what no cycle can do without, each
+part at its cheapest, and the real-time factor that leaves at most.
 
 It lives here, not in host/, because it imports both sides, which the host never does.
 """
@@ -11,20 +13,30 @@ It lives here, not in host/, because it imports both sides, which the host never
 from __future__ import annotations
 
 import json
+import statistics
 import sys
 import threading
+import time
 import uuid
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import can
+import numpy as np
 
-from dbc import Codec, Frame
+from dbc import Codec, EncoderEstimates, Frame, SetInputTorque, SimStep, SimStepDone
 from drive_emulator import EmulatorCore, load_scenario
+from drive_emulator._udpbus import BenchMessage
+from drive_emulator.arm import _cp, _ffi
 from drive_emulator.runner import EmulatorRunner, RunnerConfig
 from host.bench import _playback, _rtf
 from host.client import ArmClient
+from host.config import HostConfig
+from host.controllers import make_controller
+from host.controllers.base import JointState, Reference
 from host.runner import run_loop
+from host.trajectories import load_trajectory
 from host.truth import fill_truth
 
 
@@ -53,6 +65,83 @@ class _EmulatorTurnBus(can.BusABC):
         if msg is None and self._runner.drain():
             msg = self._inner.recv(0.0)
         return msg, False
+
+
+def median_us(fn: Callable[[int], object], n: int) -> float:
+    """The median time of ``fn(k)`` over k = 0..n-1, in microseconds (perf_counter)."""
+    times = []
+    clock = time.perf_counter
+    for k in range(n):
+        t0 = clock()
+        fn(k)
+        times.append(clock() - t0)
+    return statistics.median(times) * 1e6
+
+
+def measure_floor(n: int = 3000) -> dict[str, Any]:
+    """What an in-process 1 kHz lockstep cycle (default scenario, ctpd) cannot do without,
+    each part alone at its cheapest, median over ``n``: the cycle's six frames made, sent and
+    received on python-can's virtual bus; Chipmunk's eight substeps of the default arm,
+    called directly; each frame encoded and decoded once by the codec; the controller's
+    step. Their sum bounds the real-time factor from above, before any of the rest of host
+    and emulator (firmware, dispatch, the record, the bus log, the loops)."""
+    codec = Codec()
+    world = load_scenario("default")
+    cfg = HostConfig()
+    ref = load_trajectory("circle", cfg.arm).sample(np.arange(n) / 1000.0)
+    messages = (
+        SetInputTorque(0, 1.0),
+        SetInputTorque(1, -1.0),
+        SimStep(1, 1000, 2, 0),
+        EncoderEstimates(0, 0.5, -0.25),
+        EncoderEstimates(1, 0.1, 0.2),
+        SimStepDone(1, 0, 2),
+    )
+    frames = [codec.encode(m) for m in messages]
+    channel = f"canarm-floor-{uuid.uuid4().hex}"
+    a = can.Bus(interface="virtual", channel=channel)
+    b = can.Bus(interface="virtual", channel=channel)
+    try:
+
+        def six_frames(k: int) -> None:
+            for f in frames:
+                a.send(BenchMessage.make(f.arbitration_id, f.data, f.is_extended, False, 8))
+                b.recv(0.0)
+
+        parts: dict[str, float] = {"virtual_bus_6_frames_us": median_us(six_frames, n)}
+    finally:
+        a.shutdown()
+        b.shutdown()
+    core = EmulatorCore(world, codec, "lockstep", compiled=False)
+    fast = core._arm.fast_handles()
+    if _cp is not None and _ffi is not None and fast is not None:
+        space = _ffi.cast("cpSpace *", fast.addresses[0])
+        h = 1.0 / world.substep_hz
+        substeps = round(world.substep_hz / 1000.0)
+
+        def chipmunk(k: int) -> None:
+            for _ in range(substeps):
+                _cp.cpSpaceStep(space, h)
+
+        parts["chipmunk_8_substeps_us"] = median_us(chipmunk, n)
+    parts["codec_6_frames_us"] = median_us(
+        lambda k: [codec.decode(codec.encode(m)) for m in messages], n
+    )
+    ctrl = make_controller("ctpd", "default", cfg.arm)
+    q, dq = ref.q[0].copy(), ref.dq[0].copy()
+    parts["controller_step_us"] = median_us(
+        lambda k: ctrl.step(Reference(ref.q[k], ref.dq[k], ref.ddq[k]), JointState(q, dq), 1e-3),
+        n,
+    )
+    total = sum(parts.values())
+    return {
+        **{k: round(v, 2) for k, v in parts.items()},
+        "sum_us": round(total, 2),
+        "rtf_were_all_else_free": round(1000.0 / total, 2),
+        "complete": "chipmunk_8_substeps_us" in parts,
+        "method": f"each part alone, median of {n} repetitions (perf_counter), in the same "
+        f"process just after the run (scripts/bench_inprocess.py measure_floor)",
+    }
 
 
 def measure(duration_s: float, out: Path, threaded: bool = False) -> dict[str, Any]:
@@ -118,6 +207,10 @@ def measure(duration_s: float, out: Path, threaded: bool = False) -> dict[str, A
     row["step_retries"] = client.stats.step_retries
     row["emulator_steps"] = core.stats.steps
     row["method"] = method
+    floor = measure_floor()
+    if row.get("us_per_cycle") is not None:
+        floor["all_else_us"] = round(row["us_per_cycle"] - floor["sum_us"], 1)
+    row["floor"] = floor
     return row
 
 

@@ -32,7 +32,6 @@ import numpy as np
 from dbc import Codec, EncoderEstimates, SetInputTorque, SimStep, SimStepDone
 from drive_emulator import EmulatorCore, load_scenario
 from drive_emulator._udpbus import BenchMessage
-from drive_emulator.arm import _cp, _ffi
 from host.client import ArmClient
 from host.config import HostConfig
 from host.controllers import make_controller
@@ -98,7 +97,7 @@ def main() -> None:
     core3 = EmulatorCore(world, codec, "lockstep", compiled=False)
     rows.append(
         (
-            "  the same on the Python path (canarm-drive without --compiled)",
+            "  the same on the Python path (compiled=False)",
             _median_us(lambda k: core3._run(1000), n),
         )
     )
@@ -108,8 +107,7 @@ def main() -> None:
     def controller_step(k: int) -> None:
         ctrl.step(Reference(ref.q[k], ref.dq[k], ref.ddq[k]), JointState(q, dq), 1e-3)
 
-    controller_us = _median_us(controller_step, n)
-    rows.append(("host: controller step (ctpd)", controller_us))
+    rows.append(("host: controller step (ctpd)", _median_us(controller_step, n)))
 
     sink = _Sink()
     log = can.CanutilsLogWriter(io.StringIO(), channel="can0")
@@ -142,47 +140,8 @@ def main() -> None:
         )
     )
 
-    # --- the floor: the parts a cycle cannot do without, at their cheapest ----------------
-    # What 15x (66.7 us a cycle) would leave for everything else of both sides: codec
-    # dispatch, firmware input handling, the run's record, the bus log, the loops.
-    bus_a = can.Bus(interface="virtual", channel="profile")
-    bus_b = can.Bus(interface="virtual", channel="profile")
-    six = [codec.encode(m) for m in (*three, *answer)]
-
-    def virtual_six(k: int) -> None:
-        for f in six:
-            bus_a.send(
-                BenchMessage.make(f.arbitration_id, f.data, f.is_extended, False, len(f.data))
-            )
-            bus_b.recv(0.0)
-
-    floor: list[tuple[str, float]] = []
-    floor.append(
-        (
-            "python-can virtual bus: the cycle's 6 frames, made, sent, received",
-            _median_us(virtual_six, n),
-        )
-    )
-    fast = core3._arm.fast_handles()
-    if _cp is not None and fast is not None:
-        space = fast.addresses[0]
-        space_ptr = _ffi.cast("cpSpace *", space)
-        h = 1.0 / world.substep_hz
-
-        def chipmunk(k: int) -> None:
-            for _ in range(8):
-                _cp.cpSpaceStep(space_ptr, h)
-
-        floor.append(("Chipmunk alone: 8 cpSpaceStep of the default arm", _median_us(chipmunk, n)))
-
-    def codec_six(k: int) -> None:
-        for m in (*three, *answer):
-            codec.decode(codec.encode(m))
-
-    floor.append(("codec: each of the 6 frames encoded and decoded once", _median_us(codec_six, n)))
-    floor.append(("controller step (ctpd)", controller_us))
-    for bus in (bus_a, bus_b, sink):
-        bus.shutdown()
+    sink.shutdown()
+    floor = bench_inprocess.measure_floor(n)
 
     whole = {}
     with tempfile.TemporaryDirectory() as tmp:
@@ -205,9 +164,16 @@ def main() -> None:
         f"in-process real-time factor: {1000.0 / whole[False]:.2f} (one thread), {1000.0 / whole[True]:.2f} (two threads)"
     )
     print("the floor: what a cycle cannot do without, each at its cheapest")
-    for name, us in floor:
-        print(f"  {name:<78} {us:8.1f} us")
-    total = sum(us for _, us in floor)
+    names = {
+        "virtual_bus_6_frames_us": "python-can virtual bus: the cycle's 6 frames, made, sent, received",
+        "chipmunk_8_substeps_us": "Chipmunk alone: 8 cpSpaceStep of the default arm",
+        "codec_6_frames_us": "codec: each of the 6 frames encoded and decoded once",
+        "controller_step_us": "controller step (ctpd)",
+    }
+    for key, name in names.items():
+        if key in floor:
+            print(f"  {name:<78} {floor[key]:8.1f} us")
+    total = floor["sum_us"]
     print(f"  {'sum':<78} {total:8.1f} us")
     print(
         f"  {'RTF 15 allows a cycle 66.7 us; left for all else of host and emulator':<78} {66.7 - total:8.1f} us"

@@ -77,6 +77,14 @@ def test_quick_bench(tmp_path: Path) -> None:
         row = result[key]
         assert not row["partial"], row["stop_reason"]
         assert row["rtf"] > 0 and row["cycles"] == 2000 and row["us_per_cycle"] > 0
+    floor = result["lockstep_rtf_inprocess"]["floor"]
+    parts = [k for k in floor if k.endswith("_us") and k not in ("sum_us", "all_else_us")]
+    assert len(parts) == 4 and floor["complete"] is True
+    assert floor["sum_us"] == pytest.approx(sum(floor[k] for k in parts), abs=0.05)
+    assert floor["rtf_were_all_else_free"] == pytest.approx(1000 / floor["sum_us"], rel=1e-3)
+    # what the cycle spends beyond the floor is reported (a timing: not judged here)
+    row = result["lockstep_rtf_inprocess"]
+    assert floor["all_else_us"] == pytest.approx(row["us_per_cycle"] - floor["sum_us"], abs=0.1)
 
     rt = result["realtime"]
     # A real-time run can end early on a loaded machine (a host stall longer than the
