@@ -308,8 +308,9 @@ class EmulatorRunner:
     def _run_lockstep(self) -> str:
         started = time.monotonic()
         while True:
-            # A stop request (SIGTERM) is seen within this wait: the signal may reach
-            # another of the process's threads, leaving this one asleep for all of it.
+            # A stop request (SIGTERM) is seen only after this wait: Python resumes an
+            # interrupted wait once the handler has run (and the signal may reach another
+            # of the process's threads, not interrupting it at all).
             self._receive(_IDLE_WAIT_S)
             self._log_disarms()
             now = time.monotonic()

@@ -29,6 +29,7 @@ __all__ = ["main"]
 
 EXIT_BAD_INPUT = 2
 EXIT_PARTIAL = 1
+EXIT_INTERRUPTED = 130
 
 
 class _CliError(click.ClickException):
@@ -77,9 +78,11 @@ def entry() -> None:
     try:
         main()
     except _Finished as done:
-        sys.stdout.flush()
-        sys.stderr.flush()
-        os._exit(done.code if isinstance(done.code, int) else 1)
+        code = done.code if isinstance(done.code, int) else 0 if done.code is None else 1
+        for stream in (sys.stdout, sys.stderr):
+            with contextlib.suppress(OSError):  # a reader gone (canarm play | head)
+                stream.flush()
+        os._exit(code)
 
 
 @main.command("trajectories")
@@ -505,6 +508,10 @@ def play_cmd(**options: Any) -> None:
         raise _CliError(str(exc)) from None
     finally:
         signal.signal(signal.SIGTERM, previous)
+    if code == EXIT_INTERRUPTED:
+        # Interrupted before the run, or again while it was being closed: a log's tail may
+        # still sit in a file object, so the interpreter's own teardown ends this one.
+        sys.exit(code)
     raise _Finished(code)  # every result is written and closed, the emulator is gone
 
 
@@ -632,7 +639,7 @@ def _play(o: PlayOptions) -> int:
             )
     except KeyboardInterrupt:
         click.echo("canarm: interrupted before the run started; drives set to IDLE", err=True)
-        return 130
+        return EXIT_INTERRUPTED
     rec = result.record
     metrics = run_metrics(
         rec,

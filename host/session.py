@@ -188,7 +188,11 @@ def run_session(
     """Run once; raises CanarmError if the run cannot start, KeyboardInterrupt if stopped
     before it started. Failures during the run end it early and are in the record.
     ``out`` receives the bus log (unless ``log_bus`` is off: bus.log, or bus.asc / bus.blf
-    for ``log_format`` asc / blf) and the emulator's log."""
+    for ``log_format`` asc / blf) and the emulator's log. ``meanwhile`` is called once the
+    emulator it starts has been started, before waiting for it: the caller's own start-up
+    work (loading what its results need) then runs while the emulator starts on the other
+    core. Attached to a bus it is not called: nothing would hide it, and the bus would go
+    unread meanwhile."""
     b = bus_choice
     sim = not b.hardware
     started = time.monotonic()
@@ -232,7 +236,7 @@ def run_session(
         client = ArmClient(bus, host.joints, log=log, channel_name=channel_name)
         stack.callback(client.flush_log)  # before the writer stops, after the last frames
         stack.callback(_make_safe, client, emulator)
-        if meanwhile is not None:
+        if meanwhile is not None and emulator is not None:
             meanwhile()
         try:
             client.wait_present(

@@ -65,7 +65,9 @@ def _wait_exactly(proc: subprocess.Popen[bytes], timeout: float) -> bool:
             return False
         return True
     try:
-        ready, _, _ = select.select([fd], [], [], timeout)
+        poller = select.poll()  # (select.select refuses descriptors from 1024 on)
+        poller.register(fd, select.POLLIN)
+        ready = poller.poll(max(0.0, timeout) * 1000.0)
     finally:
         os.close(fd)
     if not ready:

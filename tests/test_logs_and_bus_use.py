@@ -46,8 +46,9 @@ def test_asc_and_blf_bus_logs_hold_every_frame_and_replay(tmp_path: Path, fmt: s
     assert again.identical and again.steps == 200, again.first_divergence
 
 
-# python-can's BLFWriter compresses its frames in containers of 128 KiB of 48-byte objects.
-BLF_CONTAINER_FRAMES = 128 * 1024 // 48
+# python-can's BLFWriter compresses its frames in containers of 128 KiB of 48-byte objects
+# (one object may be split across two, hence the + 1).
+BLF_CONTAINER_FRAMES = 128 * 1024 // 48 + 1
 
 
 @pytest.mark.crossprocess
@@ -64,14 +65,16 @@ def test_a_blf_log_stays_readable_when_the_host_is_killed(tmp_path: Path) -> Non
     truth = tmp_path / "emulator-truth.csv"
     deadline = time.monotonic() + 60.0
     try:
-        # ~3,000 steps in (two truth lines a step): ~18,000 frames, several containers.
-        while not (truth.exists() and truth.stat().st_size > 6000 * 34):
+        # ~3,500 steps in (two truth lines of ~29 bytes a step): ~20,000 frames, several
+        # containers.
+        while not (truth.exists() and truth.stat().st_size > 200_000):
             assert proc.poll() is None and time.monotonic() < deadline
             time.sleep(0.05)
     finally:
         proc.send_signal(signal.SIGKILL)
         proc.wait(10)
     summary = tmp_path / "emulator.json"  # the emulator stops on its parent's death
+    deadline = time.monotonic() + 30.0
     while not summary.exists():
         assert time.monotonic() < deadline
         time.sleep(0.05)
@@ -79,7 +82,7 @@ def test_a_blf_log_stays_readable_when_the_host_is_killed(tmp_path: Path) -> Non
     on_bus = stats["frames_in"] + stats["frames_out"]
     frames = list(can.BLFReader(str(tmp_path / "bus.blf")))
     assert stats["steps"] < 30000  # killed during the run
-    assert BLF_CONTAINER_FRAMES <= len(frames) <= on_bus + 6  # (+ frames still in flight)
+    assert BLF_CONTAINER_FRAMES - 1 <= len(frames) <= on_bus + 6  # (+ frames in flight)
     assert on_bus - len(frames) <= BLF_CONTAINER_FRAMES + 64 + 6
     db = load_database()
     for m in frames:  # whole frames, every one of the DBC's

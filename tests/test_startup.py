@@ -4,8 +4,10 @@ while the emulator starts (``run_session``'s ``meanwhile``)."""
 from __future__ import annotations
 
 import json
+import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -41,16 +43,25 @@ def test_meanwhile_runs_once_after_the_emulator_started_and_before_the_run(
     settings = RunSettings(duration_s=0.1)
     ref = load_trajectory("circle", cfg.arm).sample(np.arange(settings.cycles) / 1000.0)
     ctrl = make_controller("ctpd", "default", cfg.arm)
-    seen: list[bool] = []
+    seen: list[tuple[bool, int]] = []
+    ticks: list[int] = []
 
     def meanwhile() -> None:
-        # The emulator's log is opened when its process is started.
-        seen.append((tmp_path / "emulator.log").exists())
+        # The emulator's log is opened when its process is started; no cycle has run yet.
+        seen.append(((tmp_path / "emulator.log").exists(), len(ticks)))
 
     result = run_session(
-        ctrl, ref, settings, cfg, BusChoice(), tmp_path, log_bus=False, meanwhile=meanwhile
+        ctrl,
+        ref,
+        settings,
+        cfg,
+        BusChoice(),
+        tmp_path,
+        log_bus=False,
+        meanwhile=meanwhile,
+        progress=ticks.append,
     )
-    assert seen == [True]
+    assert seen == [(True, 0)] and len(ticks) == settings.cycles
     assert not result.record.partial, result.record.stop_reason
     assert result.record.cycles == settings.cycles
 
@@ -63,13 +74,15 @@ def test_the_program_leaves_at_once_with_every_result_whole(tmp_path: Path) -> N
     # ``canarm`` (host.cli:entry) skips the interpreter's teardown after play: everything
     # must already be on disk, complete, and the exit code kept.
     res = subprocess.run(
-        [*ENTRY, "play", "--duration", "0.3", "--out", str(tmp_path), "--quiet"],
+        [*ENTRY, "play", "--duration", "0.3", "--out", str(tmp_path)],
         cwd=ROOT,
         capture_output=True,
         text=True,
         timeout=120,
     )
     assert res.returncode == 0, res.stderr
+    # the summary table went through a pipe's buffer: flushed before leaving
+    assert f"results in {tmp_path}" in " ".join(res.stdout.split())
     m = json.loads((tmp_path / "metrics.json").read_text())
     assert m["cycles"] == 300 and m["partial"] is False
     log_lines = (tmp_path / "bus.log").read_text().splitlines()
@@ -77,6 +90,36 @@ def test_the_program_leaves_at_once_with_every_result_whole(tmp_path: Path) -> N
     trace_rows = (tmp_path / "trace.csv").read_text().splitlines()
     assert len(trace_rows) == 1 + 300
     assert (tmp_path / "tracking.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+@pytest.mark.crossprocess
+def test_the_program_stopped_part_way_keeps_its_partial_results_and_exit_1(
+    tmp_path: Path,
+) -> None:
+    proc = subprocess.Popen(
+        [*ENTRY, "play", "--duration", "30", "--out", str(tmp_path), "--quiet"],
+        cwd=ROOT,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    truth = tmp_path / "emulator-truth.csv"  # grows with every step the emulator answers
+    deadline = time.monotonic() + 60.0
+    try:
+        while not (truth.exists() and truth.stat().st_size > 20_000):
+            assert proc.poll() is None and time.monotonic() < deadline
+            time.sleep(0.02)
+        proc.send_signal(signal.SIGTERM)  # stopped from outside: ends like Ctrl-C
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 1, err
+    m = json.loads((tmp_path / "metrics.json").read_text())
+    assert m["partial"] is True and 0 < m["cycles"] < 30000
+    lines = (tmp_path / "bus.log").read_text().splitlines()
+    assert len(lines) == m["frames_sent"] + m["frames_received"]
+    assert len((tmp_path / "trace.csv").read_text().splitlines()) == 1 + m["cycles"]
 
 
 def test_the_program_keeps_bad_input_to_one_line_and_exit_2(tmp_path: Path) -> None:
