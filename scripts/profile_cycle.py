@@ -20,14 +20,13 @@ import argparse
 import io
 import os
 import platform
-import statistics
 import tempfile
-import time
 from pathlib import Path
 
 import bench_inprocess  # scripts/, beside this file
 import can
 import numpy as np
+from bench_inprocess import median_us
 
 from dbc import Codec, EncoderEstimates, SetInputTorque, SimStep, SimStepDone
 from drive_emulator import EmulatorCore, load_scenario
@@ -53,15 +52,6 @@ class _Sink(can.BusABC):
         return (self.queue.pop() if self.queue else None), False
 
 
-def _median_us(fn, n: int) -> float:  # type: ignore[no-untyped-def]
-    times = []
-    for k in range(n):
-        t0 = time.perf_counter()
-        fn(k)
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times) * 1e6
-
-
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--cycles", type=int, default=3000)
@@ -84,21 +74,21 @@ def main() -> None:
     rows.append(
         (
             "emulator: 2 commands + one 1 ms step (8 substeps) + its answer frames",
-            _median_us(emulator_step, n),
+            median_us(emulator_step, n),
         )
     )
     core2 = EmulatorCore(world, codec, "lockstep")
     rows.append(
         (
             "  of which physics+firmware (8 substeps, 2 axes, compiled kernel)",
-            _median_us(lambda k: core2._run(1000), n),
+            median_us(lambda k: core2._run(1000), n),
         )
     )
     core3 = EmulatorCore(world, codec, "lockstep", compiled=False)
     rows.append(
         (
             "  the same on the Python path (compiled=False)",
-            _median_us(lambda k: core3._run(1000), n),
+            median_us(lambda k: core3._run(1000), n),
         )
     )
     ctrl = make_controller("ctpd", "default", cfg.arm)
@@ -107,7 +97,7 @@ def main() -> None:
     def controller_step(k: int) -> None:
         ctrl.step(Reference(ref.q[k], ref.dq[k], ref.ddq[k]), JointState(q, dq), 1e-3)
 
-    rows.append(("host: controller step (ctpd)", _median_us(controller_step, n)))
+    rows.append(("host: controller step (ctpd)", median_us(controller_step, n)))
 
     sink = _Sink()
     log = can.CanutilsLogWriter(io.StringIO(), channel="can0")
@@ -130,13 +120,13 @@ def main() -> None:
     rows.append(
         (
             "host: client send, 3 frames (encode, message, bus.log queue)",
-            _median_us(lambda k: [host.send(m) for m in three], n),
+            median_us(lambda k: [host.send(m) for m in three], n),
         )
     )
     rows.append(
         (
             "host: client poll, the 3 answer frames (decode, dispatch, bus.log lines)",
-            _median_us(client_poll, n),
+            median_us(client_poll, n),
         )
     )
 
