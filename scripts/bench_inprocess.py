@@ -105,7 +105,9 @@ def measure_floor(n: int = 3000) -> dict[str, Any]:
 
         def six_frames(k: int) -> None:
             for f in frames:
-                a.send(BenchMessage.make(f.arbitration_id, f.data, f.is_extended, False, 8))
+                a.send(
+                    BenchMessage.make(f.arbitration_id, f.data, f.is_extended, False, len(f.data))
+                )
                 b.recv(0.0)
 
         parts: dict[str, float] = {"virtual_bus_6_frames_us": median_us(six_frames, n)}
