@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import subprocess
 import threading
+import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -121,3 +123,15 @@ def play(
     )
     b.client.idle_all()
     return rec
+
+
+def wait_for_truth(proc: subprocess.Popen[Any], out: Path, size: int, timeout: float) -> None:
+    """Wait until the spawned lockstep emulator's truth record in ``out`` holds more than
+    ``size`` bytes (it grows by two lines of ~29 bytes with every step answered), failing
+    if ``proc`` ends first or ``timeout`` passes."""
+    truth = out / "emulator-truth.csv"
+    deadline = time.monotonic() + timeout
+    while not (truth.exists() and truth.stat().st_size > size):
+        assert proc.poll() is None, "the run ended before it got that far"
+        assert time.monotonic() < deadline, f"no {size} bytes of truth within {timeout:g} s"
+        time.sleep(0.02)

@@ -14,6 +14,7 @@ from pathlib import Path
 import can
 import numpy as np
 import pytest
+from bench_helpers import wait_for_truth
 
 from dbc import load_database
 from host.config import HostConfig
@@ -62,14 +63,9 @@ def test_a_blf_log_stays_readable_when_the_host_is_killed(tmp_path: Path) -> Non
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
     )
-    truth = tmp_path / "emulator-truth.csv"
-    deadline = time.monotonic() + 60.0
     try:
-        # ~3,500 steps in (two truth lines of ~29 bytes a step): ~20,000 frames, several
-        # containers.
-        while not (truth.exists() and truth.stat().st_size > 200_000):
-            assert proc.poll() is None and time.monotonic() < deadline
-            time.sleep(0.05)
+        # ~3,500 steps in: ~20,000 frames, several containers.
+        wait_for_truth(proc, tmp_path, 200_000, 60.0)
     finally:
         proc.send_signal(signal.SIGKILL)
         proc.wait(10)

@@ -7,11 +7,11 @@ import json
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
 import pytest
+from bench_helpers import wait_for_truth
 
 from host.config import HostConfig
 from host.controllers import make_controller
@@ -69,17 +69,18 @@ def test_meanwhile_runs_once_after_the_emulator_started_and_before_the_run(
 ENTRY = [sys.executable, "-c", "from host.cli import entry; entry()"]
 
 
+def _program(*args: str, timeout: float) -> subprocess.CompletedProcess[str]:
+    """The ``canarm`` program (host.cli:entry) run to its end."""
+    return subprocess.run(
+        [*ENTRY, *args], cwd=ROOT, capture_output=True, text=True, timeout=timeout
+    )
+
+
 @pytest.mark.crossprocess
 def test_the_program_leaves_at_once_with_every_result_whole(tmp_path: Path) -> None:
     # ``canarm`` (host.cli:entry) skips the interpreter's teardown after play: everything
     # must already be on disk, complete, and the exit code kept.
-    res = subprocess.run(
-        [*ENTRY, "play", "--duration", "0.3", "--out", str(tmp_path)],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
+    res = _program("play", "--duration", "0.3", "--out", str(tmp_path), timeout=120)
     assert res.returncode == 0, res.stderr
     # the summary table went through a pipe's buffer: flushed before leaving
     assert f"results in {tmp_path}" in " ".join(res.stdout.split())
@@ -103,12 +104,8 @@ def test_the_program_stopped_part_way_keeps_its_partial_results_and_exit_1(
         stderr=subprocess.PIPE,
         text=True,
     )
-    truth = tmp_path / "emulator-truth.csv"  # grows with every step the emulator answers
-    deadline = time.monotonic() + 60.0
     try:
-        while not (truth.exists() and truth.stat().st_size > 20_000):
-            assert proc.poll() is None and time.monotonic() < deadline
-            time.sleep(0.02)
+        wait_for_truth(proc, tmp_path, 20_000, 60.0)  # a few hundred steps in
         proc.send_signal(signal.SIGTERM)  # stopped from outside: ends like Ctrl-C
         _, err = proc.communicate(timeout=60)
     finally:
@@ -123,13 +120,7 @@ def test_the_program_stopped_part_way_keeps_its_partial_results_and_exit_1(
 
 
 def test_the_program_keeps_bad_input_to_one_line_and_exit_2(tmp_path: Path) -> None:
-    res = subprocess.run(
-        [*ENTRY, "play", "--controller", "nope", "--out", str(tmp_path)],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        timeout=60,
-    )
+    res = _program("play", "--controller", "nope", "--out", str(tmp_path), timeout=60)
     assert res.returncode == 2
     assert res.stderr.strip().splitlines() == [res.stderr.strip()]
     assert "unknown controller 'nope'" in res.stderr
