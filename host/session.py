@@ -189,10 +189,9 @@ def run_session(
     before it started. Failures during the run end it early and are in the record.
     ``out`` receives the bus log (unless ``log_bus`` is off: bus.log, or bus.asc / bus.blf
     for ``log_format`` asc / blf) and the emulator's log. ``meanwhile`` is called once the
-    emulator it starts has been started, before waiting for it: the caller's own start-up
-    work (loading what its results need) then runs while the emulator starts on the other
-    core. Attached to a bus it is not called: nothing would hide it, and the bus would go
-    unread meanwhile."""
+    emulator it starts has been started, before the host's bus is opened: the caller's own
+    start-up work (loading what its results need) then runs while the emulator starts on the
+    other core. Attached to a bus it is not called: nothing would hide it."""
     b = bus_choice
     sim = not b.hardware
     started = time.monotonic()
@@ -223,6 +222,10 @@ def run_session(
                 truth_record.unlink(missing_ok=True)
             args += ["--no-bus-check"]  # a fresh private group and port: nobody else is there
             emulator = stack.enter_context(EmulatorProcess(args, out / "emulator.log"))
+            if meanwhile is not None:
+                # Before our bus exists: a real-time emulator's cyclic frames do not pile
+                # up unread in its socket meanwhile.
+                meanwhile()
             bus = open_bus("udp_multicast", local.group, None, local.port)
             stack.callback(bus.shutdown)
         if settings.mode == "lockstep":
@@ -236,8 +239,6 @@ def run_session(
         client = ArmClient(bus, host.joints, log=log, channel_name=channel_name)
         stack.callback(client.flush_log)  # before the writer stops, after the last frames
         stack.callback(_make_safe, client, emulator)
-        if meanwhile is not None and emulator is not None:
-            meanwhile()
         try:
             client.wait_present(
                 20.0 if emulator else 3.0, process_alive=emulator.alive if emulator else None
