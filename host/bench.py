@@ -1059,6 +1059,14 @@ def format_table(result: dict[str, Any]) -> str:
                     f"{floor['rtf_were_all_else_free']:.1f} were all else free; all else "
                     f"{_fmt(floor.get('all_else_us'))} us)"
                 )
+            lean = row.get("lean_cycle")
+            if lean and lean.get("rtf") is not None:
+                same = "the same" if lean.get("same_feedback_as_run") else "NOT the same"
+                lines.append(
+                    f"    its leanest loop (only the parts above, firmware and physics): RTF "
+                    f"{lean['rtf']:.2f}, {lean['us_per_cycle']:.1f} us/cycle; feedback {same} "
+                    f"as the run's"
+                )
 
     lines.append("")
     rt = result.get("realtime", {})

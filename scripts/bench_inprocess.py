@@ -146,6 +146,113 @@ def measure_floor(n: int = 3000) -> dict[str, Any]:
     }
 
 
+def _bring_up_one_thread(
+    ref: Any, cfg: HostConfig
+) -> tuple[can.BusABC, can.BusABC, EmulatorCore, _EmulatorTurnBus, ArmClient]:
+    """Two ends of a fresh virtual bus, an emulator core (compiled kernel) taking its turn in
+    this thread, and a host client that has reset the arm to the trajectory's start and
+    brought both drives up, as :func:`measure`'s one-thread run begins."""
+    channel = f"canarm-lean-{uuid.uuid4().hex}"
+    ebus = can.Bus(interface="virtual", channel=channel)
+    vbus = can.Bus(interface="virtual", channel=channel)
+    core = EmulatorCore(load_scenario("default"), Codec(), "lockstep")
+    runner = EmulatorRunner(ebus, core, RunnerConfig(host_timeout_s=10.0, once=True))
+    runner.announce()
+    hbus = _EmulatorTurnBus(vbus, runner)
+    client = ArmClient(hbus, cfg.joints, core.codec, channel_name="can0")
+    client.wait_present(5.0)
+    client.sim_reset(ref.q[0], ref.dq[0])
+    client.bring_up()
+    return ebus, vbus, core, hbus, client
+
+
+def measure_lean(duration_s: float) -> dict[str, Any]:
+    """The leanest cycle this design allows, run for real: an upper bound on what any Python
+    host and emulator could reach on python-can's virtual bus.
+
+    After the ordinary reset and bring-up, each 1 kHz cycle does only what a cycle cannot do
+    without: the controller's step (ctpd) and the host's torque clip; the two torque commands
+    and the step, encoded, made into messages, sent and received on the virtual bus and
+    decoded; each torque applied to its axis; the period's firmware and physics (the
+    emulator's compiled kernel, ``EmulatorCore._run``); the two encoder estimates and the
+    step's answer encoded, sent, received, decoded and turned into joint angles. Nothing
+    else: no bus log, no record beyond the feedback, no sequence checks, retries, stats,
+    heartbeats, truth, watchdogs or safe stops. ``feedback`` is every cycle's joint angles as
+    the controller saw them, for comparison with the full run's (the same physics must give
+    the same numbers)."""
+    ctrl, ref, settings, cfg = _playback(duration_s, "lockstep")
+    n = settings.cycles
+    ebus, vbus, core, hbus, client = _bring_up_one_thread(ref, cfg)
+    try:
+        while vbus.recv(0.0) is not None:  # bring-up's last answers: already handled
+            pass
+        codec = core.codec
+        encode, decode = codec.encode, codec.decode
+        make = BenchMessage.make
+        joints = cfg.joints
+        nodes = [j.node_id for j in joints]
+        index = {node: i for i, node in enumerate(nodes)}
+        axes = [core.axis(node) for node in nodes]
+        dt_us = settings.period_us
+        first = core._last_step + 1
+        q, dq = np.empty(2), np.empty(2)
+        client.measured(q, dq)
+        feedback = np.empty((n, 2))
+
+        def send(bus: can.BusABC, frame: Frame) -> None:
+            bus.send(
+                make(frame.arbitration_id, frame.data, frame.is_extended, False, len(frame.data))
+            )
+
+        def received(bus: can.BusABC) -> object:
+            msg = bus.recv(0.0)
+            if msg is None:
+                raise RuntimeError("lean cycle: a frame sent in this cycle did not arrive")
+            return decode(
+                Frame(msg.arbitration_id, bytes(msg.data), msg.is_extended_id, False, msg.dlc)
+            )
+
+        start = time.perf_counter()
+        for k in range(n):
+            feedback[k] = q
+            raw = ctrl.step(Reference(ref.q[k], ref.dq[k], ref.ddq[k]), JointState(q, dq), 1e-3)
+            tau = client.clip_torques(raw)
+            for joint, t in zip(joints, tau, strict=True):
+                send(vbus, encode(SetInputTorque(joint.node_id, joint.motor_torque_nm(float(t)))))
+            send(vbus, encode(SimStep(first + k, dt_us, 2, 0)))
+            for _ in range(3):  # the emulator's turn
+                msg = received(ebus)
+                if type(msg) is SetInputTorque:
+                    core.axis(msg.node_id).set_input_torque(msg.torque_nm)
+                else:
+                    core._run(dt_us)
+            for node, axis in zip(nodes, axes, strict=True):
+                send(ebus, encode(EncoderEstimates(node, *axis.estimates())))
+            send(ebus, encode(SimStepDone(first + k, 0, 2)))
+            for _ in range(3):  # the host's turn
+                msg = received(vbus)
+                if type(msg) is EncoderEstimates:
+                    i = index[msg.node_id]
+                    q[i] = joints[i].joint_angle_rad(msg.position_rad)
+                    dq[i] = joints[i].joint_velocity_rad_s(msg.velocity_rad_s)
+        wall = time.perf_counter() - start
+    finally:
+        core.disarm_all()
+        hbus.shutdown()
+        vbus.shutdown()
+        ebus.shutdown()
+    return {
+        "rtf": round(n * settings.period_s / wall, 2),
+        "us_per_cycle": round(wall / n * 1e6, 1),
+        "cycles": n,
+        "feedback": feedback,
+        "method": "the same run's cycle stripped to what it cannot do without (controller, "
+        "torque clip, 6 frames encoded/sent/received/decoded on the virtual bus, firmware and "
+        "physics in the compiled kernel) in one plain loop; no log, record, checks, retries, "
+        "heartbeats or truth (scripts/bench_inprocess.py measure_lean)",
+    }
+
+
 def measure(duration_s: float, out: Path, threaded: bool = False) -> dict[str, Any]:
     how = (
         "the emulator's EmulatorRunner.run in a thread of its own, host.runner.run_loop in the "
@@ -213,6 +320,14 @@ def measure(duration_s: float, out: Path, threaded: bool = False) -> dict[str, A
     if row.get("us_per_cycle") is not None:
         floor["all_else_us"] = round(row["us_per_cycle"] - floor["sum_us"], 1)
     row["floor"] = floor
+    lean = measure_lean(duration_s)
+    seen = lean.pop("feedback")
+    cycles = min(len(seen), rec.cycles)
+    # The lean loop must be doing the run's work: the same physics, the same feedback.
+    lean["same_feedback_as_run"] = bool(
+        cycles == rec.cycles and np.array_equal(seen[:cycles], rec.q_meas[:cycles])
+    )
+    row["lean_cycle"] = lean
     return row
 
 

@@ -134,10 +134,13 @@ def main() -> None:
     floor = bench_inprocess.measure_floor(n)
 
     whole = {}
+    lean: dict[str, object] = {}
     with tempfile.TemporaryDirectory() as tmp:
         for threaded in (False, True):
             row = bench_inprocess.measure(n / 1000, Path(tmp) / str(threaded), threaded=threaded)
             whole[threaded] = row["us_per_cycle"]
+            if not threaded:
+                lean = row["lean_cycle"]
     rows.append(
         (
             "whole cycle, in-process virtual bus, one thread (scripts/bench_inprocess.py)",
@@ -169,6 +172,12 @@ def main() -> None:
         f"  {'RTF 15 allows a cycle 66.7 us; left for all else of host and emulator':<78} {66.7 - total:8.1f} us"
     )
     print(f"  {'the one-thread cycle spends on all else':<78} {whole[False] - total:8.1f} us")
+    same = "the same" if lean["same_feedback_as_run"] else "NOT the same"
+    print(
+        f"the leanest loop: only the floor's parts, the firmware and the physics "
+        f"(bench_inprocess.measure_lean)\n  {'its cycle':<78} {lean['us_per_cycle']:8.1f} us\n"
+        f"  real-time factor {lean['rtf']:.2f}; its controller's feedback {same} as the run's"
+    )
 
 
 if __name__ == "__main__":

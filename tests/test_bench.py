@@ -85,6 +85,11 @@ def test_quick_bench(tmp_path: Path) -> None:
     # what the cycle spends beyond the floor is reported (a timing: not judged here)
     row = result["lockstep_rtf_inprocess"]
     assert floor["all_else_us"] == pytest.approx(row["us_per_cycle"] - floor["sum_us"], abs=0.1)
+    # the leanest loop ran every cycle of the run and its controller saw, bit for bit, the
+    # joint angles the full run's did: it does the same physics, with nothing else
+    lean = row["lean_cycle"]
+    assert lean["cycles"] == row["cycles"] and lean["same_feedback_as_run"] is True
+    assert lean["rtf"] > 0 and lean["us_per_cycle"] > 0
 
     rt = result["realtime"]
     # A real-time run can end early on a loaded machine (a host stall longer than the
