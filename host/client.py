@@ -342,8 +342,32 @@ class ArmClient:
             self.send(RemoteRequest(axis.node_id, CMD_HEARTBEAT))
         self._pump_until(lambda: all(a.heartbeats > before[a.node_id] for a in self.axes), timeout)
 
+    def refuse_if_estopped(self) -> None:
+        """Raise ``DriveFault`` if an axis's last heartbeat shows a latched Estop.
+
+        An emergency stop stays until someone clears it on purpose (``canarm clear-errors``):
+        a run never clears it for them, neither by its bring-up's Clear_Errors nor by a
+        simulation reset (which restarts an emulated drive's firmware). Call it with fresh
+        heartbeats (after ``wait_present``) and before any reset or bring-up."""
+        stopped = [
+            a.node_id
+            for a in self.axes
+            if a.heartbeat is not None and a.heartbeat.axis_error & AxisError.ESTOP_REQUESTED
+        ]
+        if stopped:
+            nodes = ", ".join(map(str, stopped))
+            raise DriveFault(
+                f"node(s) {nodes} emergency-stopped (ESTOP_REQUESTED latched): a run does not "
+                f"clear an Estop; clear it on purpose first (canarm clear-errors)"
+            )
+
     def bring_up(self, timeout: float = 2.0) -> None:
-        """Torque mode, passthrough, closed loop: confirmed by every axis's heartbeat."""
+        """Torque mode, passthrough, closed loop: confirmed by every axis's heartbeat.
+
+        Errors a drive latched earlier (a watchdog that expired when the last host went
+        away, a limit violation) are cleared first, except a latched Estop: that refuses
+        (``refuse_if_estopped``)."""
+        self.refuse_if_estopped()
         for axis in self.axes:
             hb = axis.heartbeat
             if hb is not None and hb.axis_error:

@@ -243,6 +243,7 @@ def run_session(
             client.wait_present(
                 20.0 if emulator else 3.0, process_alive=emulator.alive if emulator else None
             )
+            client.refuse_if_estopped()  # before a reset could restart the firmware
             if sim:  # reset first (it restarts the drives' firmware too), then bring up
                 client.sim_reset(ref.q[0] + np.asarray(initial_error), ref.dq[0], seed=0)
             client.bring_up()

@@ -229,6 +229,22 @@ def test_attach_to_a_standalone_emulator(tmp_path: Path) -> None:
         assert res.returncode == 0, res.stderr
         assert _metrics(tmp_path)["rms_cartesian_error_m"] <= 2e-3
         assert drive.poll() is None  # a standalone emulator outlives its host
+        # An Estop latches until cleared on purpose: the next run refuses it (neither its
+        # bring-up's Clear_Errors nor its simulation reset may undo it), then runs once
+        # it is cleared.
+        tool = lambda *a: subprocess.run(  # noqa: E731
+            [*CANARM, *a, *bus_args], capture_output=True, text=True, timeout=30, cwd=ROOT
+        )
+        stop = tool("estop")
+        assert stop.returncode == 0 and "ESTOP_REQUESTED" in stop.stdout, stop.stderr
+        res = _play(tmp_path / "stopped", "--attach", *bus_args, "--duration", "1")
+        assert res.returncode != 0
+        assert "emergency-stopped" in res.stderr and "Traceback" not in res.stderr
+        assert not (tmp_path / "stopped" / "trace.csv").exists()  # no cycle ran
+        assert "ESTOP_REQUESTED" in tool("status").stdout  # still latched
+        assert tool("clear-errors").returncode == 0
+        res = _play(tmp_path / "cleared", "--attach", *bus_args, "--duration", "1")
+        assert res.returncode == 0, res.stderr
     finally:
         drive.send_signal(signal.SIGTERM)
         drive.communicate(timeout=10)
