@@ -14,14 +14,14 @@ from typing import Any
 import click
 import numpy as np
 
-from .config import check_joint_limits, load_host_config
+from .config import HostConfig, check_joint_limits, load_host_config
 from .controllers import CONTROLLERS, make_controller
 from .controllers.overrides import parse_assignments
 from .errors import CanarmError
 from .output import plot_tracking, write_metrics, write_trace
 from .rtsched import use_fifo
 from .runner import RunSettings
-from .session import LOG_FORMATS, BusChoice, run_session
+from .session import LOG_FORMATS, BusChoice, SessionResult, run_session
 from .summary import print_summary, run_metrics
 from .trajectories import DEFAULT_TRAJECTORY, describe, load_trajectory
 
@@ -623,30 +623,94 @@ def _play(o: PlayOptions) -> int:
             and (o.compiled_emulator if o.compiled_emulator is not None else o.mode == "lockstep")
         ),
     )
+    shield = _InterruptShield()
     try:
-        with _progress(len(ref.t), o.quiet) as tick:
-            result = run_session(
-                ctrl,
-                ref,
-                settings,
-                config,
-                bus_choice,
-                o.out,
-                o.initial_error,
-                progress=tick,
-                log_format=o.log_format,
-                meanwhile=_load_result_modules,
-            )
+        try:
+            with _progress(len(ref.t), o.quiet) as tick:
+                result = run_session(
+                    ctrl,
+                    ref,
+                    settings,
+                    config,
+                    bus_choice,
+                    o.out,
+                    o.initial_error,
+                    progress=tick,
+                    log_format=o.log_format,
+                    meanwhile=_load_result_modules,
+                    loop_ended=shield.engage,
+                )
+        except KeyboardInterrupt:
+            if shield.engaged:
+                click.echo(
+                    "canarm: closing abandoned; the run's results were not written", err=True
+                )
+            else:
+                click.echo(
+                    "canarm: interrupted before the run started; drives set to IDLE", err=True
+                )
+            return EXIT_INTERRUPTED
+        return _write_results(o, result, ctrl.name, preset, traj.name, config)
     except KeyboardInterrupt:
-        click.echo("canarm: interrupted before the run started; drives set to IDLE", err=True)
+        click.echo("canarm: writing the results abandoned; they may be incomplete", err=True)
         return EXIT_INTERRUPTED
+    finally:
+        shield.release()
+
+
+class _InterruptShield:
+    """Once a run's loop has ended, its record is worth more than a quick exit: interrupts
+    (SIGINT, SIGTERM) while the run is closed and its results written are deferred. The
+    first says so; only a third in that time abandons the closing (KeyboardInterrupt)."""
+
+    _ABANDON_AT = 3
+
+    def __init__(self) -> None:
+        self.engaged = False
+        self.deferred = 0
+        self._previous: dict[int, Any] = {}
+
+    def engage(self) -> None:
+        if self.engaged:
+            return
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            self._previous[sig] = signal.signal(sig, self._defer)
+        self.engaged = True
+
+    def release(self) -> None:
+        for sig, handler in self._previous.items():
+            signal.signal(sig, handler)
+        self._previous.clear()
+
+    def _defer(self, signum: int, frame: object) -> None:
+        self.deferred += 1
+        if self.deferred >= self._ABANDON_AT:
+            self.release()
+            raise KeyboardInterrupt
+        if self.deferred == 1:
+            with contextlib.suppress(OSError):
+                click.echo(
+                    "canarm: closing the run and writing its results (about a second); "
+                    f"interrupt {self._ABANDON_AT - 1} more times to abandon them",
+                    err=True,
+                )
+
+
+def _write_results(
+    o: PlayOptions,
+    result: SessionResult,
+    controller: str,
+    preset: str,
+    trajectory: str,
+    config: HostConfig,
+) -> int:
     rec = result.record
     metrics = run_metrics(
         rec,
         config.arm,
-        controller=ctrl.name,
+        controller=controller,
         preset=preset,
-        trajectory=traj.name,
+        trajectory=trajectory,
         scenario=o.scenario if not o.attach else "attached",
         mode=o.mode,
         settings=result.settings,
@@ -658,7 +722,7 @@ def _play(o: PlayOptions) -> int:
     )
     write_trace(o.out / "trace.csv", rec)
     write_metrics(o.out / "metrics.json", metrics)
-    title = f"{ctrl.name} ({preset}) on '{traj.name}', scenario '{metrics['scenario']}', {o.mode}"
+    title = f"{controller} ({preset}) on '{trajectory}', scenario '{metrics['scenario']}', {o.mode}"
     plot_tracking(o.out / "tracking.png", rec, config.arm, title)
     if not o.quiet:
         print_summary(metrics, o.out)

@@ -184,6 +184,7 @@ def run_session(
     log_bus: bool = True,
     log_format: str = "log",
     meanwhile: Callable[[], None] | None = None,
+    loop_ended: Callable[[], None] | None = None,
 ) -> SessionResult:
     """Run once; raises CanarmError if the run cannot start, KeyboardInterrupt if stopped
     before it started. Failures during the run end it early and are in the record.
@@ -191,7 +192,10 @@ def run_session(
     for ``log_format`` asc / blf) and the emulator's log. ``meanwhile`` is called once the
     emulator it starts has been started, before the host's bus is opened: the caller's own
     start-up work (loading what its results need) then runs while the emulator starts on the
-    other core. Attached to a bus it is not called: nothing would hide it."""
+    other core. Attached to a bus it is not called: nothing would hide it. ``loop_ended`` is
+    called as soon as the control loop has ended, however it ended, before the drives are
+    made safe and the bus and emulator are closed: a caller that must not lose the record
+    to a second interrupt shields itself from then on (canarm play)."""
     b = bus_choice
     sim = not b.hardware
     started = time.monotonic()
@@ -260,6 +264,8 @@ def run_session(
                 record_diagnostics=record_diagnostics,
                 truth_on_bus=truth_record is None,
             )
+            if loop_ended is not None:
+                loop_ended()
         except CanarmError as exc:
             if emulator is not None and not emulator.alive():
                 raise CanarmError(f"{exc} (the emulator exited: {emulator.log_tail()})") from None

@@ -14,6 +14,7 @@ import can
 import cantools
 import numpy as np
 import pytest
+from bench_helpers import wait_for_truth
 from click.testing import CliRunner
 
 from host.cli import main
@@ -212,6 +213,52 @@ def test_a_bad_scenario_is_reported_as_one_line(tmp_path: Path) -> None:
     assert res.returncode == 2
     assert "unknown key 'wheels'" in res.stderr
     assert "Traceback" not in res.stderr
+
+
+def _interrupt_lockstep_run(out: Path, signals: int) -> tuple[int, str]:
+    """A 60 s lockstep run sent ``signals`` SIGINTs 20 ms apart once it is ~2,000 steps in."""
+    proc = subprocess.Popen(
+        [*CANARM, "play", "--out", str(out), "--quiet", "--duration", "60"],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+        cwd=ROOT,
+    )
+    try:
+        wait_for_truth(proc, out, 2000 * 58, timeout=60)
+        for _ in range(signals):
+            proc.send_signal(signal.SIGINT)
+            time.sleep(0.02)
+        _, err = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    return proc.returncode, err
+
+
+@pytest.mark.crossprocess
+def test_a_second_interrupt_while_closing_keeps_the_results(tmp_path: Path) -> None:
+    """Ctrl-C pressed twice: the first ends the loop, the second lands while the run is
+    closed and its results written, and is deferred: every result is there, marked partial."""
+    code, err = _interrupt_lockstep_run(tmp_path, 2)
+    assert code == 1, err
+    assert "closing the run and writing its results" in err and "Traceback" not in err
+    m = _metrics(tmp_path)
+    assert m["partial"] is True and m["stop_reason"] == "interrupted"
+    assert 1000 <= m["cycles"] < 60000
+    assert len((tmp_path / "trace.csv").read_text().splitlines()) == m["cycles"] + 1
+    assert (tmp_path / "tracking.png").stat().st_size > 0
+    assert _emulator_pids(tmp_path) == []
+
+
+@pytest.mark.crossprocess
+def test_interrupts_insisted_on_abandon_the_closing_and_say_so(tmp_path: Path) -> None:
+    code, err = _interrupt_lockstep_run(tmp_path, 4)  # the loop's, then three while closing
+    assert code == 130, err
+    # abandoned while the run was closed, or while its results were written
+    assert "abandoned" in err and "before the run started" not in err
+    assert "Traceback" not in err
+    assert _emulator_pids(tmp_path) == []
 
 
 @pytest.mark.crossprocess
