@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import math
 import os
 import signal
 import sys
@@ -39,6 +40,19 @@ class _CliError(click.ClickException):
         click.echo(f"canarm: error: {self.message}", err=True)
 
 
+class _FloatRange(click.FloatRange):
+    """click's ``FloatRange``, without NaN: NaN compares false with every bound, so click lets
+    it through any range (``--duration nan`` then failed deep inside a run)."""
+
+    name = "float"
+
+    def convert(self, value: Any, param: click.Parameter | None, ctx: click.Context | None) -> Any:
+        number = super().convert(value, param, ctx)
+        if math.isnan(number):
+            self.fail(f"{value!r} is not a number", param, ctx)
+        return number
+
+
 class _OneLineErrors(click.Group):
     """Click's usage errors (a bad option value, a missing argument) as one line, exit 2.
 
@@ -58,6 +72,9 @@ class _OneLineErrors(click.Group):
         except click.ClickException as exc:
             click.echo(f"canarm: error: {exc.format_message()}", err=True)
             sys.exit(exc.exit_code if isinstance(exc, _CliError) else EXIT_BAD_INPUT)
+        except CanarmError as exc:  # one a command did not turn into a _CliError itself
+            click.echo(f"canarm: error: {exc}", err=True)
+            sys.exit(EXIT_BAD_INPUT)
 
 
 @click.group(cls=_OneLineErrors, context_settings={"help_option_names": ["-h", "--help"]})
@@ -170,7 +187,7 @@ def status_cmd(**bus: Any) -> None:
 @click.option("--quick", is_flag=True, help="Shorter runs, fewer repetitions (CI).")
 @click.option(
     "--duration",
-    type=click.FloatRange(0.5, 3600),
+    type=_FloatRange(0.5, 3600),
     default=None,
     help="Real-time run, s (60; 3 with --quick).",
 )
@@ -212,20 +229,48 @@ def replay_cmd(bus_log: Path, scenario: str | None, seed: int | None, out: Path 
     from .replay import replay
 
     meta_path = bus_log.parent / "metrics.json"
-    meta: dict[str, Any] = {}
-    if meta_path.exists():
-        try:
-            meta = json.loads(meta_path.read_text())
-        except (OSError, ValueError):
-            meta = {}
+    meta: dict[str, Any] | None = None
+    why = "there is none"
+    try:
+        loaded = json.loads(meta_path.read_text(encoding="utf-8"))
+        meta = loaded if isinstance(loaded, dict) else None
+        why = "it is not a JSON object"
+    except FileNotFoundError:
+        pass
+    except (OSError, ValueError) as exc:
+        why = f"it cannot be read: {exc}"
+    if meta is None:
+        if scenario is None or seed is None:
+            raise _CliError(
+                f"no readable metrics.json beside {bus_log} ({why}): give --scenario and --seed"
+            )
+        meta = {}
     if meta.get("mode", "lockstep") != "lockstep":
         raise _CliError(
             f"{bus_log} is from a {meta['mode']} run: only lockstep runs replay exactly"
         )
+    faults = meta.get("faults")
+    if faults:
+        given = (
+            ",".join(f"{k}={v}" for k, v in faults.items()) if isinstance(faults, dict) else faults
+        )
+        raise _CliError(
+            f"{bus_log} is from a run with injected faults ({given}): its log holds the "
+            "faults' retries and resent frames, and replay compares fault-free runs only"
+        )
     world = scenario or meta.get("scenario") or "default"
-    chosen_seed = seed if seed is not None else int(meta.get("seed") or 0)
+    if world == "attached":
+        raise _CliError(
+            f"{bus_log} is from a run on drives canarm did not start: give --scenario and --seed"
+        )
     try:
-        result = replay(bus_log, world, chosen_seed, out or bus_log.parent)
+        chosen_seed = seed if seed is not None else int(meta.get("seed") or 0)
+    except (TypeError, ValueError):
+        raise _CliError(f"{meta_path}: seed {meta.get('seed')!r} is not an integer") from None
+    target = out or bus_log.parent
+    try:
+        _prepare_out(target)
+        result = replay(bus_log, world, chosen_seed, target)
     except CanarmError as exc:
         raise _CliError(str(exc)) from None
     if result.identical:
@@ -300,7 +345,9 @@ def compare_cmd(out: Path, quick: bool, workers: int | None, controllers: tuple[
         else:
             rows = run_compare(out, quick, workers, controllers or None, progress_line)
     except KeyboardInterrupt:
-        click.echo("canarm: compare interrupted; finished runs are in runs/*.npz", err=True)
+        click.echo(
+            f"canarm: compare interrupted; finished runs are in {out / 'runs'}/*.npz", err=True
+        )
         sys.exit(130)
     machine = f"{platform.machine()} ({os.cpu_count()} cores), Python {platform.python_version()}"
     report = write_report(out, rows, load_host_config(None).arm, quick, machine)
@@ -374,12 +421,8 @@ def sweep_cmd(**options: Any) -> None:
 @click.option(
     "--scenario", default="default", show_default=True, help="Emulator scenario: name or TOML."
 )
-@click.option(
-    "--duration", type=click.FloatRange(0.01, 3600), default=10.0, show_default=True, help="s"
-)
-@click.option(
-    "--rate", type=click.FloatRange(100, 2000), default=1000.0, show_default=True, help="Hz"
-)
+@click.option("--duration", type=_FloatRange(0.01, 3600), default=10.0, show_default=True, help="s")
+@click.option("--rate", type=_FloatRange(100, 2000), default=1000.0, show_default=True, help="Hz")
 @click.option(
     "--mode", type=click.Choice(["lockstep", "realtime"]), default="lockstep", show_default=True
 )
@@ -408,7 +451,7 @@ def sweep_cmd(**options: Any) -> None:
 )
 @click.option(
     "--approach",
-    type=click.FloatRange(0.1, 60),
+    type=_FloatRange(0.1, 60),
     default=3.0,
     show_default=True,
     help="Approach duration with --hardware, s.",
@@ -418,14 +461,14 @@ def sweep_cmd(**options: Any) -> None:
 )
 @click.option(
     "--model-error",
-    type=click.FloatRange(0.0, 0.9),
+    type=_FloatRange(0.0, 0.9),
     default=0.0,
     show_default=True,
     help="Scale the host model's masses and inertias by (1 - this).",
 )
 @click.option(
     "--initial-error",
-    type=(float, float),
+    type=(_FloatRange(), _FloatRange()),
     default=(0.0, 0.0),
     show_default=True,
     help="Initial joint offset from the reference, rad (simulation only).",
@@ -446,7 +489,7 @@ def sweep_cmd(**options: Any) -> None:
 )
 @click.option(
     "--feedback-timeout",
-    type=click.FloatRange(0.01, 60),
+    type=_FloatRange(0.01, 60),
     default=None,
     help="Stop if the drives are silent this long, s (default 0.3 real time, 1 lockstep).",
 )
@@ -459,7 +502,7 @@ def sweep_cmd(**options: Any) -> None:
 )
 @click.option(
     "--feedback-hold",
-    type=click.FloatRange(0.0, 10.0),
+    type=_FloatRange(0.0, 10.0),
     default=0.1,
     show_default=True,
     help="Real time: hold (extrapolate) missing feedback this long, s, then stop safely.",

@@ -53,6 +53,14 @@ def test_trajectories_lists_the_builtins() -> None:
         (["play", "--pace-bitrate", "5000000"], "--pace-bitrate"),
         (["play", "--log-format", "pcap"], "'--log-format': 'pcap' is not one of"),
         (["play", "--feedback-hold", "-1"], "--feedback-hold"),
+        # NaN compares false with any bound: click's ranges alone let it through
+        (["play", "--duration", "nan"], "'--duration': 'nan' is not a number"),
+        (["play", "--rate", "nan"], "'--rate': 'nan' is not a number"),
+        (["play", "--feedback-hold", "nan"], "'--feedback-hold': 'nan' is not a number"),
+        (["play", "--feedback-timeout", "nan"], "'--feedback-timeout': 'nan' is not a number"),
+        (["play", "--model-error", "nan"], "'--model-error': 'nan' is not a number"),
+        (["play", "--initial-error", "nan", "0"], "'--initial-error': 'nan' is not a number"),
+        (["bench", "--quick", "--duration", "nan"], "'--duration': 'nan' is not a number"),
     ],
 )
 def test_bad_input_is_one_line_and_exit_2(args: list[str], fragment: str, tmp_path: Path) -> None:
@@ -61,6 +69,14 @@ def test_bad_input_is_one_line_and_exit_2(args: list[str], fragment: str, tmp_pa
     assert fragment in out
     assert "Traceback" not in out
     assert len(out.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize("command", ["bench", "compare"])
+def test_an_unwritable_out_is_one_line_and_exit_2(command: str) -> None:
+    code, out = _invoke(command, "--quick", "--out", "/proc/canarm-no-such-dir")
+    assert code == 2
+    assert "cannot write to output directory /proc/canarm-no-such-dir" in out
+    assert "Traceback" not in out and len(out.strip().splitlines()) == 1
 
 
 def test_unreachable_csv_is_refused_before_anything_starts(tmp_path: Path) -> None:
@@ -424,3 +440,32 @@ def test_replay_reproduces_a_lockstep_run_bit_for_bit(tmp_path: Path) -> None:
     other = run("--scenario", "ideal")
     assert other.returncode == 1
     assert "replay diverged at reset" in other.stderr and "recorded" in other.stderr
+
+    # Without the run's metrics.json, nothing is guessed: the world must be named.
+    alone = tmp_path / "alone"
+    alone.mkdir()
+    log = alone / "bus.log"
+    log.write_bytes((tmp_path / "bus.log").read_bytes())
+    meta = json.loads((tmp_path / "metrics.json").read_text())
+
+    def replay_alone(*a: str) -> subprocess.CompletedProcess[str]:
+        return subprocess.run(
+            [*CANARM, "replay", str(log), *a], capture_output=True, text=True, timeout=120, cwd=ROOT
+        )
+
+    for content, why in ((None, "there is none"), ("{bad", "cannot be read")):
+        if content is not None:
+            (alone / "metrics.json").write_text(content)
+        res = replay_alone()
+        assert res.returncode == 2 and why in res.stderr, res.stderr
+        assert "give --scenario and --seed" in res.stderr and "Traceback" not in res.stderr
+    res = replay_alone("--scenario", "default", "--seed", "0", "--out", str(alone / "r"))
+    assert res.returncode == 0 and "replay identical" in res.stdout, res.stderr
+    # A run with injected faults logged their retries and resent frames: refused, not
+    # reported as a divergence.
+    (alone / "metrics.json").write_text(json.dumps({**meta, "faults": {"duplicate": 0.05}}))
+    res = replay_alone()
+    assert res.returncode == 2 and "injected faults (duplicate=0.05)" in res.stderr, res.stderr
+    (alone / "metrics.json").unlink()
+    res = replay_alone("--scenario", "default", "--seed", "0", "--out", "/proc/canarm-x")
+    assert res.returncode == 2 and "cannot write to output directory" in res.stderr
