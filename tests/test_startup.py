@@ -7,6 +7,7 @@ import json
 import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -66,11 +67,11 @@ def test_meanwhile_runs_once_after_the_emulator_started_and_before_the_run(
     assert result.record.cycles == settings.cycles
 
 
-ENTRY = [sys.executable, "-c", "from host.cli import entry; entry()"]
+ENTRY = [sys.executable, "-c", "from host.program import entry; entry()"]
 
 
 def _program(*args: str, timeout: float) -> subprocess.CompletedProcess[str]:
-    """The ``canarm`` program (host.cli:entry) run to its end."""
+    """The ``canarm`` program (host.program:entry) run to its end."""
     return subprocess.run(
         [*ENTRY, *args], cwd=ROOT, capture_output=True, text=True, timeout=timeout
     )
@@ -78,8 +79,8 @@ def _program(*args: str, timeout: float) -> subprocess.CompletedProcess[str]:
 
 @pytest.mark.crossprocess
 def test_the_program_leaves_at_once_with_every_result_whole(tmp_path: Path) -> None:
-    # ``canarm`` (host.cli:entry) skips the interpreter's teardown after play: everything
-    # must already be on disk, complete, and the exit code kept.
+    # ``canarm`` (host.program:entry, then host.cli:entry) skips the interpreter's teardown
+    # after play: everything must already be on disk, complete, and the exit code kept.
     res = _program("play", "--duration", "0.3", "--out", str(tmp_path), timeout=120)
     assert res.returncode == 0, res.stderr
     # the summary table went through a pipe's buffer: flushed before leaving
@@ -124,3 +125,24 @@ def test_the_program_keeps_bad_input_to_one_line_and_exit_2(tmp_path: Path) -> N
     assert res.returncode == 2
     assert res.stderr.strip().splitlines() == [res.stderr.strip()]
     assert "unknown controller 'nope'" in res.stderr
+
+
+@pytest.mark.crossprocess
+def test_an_interrupt_while_the_program_loads_ends_it_without_a_traceback(
+    tmp_path: Path,
+) -> None:
+    """Ctrl-C in the ~0.3 s the CLI's imports take: nothing has started, the program ends
+    (killed by SIGINT) instead of printing a KeyboardInterrupt traceback from an import."""
+    proc = subprocess.Popen(
+        [*ENTRY, "play", "--duration", "5", "--out", str(tmp_path), "--quiet"],
+        cwd=ROOT,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    time.sleep(0.03)  # the interpreter is up, the CLI not yet imported
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert "Traceback" not in err and "KeyboardInterrupt" not in err, err
+    assert proc.returncode == -signal.SIGINT, (proc.returncode, err)
+    assert not (tmp_path / "bus.log").exists()  # nothing had started

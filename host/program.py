@@ -1,0 +1,20 @@
+"""The ``canarm`` program's entry point, before anything heavy is imported.
+
+Importing the CLI (numpy, click, python-can, cantools) takes ~0.3 s. A Ctrl-C in that time
+used to end in a forty-line ``KeyboardInterrupt`` traceback from deep inside some import:
+nothing has started yet, so the program now simply ends, as any Unix program interrupted
+there does (killed by SIGINT, exit status 130 in a shell). Once the CLI is loaded, Python's
+own handler is back and every interrupt is handled as ``host.cli`` says.
+"""
+
+from __future__ import annotations
+
+import signal
+
+
+def entry() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+    from .cli import entry as run
+
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    run()
