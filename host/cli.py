@@ -485,7 +485,8 @@ def sweep_cmd(**options: Any) -> None:
     "gains",
     multiple=True,
     metavar="NAME=VALUE",
-    help="Override a gain of the preset (repeatable), e.g. --set kv_per_s=20,10.",
+    help="Override a gain of the preset (repeatable), e.g. --set kd_per_s=40 (ctpd) or "
+    "--set kv_per_s=20,10 (at2fsmc, smc, nns-smc).",
 )
 @click.option(
     "--feedback-timeout",

@@ -373,7 +373,7 @@ class JointSineTrajectory:
 def _read_csv(path: Path) -> tuple[tuple[str, str, str], FloatArray]:
     """Header and (N, 3) numeric rows of a trajectory CSV, or TrajectoryError."""
     try:
-        text = path.read_text(encoding="utf-8")
+        text = path.read_text(encoding="utf-8-sig")  # a BOM (Excel, Notepad) is not a header
     except FileNotFoundError:
         raise TrajectoryError(f"{path}: file not found") from None
     except (OSError, UnicodeDecodeError) as exc:

@@ -267,6 +267,16 @@ def test_csv_header_is_case_and_space_insensitive(tmp_path: Path) -> None:
     assert isinstance(load_trajectory(str(path), ROD), CsvJointTrajectory)
 
 
+def test_csv_with_a_byte_order_mark_reads_as_without(tmp_path: Path) -> None:
+    # Excel's "CSV UTF-8" and Notepad write one: it is not part of the header
+    plain = load_trajectory(str(write(tmp_path, JOINT_CSV)), ROD)
+    path = tmp_path / "bom.csv"
+    path.write_bytes(b"\xef\xbb\xbf" + JOINT_CSV.encode("utf-8"))
+    marked = load_trajectory(str(path), ROD)
+    t = np.linspace(0.0, 2.0, 201)
+    assert np.array_equal(marked.sample(t).q, plain.sample(t).q)
+
+
 @pytest.mark.parametrize(
     ("text", "fragment"),
     [
