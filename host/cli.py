@@ -66,6 +66,9 @@ class _OneLineErrors(click.Group):
             return super().main(*args, **kwargs)
         except click.exceptions.Exit as exc:
             sys.exit(exc.exit_code)
+        except click.exceptions.NoArgsIsHelpError as exc:  # plain ``canarm``: the help
+            click.echo(exc.format_message())
+            sys.exit(EXIT_BAD_INPUT)
         except click.Abort:
             click.echo("canarm: aborted", err=True)
             sys.exit(EXIT_PARTIAL)
@@ -137,10 +140,14 @@ def _drive_command(action: str, **bus: Any) -> None:
     from .config import JointConfig
     from .session import open_client
 
+    given = str(bus.pop("nodes"))
     try:
-        nodes = [int(n, 0) for n in str(bus.pop("nodes")).split(",") if n.strip()]
+        nodes = [int(n, 0) for n in given.split(",") if n.strip()]
+    except ValueError:
+        raise _CliError(f"--nodes {given!r}: expected node IDs like 0,1") from None
+    try:
         joints = [JointConfig(n) for n in nodes]
-    except (ValueError, CanarmError) as exc:
+    except CanarmError as exc:
         raise _CliError(f"--nodes: {exc}") from None
     try:
         with open_client(joints, **bus) as client:

@@ -235,7 +235,7 @@ def run_loop(
                     j = int(np.argmax(err))
                     rec.stop(
                         "following-error",
-                        f"following error of joint {j + 1} {err[j]:.3f} rad > {following:g} rad"
+                        f"following error of joint {j + 1} {err[j]:.3f} rad > {following:.3f} rad"
                         f" at t = {ref.t[k]:.3f} s",
                     )
                     break

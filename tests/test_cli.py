@@ -71,6 +71,17 @@ def test_bad_input_is_one_line_and_exit_2(args: list[str], fragment: str, tmp_pa
     assert len(out.strip().splitlines()) == 1
 
 
+def test_plain_canarm_shows_its_help_not_an_error() -> None:
+    code, out = _invoke()
+    assert code == 2 and out.startswith("Usage: ") and "canarm: error" not in out
+    assert "play" in out and "sweep" in out
+
+
+def test_bad_node_ids_are_named_in_one_line() -> None:
+    code, out = _invoke("status", "--nodes", "0,abc")
+    assert code == 2 and out.strip() == "canarm: error: --nodes '0,abc': expected node IDs like 0,1"
+
+
 @pytest.mark.parametrize("command", ["bench", "compare"])
 def test_an_unwritable_out_is_one_line_and_exit_2(command: str) -> None:
     code, out = _invoke(command, "--quick", "--out", "/proc/canarm-no-such-dir")
