@@ -178,6 +178,9 @@ class ArmClient:
         self._segment: list[object] = []
         self._commands_this_step = 0
         self._last_commands: list[SetInputTorque] = []
+        self.other_nodes: dict[int, float] = {}
+        """Nodes not ours whose heartbeats were heard, with when each was first heard
+        (monotonic): what ``wait_present`` reports when ours stay silent."""
 
     # --- raw frame I/O ------------------------------------------------------------------
 
@@ -300,6 +303,8 @@ class ArmClient:
                 axis.heartbeat_time = time.monotonic()
                 axis.heartbeats += 1
                 self._fresh.add((2, msg.node_id))
+            else:
+                self.other_nodes.setdefault(msg.node_id, time.monotonic())
         elif isinstance(msg, SimStepDone):
             self.last_done = msg
         elif isinstance(msg, SimResetAck):
@@ -319,17 +324,43 @@ class ArmClient:
     # --- presence and bring-up ----------------------------------------------------------
 
     def wait_present(self, timeout: float, process_alive: Callable[[], bool] | None = None) -> None:
-        """Wait until every axis has sent a heartbeat, asking for them with RTR frames."""
+        """Wait until every axis has sent a heartbeat, asking for them with RTR frames.
+
+        ``process_alive`` (the emulator this run started, on a bus of its own) also ends the
+        wait early: when the process is gone, and when it answers for other nodes but not
+        ours (asked once, after a second of silence, for every other node ID): it answers
+        for all of its nodes at once, so ours are not among them."""
         for axis in self.axes:
             axis.heartbeat = None
-        deadline = time.monotonic() + timeout
+        start = time.monotonic()
+        deadline = start + timeout
+        asked_others = False
         while True:
             missing = [a for a in self.axes if a.heartbeat is None]
             if not missing:
                 return
-            if time.monotonic() > deadline:
+            now = time.monotonic()
+            if process_alive is not None and not asked_others and now - start > 1.0:
+                # Our own emulator, silent for our nodes for a second: which does it have?
+                # (Its own private bus: asking every other node ID once disturbs nobody.)
+                asked_others = True
+                for node in range(64):
+                    if node not in self._by_node:
+                        self.send(RemoteRequest(node, CMD_HEARTBEAT))
+            others = self.other_nodes
+            wrong_nodes = (
+                process_alive is not None and bool(others) and now - min(others.values()) > 1.0
+            )
+            if now > deadline or wrong_nodes:
                 nodes = ", ".join(str(a.node_id) for a in missing)
-                raise DriveNotFound(f"no heartbeat from node(s) {nodes} within {timeout:g} s")
+                waited = f"within {timeout:g} s" if now > deadline else "from the emulator"
+                heard = (
+                    f"; the drives answering are node(s) {', '.join(map(str, sorted(others)))}: "
+                    "check the host config's node_id values against them"
+                    if others
+                    else ""
+                )
+                raise DriveNotFound(f"no heartbeat from node(s) {nodes} {waited}{heard}")
             if process_alive is not None and not process_alive():
                 raise DriveNotFound("the drive emulator exited before its drives answered")
             for axis in missing:

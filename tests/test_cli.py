@@ -289,6 +289,18 @@ def test_interrupts_insisted_on_abandon_the_closing_and_say_so(tmp_path: Path) -
 
 
 @pytest.mark.crossprocess
+def test_host_nodes_the_emulator_lacks_are_named_with_the_ones_it_has(tmp_path: Path) -> None:
+    cfg = tmp_path / "host.toml"
+    cfg.write_text("[[joint]]\nnode_id = 5\n[[joint]]\nnode_id = 6\n")
+    started = time.monotonic()
+    res = _play(tmp_path / "out", "--host-config", str(cfg), "--duration", "1")
+    assert res.returncode == 2 and "Traceback" not in res.stderr
+    assert "no heartbeat from node(s) 5, 6 from the emulator" in res.stderr
+    assert "the drives answering are node(s) 0, 1" in res.stderr
+    assert time.monotonic() - started < 15.0  # not the 20 s presence timeout
+
+
+@pytest.mark.crossprocess
 def test_attach_to_a_standalone_emulator(tmp_path: Path) -> None:
     group, port = f"ff11::c4a2:7e57:{os.getpid() & 0xFFFF:x}", 20000 + os.getpid() % 40000
     bus_args = ["--interface", "udp_multicast", "--channel", group, "--port", str(port)]
