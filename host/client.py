@@ -178,6 +178,11 @@ class ArmClient:
         self._segment: list[object] = []
         self._commands_this_step = 0
         self._last_commands: list[SetInputTorque] = []
+        self.peer_alive: Callable[[], bool] | None = None
+        """Whether the emulator this client's run started is still running (None: no such
+        process, e.g. attached drives): a lockstep step that goes unanswered checks it
+        before asking again, so a dead emulator ends the run at its first retry instead of
+        at the step's timeout."""
         self.other_nodes: dict[int, float] = {}
         """Nodes not ours whose heartbeats were heard, with when each was first heard
         (monotonic): what ``wait_present`` reports when ours stay silent."""
@@ -605,6 +610,9 @@ class ArmClient:
                     f"the emulator refused step {step_index}: {SimStatus(done.status).name}"
                 )
             # Anything else (an unknown status: a corrupted frame) is asked for again.
+            alive = self.peer_alive
+            if done is None and alive is not None and not alive():
+                raise BusError(f"step {step_index}: the emulator stopped answering")
             attempt += 1
             self.stats.step_retries += 1
             if time.monotonic() > deadline:

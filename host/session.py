@@ -241,6 +241,8 @@ def run_session(
             stack.callback(writer.stop)
             log = writer.on_message_received
         client = ArmClient(bus, host.joints, log=log, channel_name=channel_name)
+        if emulator is not None:
+            client.peer_alive = emulator.alive
         stack.callback(client.flush_log)  # before the writer stops, after the last frames
         stack.callback(_make_safe, client, emulator)
         try:

@@ -289,6 +289,33 @@ def test_interrupts_insisted_on_abandon_the_closing_and_say_so(tmp_path: Path) -
 
 
 @pytest.mark.crossprocess
+def test_a_killed_emulator_ends_a_lockstep_run_at_its_first_unanswered_step(
+    tmp_path: Path,
+) -> None:
+    proc = subprocess.Popen(
+        [*CANARM, "play", "--out", str(tmp_path), "--quiet", "--duration", "60"],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+        cwd=ROOT,
+    )
+    try:
+        wait_for_truth(proc, tmp_path, 20_000, timeout=60)
+        (pid,) = _emulator_pids(tmp_path)
+        os.kill(pid, signal.SIGKILL)
+        _, err = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 1, err
+    m = _metrics(tmp_path)
+    assert m["partial"] is True and "the emulator stopped answering" in m["stop_reason"]
+    assert "(the emulator exited: killed by signal 9)" in m["stop_reason"]
+    # noticed at the first retry (20 ms), not after the step's 1 s of them
+    assert m["step_retries"] <= 1
+
+
+@pytest.mark.crossprocess
 def test_host_nodes_the_emulator_lacks_are_named_with_the_ones_it_has(tmp_path: Path) -> None:
     cfg = tmp_path / "host.toml"
     cfg.write_text("[[joint]]\nnode_id = 5\n[[joint]]\nnode_id = 6\n")
