@@ -18,7 +18,7 @@ import numpy as np
 from .config import HostConfig, check_joint_limits, load_host_config
 from .controllers import CONTROLLERS, make_controller
 from .controllers.overrides import parse_assignments
-from .errors import CanarmError
+from .errors import CanarmError, DriveNotFound
 from .output import plot_tracking, write_metrics, write_trace
 from .rtsched import use_fifo
 from .runner import RunSettings
@@ -135,6 +135,15 @@ def _bus_options(f: Callable[..., Any]) -> Callable[..., Any]:
     return f
 
 
+def _bus_name(bus: Any) -> str:
+    """Which bus a one-off command listened on, for its error message."""
+    udp = getattr(bus, "_multicast", None)  # python-can's udp_multicast bus (and ours)
+    if udp is not None:
+        return f"udp_multicast {udp.group} port {udp.port}"
+    info = str(getattr(bus, "channel_info", "") or "")
+    return info if info and info != "unknown" else f"the {type(bus).__name__}"
+
+
 def _drive_command(action: str, **bus: Any) -> None:
     """Open the bus, act on each node, and show what the drives' heartbeats say."""
     from .config import JointConfig
@@ -151,7 +160,10 @@ def _drive_command(action: str, **bus: Any) -> None:
         raise _CliError(f"--nodes: {exc}") from None
     try:
         with open_client(joints, **bus) as client:
-            client.wait_present(3.0)
+            try:
+                client.wait_present(3.0)
+            except DriveNotFound as exc:
+                raise DriveNotFound(f"{exc} on {_bus_name(client.bus)}") from None
             if action == "estop":
                 client.estop_all()
             elif action == "clear-errors":
@@ -319,9 +331,13 @@ def compare_cmd(out: Path, quick: bool, workers: int | None, controllers: tuple[
     total = len(matrix(quick, controllers or None))
     failures = 0
 
-    def progress_line(done: int, total: int, row: dict[str, Any]) -> None:
+    def count(row: dict[str, Any]) -> None:
         nonlocal failures
         failures += row["status"] == "error"
+
+    def progress_line(done: int, total: int, row: dict[str, Any]) -> None:
+        count(row)  # not a terminal (CI, a pipe): a line per run, as faults and sweep do
+        click.echo(f"compare: {done}/{total} {row['run_id']}: {row['status']}", err=True)
 
     try:
         if sys.stderr.isatty():
@@ -343,7 +359,7 @@ def compare_cmd(out: Path, quick: bool, workers: int | None, controllers: tuple[
                 task = bar.add_task("", total=total)
 
                 def tick(done: int, total: int, row: dict[str, Any]) -> None:
-                    progress_line(done, total, row)
+                    count(row)
                     bar.update(
                         task, completed=done, description=f"{row['run_id']}: {row['status']}"
                     )
@@ -604,6 +620,10 @@ class PlayOptions:
 
 
 def _prepare_out(out: Path) -> None:
+    if out.exists() and not out.is_dir():
+        raise CanarmError(
+            f"cannot write to output directory {out}: it exists and is not a directory"
+        )
     try:
         out.mkdir(parents=True, exist_ok=True)
         probe = out / ".canarm-write-test"
@@ -776,7 +796,7 @@ def _write_results(
     title = f"{controller} ({preset}) on '{trajectory}', scenario '{metrics['scenario']}', {o.mode}"
     plot_tracking(o.out / "tracking.png", rec, config.arm, title)
     if not o.quiet:
-        print_summary(metrics, o.out)
+        print_summary(metrics, o.out, LOG_FORMATS[o.log_format])
     if rec.partial:
         click.echo(f"canarm: run stopped early ({rec.stop_reason}); results kept", err=True)
         return EXIT_PARTIAL

@@ -124,7 +124,9 @@ def run_metrics(
     return m
 
 
-def print_summary(metrics: dict[str, Any], out: Path) -> None:
+def print_summary(metrics: dict[str, Any], out: Path, bus_log: str = "bus.log") -> None:
+    """The run's table, then the files it wrote in ``out`` (its bus log is ``bus_log``: an
+    older run's log of another format in the same folder is not this run's)."""
     from rich.console import Console
     from rich.table import Table
 
@@ -159,6 +161,6 @@ def print_summary(metrics: dict[str, Any], out: Path) -> None:
         table.add_row(k, v)
     console = Console(stderr=False)
     console.print(table)
-    names = ("metrics.json", "trace.csv", "bus.log", "bus.asc", "bus.blf", "tracking.png")
+    names = ("metrics.json", "trace.csv", bus_log, "tracking.png")
     present = ", ".join(n for n in names if (out / n).exists())
     console.print(f"results in [bold]{out}[/bold]: {present}")

@@ -71,6 +71,22 @@ def test_bad_input_is_one_line_and_exit_2(args: list[str], fragment: str, tmp_pa
     assert len(out.strip().splitlines()) == 1
 
 
+def test_an_out_that_is_a_file_is_named_as_such() -> None:
+    code, out = _invoke("play", "--out", "/dev/full")
+    assert code == 2
+    assert out.strip().endswith("/dev/full: it exists and is not a directory")
+
+
+def test_drives_not_found_names_the_bus_listened_on() -> None:
+    port = 20000 + (os.getpid() * 7) % 40000
+    code, out = _invoke("status", "--channel", "ff11::c4a2:5e1f", "--port", str(port))
+    assert code == 2
+    assert out.strip() == (
+        f"canarm: error: no heartbeat from node(s) 0, 1 within 3 s on udp_multicast "
+        f"ff11::c4a2:5e1f port {port}"
+    )
+
+
 def test_plain_canarm_shows_its_help_not_an_error() -> None:
     code, out = _invoke()
     assert code == 2 and out.startswith("Usage: ") and "canarm: error" not in out

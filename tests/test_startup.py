@@ -81,10 +81,12 @@ def _program(*args: str, timeout: float) -> subprocess.CompletedProcess[str]:
 def test_the_program_leaves_at_once_with_every_result_whole(tmp_path: Path) -> None:
     # ``canarm`` (host.program:entry, then host.cli:entry) skips the interpreter's teardown
     # after play: everything must already be on disk, complete, and the exit code kept.
+    (tmp_path / "bus.asc").write_text("an older run's log, of another format\n")
     res = _program("play", "--duration", "0.3", "--out", str(tmp_path), timeout=120)
     assert res.returncode == 0, res.stderr
     # the summary table went through a pipe's buffer: flushed before leaving
-    assert f"results in {tmp_path}" in " ".join(res.stdout.split())
+    listed = " ".join(res.stdout.split())
+    assert f"results in {tmp_path}: metrics.json, trace.csv, bus.log, tracking.png" in listed
     m = json.loads((tmp_path / "metrics.json").read_text())
     assert m["cycles"] == 300 and m["partial"] is False
     log_lines = (tmp_path / "bus.log").read_text().splitlines()
