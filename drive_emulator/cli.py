@@ -4,12 +4,14 @@ from __future__ import annotations
 
 import contextlib
 import json
+import math
 import os
+import stat
 import sys
 import time
 from dataclasses import asdict, replace
 from pathlib import Path
-from typing import Any
+from typing import Any, NoReturn
 
 import can
 import click
@@ -22,7 +24,7 @@ from .core import EmulatorCore, TimeMode
 from .faults import parse_faults
 from .pacing import WirePacer
 from .runner import EmulatorRunner, RunnerConfig
-from .scenario import ScenarioError, load_scenario
+from .scenario import SEED_MAX, ScenarioError, load_scenario
 
 __all__ = ["main"]
 
@@ -44,6 +46,75 @@ def _wire_summary(pacer: WirePacer) -> str:
     return (
         f", wire at {pacer.bitrate} bit/s: {w.frames} frames, {w.bits} bits, "
         f"busy {w.busy_s:.3f} s, frames held {w.waited_s:.3f} s"
+    )
+
+
+class _FiniteFloatRange(click.FloatRange):
+    """``click.FloatRange`` that also refuses NaN, which passes every range check (each
+    comparison with it is false), and +-inf."""
+
+    def convert(self, value: Any, param: click.Parameter | None, ctx: click.Context | None) -> Any:
+        rv = super().convert(value, param, ctx)
+        if not math.isfinite(rv):
+            self.fail(
+                f"{rv} is not a finite number in the range {self._describe_range()}.", param, ctx
+            )
+        return rv
+
+
+def _check_output(option: str, path: Path, *, replaced: bool = False) -> None:
+    """Refuse, as a usage error, an output file that cannot be written, before anything
+    starts; a file already there is not touched (opened to append, never truncated).
+    ``replaced``: the file is written beside it (``NAME.tmp``) and renamed over it."""
+
+    def fail(why: str) -> NoReturn:
+        raise click.UsageError(f"{option}: cannot write {path}: {why}")
+
+    try:
+        st = path.stat()
+    except FileNotFoundError:
+        if path.is_symlink():
+            return  # dangling: opening it creates its target, which a probe should not
+        st = None
+    except OSError as exc:
+        fail(exc.strerror or str(exc))
+    if st is not None and stat.S_ISDIR(st.st_mode):
+        fail("it is a directory")
+    if st is not None and not stat.S_ISREG(st.st_mode):
+        if replaced:  # renaming over a device or a pipe would replace it (as root: /dev/null)
+            fail("not a regular file")
+        return  # a device or a pipe (/dev/null, /dev/stdout): opening it may block; let it be
+    try:
+        if replaced:
+            probe = path.with_name(path.name + ".tmp")
+            with open(probe, "w", encoding="utf-8"):
+                pass
+            probe.unlink()
+        elif st is not None:
+            with open(path, "a", encoding="utf-8"):
+                pass
+        else:
+            with open(path, "x", encoding="utf-8"):
+                pass
+            path.unlink()
+    except OSError as exc:
+        fail(exc.strerror or str(exc))
+
+
+def _check_parent_pid(pid: int) -> None:
+    """``--parent-pid`` must name the process that started us: another one that is alive
+    would make us report "parent process exited" at once. One that is gone already may be
+    our parent that died meanwhile: the run then ends with that report."""
+    if pid == os.getppid():
+        return
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return
+    except OSError:
+        pass  # it exists (EPERM: someone else's)
+    raise click.UsageError(
+        f"--parent-pid {pid} is not the process that started this one (that is {os.getppid()})"
     )
 
 
@@ -85,7 +156,9 @@ class _OneLineErrors(click.Command):
     default=TimeMode.LOCKSTEP,
     show_default=True,
 )
-@click.option("--seed", type=int, help="Random seed (default: the scenario's).")
+@click.option(
+    "--seed", type=click.IntRange(0, SEED_MAX), help="Random seed (default: the scenario's)."
+)
 @click.option("--nodes", help="Comma-separated node IDs overriding the scenario's, in drive order.")
 @click.option(
     "--record",
@@ -101,13 +174,15 @@ class _OneLineErrors(click.Command):
 )
 @click.option(
     "--host-timeout",
-    type=float,
+    type=_FiniteFloatRange(0.0, min_open=True),
     default=1.0,
     show_default=True,
     help="Seconds of host silence (wall time) before disarming.",
 )
 @click.option(
-    "--idle-timeout", type=float, help="Exit if no host appears within this many seconds."
+    "--idle-timeout",
+    type=_FiniteFloatRange(0.0),
+    help="Exit if no host appears within this many seconds (0: unless one already talks).",
 )
 @click.option(
     "--once",
@@ -115,7 +190,9 @@ class _OneLineErrors(click.Command):
     help="Exit (instead of waiting for the next host) when the host goes silent.",
 )
 @click.option(
-    "--parent-pid", type=int, help="Exit when this process (the one that started us) is gone."
+    "--parent-pid",
+    type=click.IntRange(1),
+    help="Exit when this process (the one that started us) is gone.",
 )
 @click.option(
     "--fault",
@@ -213,6 +290,22 @@ def main(
     problem = faults.node_problem([d.node_id for d in world.drives])
     if problem is not None:
         raise click.UsageError(f"--fault: {problem}")
+    if parent_pid is not None:
+        _check_parent_pid(parent_pid)
+    outputs = [
+        (option, path)
+        for option, path in (
+            ("--record", record),
+            ("--truth-record", truth_record),
+            ("--summary", summary),
+        )
+        if path is not None
+    ]
+    for i, (option, path) in enumerate(outputs):
+        for other, other_path in outputs[:i]:
+            if os.path.abspath(path) == os.path.abspath(other_path):
+                raise click.UsageError(f"{other} and {option} name the same file, {path}")
+        _check_output(option, path, replaced=option == "--summary")
     try:
         # Receive filters for our drives' ids and the simulation range (on socketcan the
         # kernel's): another emulator's or drive's traffic on a shared bus never wakes us.
@@ -221,50 +314,63 @@ def main(
         )
     except BusSettingsError as exc:
         raise click.UsageError(str(exc)) from None
-    where = f"{type(bus).__name__} {getattr(bus, 'channel', None) or channel or ''}".strip()
-    if port is not None:
-        where += f" port {port}"
-    if bus_check:
-        taken = _nodes_answering(bus, [d.node_id for d in world.drives])
-        if taken:
-            bus.shutdown()
+    runner: EmulatorRunner | None = None
+    try:  # until the run starts, any failure shuts the bus (and closes the records) first
+        where = f"{type(bus).__name__} {getattr(bus, 'channel', None) or channel or ''}".strip()
+        if port is not None:
+            where += f" port {port}"
+        if bus_check:
+            taken = _nodes_answering(bus, [d.node_id for d in world.drives])
+            if taken:
+                raise click.UsageError(
+                    f"node(s) {', '.join(map(str, taken))} already answer on {where}: another "
+                    "emulator (or a drive) is on this bus; give this one its own --port or --nodes"
+                )
+        # --compiled loads the kernel before the first frame is answered: loading it in a
+        # thread beside the running loop (tried) held the GIL and made a 10 s lockstep run
+        # slower (RTF 3.17 against 3.62 without it) and real-time periods late.
+        core = EmulatorCore(world, Codec(), mode, seed, compiled=compiled)
+        runner = EmulatorRunner(
+            bus,
+            core,
+            RunnerConfig(
+                host_timeout_s=host_timeout,
+                idle_timeout_s=idle_timeout,
+                once=once,
+                parent_pid=parent_pid,
+                record_path=record,
+                truth_record_path=truth_record,
+                faults=faults,
+                pace_bitrate=pace_bitrate,
+            ),
+        )
+        try:  # checked above; opened (truncated) only now the run is about to start
+            runner.open_outputs()
+        except OSError as exc:
+            option = "--record" if exc.filename == str(record) else "--truth-record"
             raise click.UsageError(
-                f"node(s) {', '.join(map(str, taken))} already answer on {where}: another "
-                "emulator (or a drive) is on this bus; give this one its own --port or --nodes"
+                f"{option}: cannot write {exc.filename}: {exc.strerror or exc}"
+            ) from None
+        runner.install_signal_handlers()
+        babbler = None
+        if faults.babble_hz > 0.0:
+            babbler = Babbler(
+                lambda: open_bus(interface, channel, bitrate, port),
+                faults,
+                core.seed,
+                lambda: core.time_us,
             )
-    # --compiled loads the kernel before the first frame is answered: loading it in a thread
-    # beside the running loop (tried) held the GIL and made a 10 s lockstep run slower
-    # (RTF 3.17 against 3.62 without it) and real-time periods late.
-    core = EmulatorCore(world, Codec(), mode, seed, compiled=compiled)
-    runner = EmulatorRunner(
-        bus,
-        core,
-        RunnerConfig(
-            host_timeout_s=host_timeout,
-            idle_timeout_s=idle_timeout,
-            once=once,
-            parent_pid=parent_pid,
-            record_path=record,
-            truth_record_path=truth_record,
-            faults=faults,
-            pace_bitrate=pace_bitrate,
-        ),
-    )
-    runner.install_signal_handlers()
+    except BaseException:
+        if runner is not None:
+            runner.close_outputs()
+        bus.shutdown()
+        raise
     nodes_text = ",".join(str(n) for n in core.node_ids)
     print(
         f"canarm-drive: nodes {nodes_text}, {mode}, scenario '{world.name}', on {where}",
         file=sys.stderr,
         flush=True,
     )
-    babbler = None
-    if faults.babble_hz > 0.0:
-        babbler = Babbler(
-            lambda: open_bus(interface, channel, bitrate, port),
-            faults,
-            core.seed,
-            lambda: core.time_us,
-        )
     reason = "crashed"
     try:
         with babbler if babbler is not None else contextlib.nullcontext():

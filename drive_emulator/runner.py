@@ -159,16 +159,40 @@ class EmulatorRunner:
         signal.signal(signal.SIGTERM, self.request_stop)
         signal.signal(signal.SIGINT, self.request_stop)
 
+    def open_outputs(self) -> None:
+        """Open (truncate) the files of ``record_path`` and ``truth_record_path``; ``run``
+        does it first if it has not been done. A program calls it before it starts running,
+        to refuse a path it cannot write as bad input. Raises ``OSError``, with nothing left
+        open, if one of them cannot be opened."""
+        config = self.config
+        try:
+            if config.record_path is not None and self._record_file is None:
+                self._record_file = open(config.record_path, "w", newline="", encoding="utf-8")
+                self._record = csv.writer(self._record_file)
+                self._record.writerow(["t", "q1", "q2", "dq1", "dq2"])
+                self.core.on_feedback = self._write_record
+            if config.truth_record_path is not None and self._truth is None:
+                self._truth = TruthRecord(config.truth_record_path)
+                self.core.truth_sink = self._truth.sink
+        except BaseException:
+            self.close_outputs()
+            raise
+
+    def close_outputs(self) -> None:
+        """Close what ``open_outputs`` opened (``run`` does it when it ends)."""
+        if self._record_file is not None:
+            self.core.on_feedback = None
+            self._record_file.close()
+            self._record_file = None
+            self._record = None
+        if self._truth is not None:
+            self.core.truth_sink = None
+            self._truth.close()
+            self._truth = None
+
     def run(self) -> str:
         """Run until stopped; return why it stopped (for the exit log line)."""
-        if self.config.record_path is not None:
-            self._record_file = open(self.config.record_path, "w", newline="", encoding="utf-8")
-            self._record = csv.writer(self._record_file)
-            self._record.writerow(["t", "q1", "q2", "dq1", "dq2"])
-            self.core.on_feedback = self._write_record
-        if self.config.truth_record_path is not None:
-            self._truth = TruthRecord(self.config.truth_record_path)
-            self.core.truth_sink = self._truth.sink
+        self.open_outputs()
         self.gc.start()
         try:
             self.announce()
@@ -181,12 +205,7 @@ class EmulatorRunner:
             self._log_disarms()
             if self._delay is not None:  # what is still on its way goes out now
                 self._transmit(self._delay.due(float("inf")))
-            if self._record_file is not None:
-                self._record_file.close()
-            if self._truth is not None:
-                self.core.truth_sink = None
-                self._truth.close()
-                self._truth = None
+            self.close_outputs()
 
     def announce(self) -> None:
         """Send the power-on heartbeats (``run`` does it first)."""

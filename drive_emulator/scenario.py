@@ -7,13 +7,16 @@ controller be tested against a plant it does not know exactly.
 Built-in scenarios ship as package data in ``drive_emulator/scenarios/`` and are selected by
 name (``ideal``, ``default``); anything else is read as a path. Loading is strict: an unknown
 key, a missing required key or a value of the wrong type is a :class:`ScenarioError` naming
-the offending key, so a typo never silently falls back to a default.
+the offending key, so a typo never silently falls back to a default. Numbers must be finite
+(NaN and +-inf are refused) except in ``[drive.firmware]``, where AxisConfig gives some
+fields a meaning for inf (``current_bandwidth_rad_s = inf``: an ideal current loop).
 
 Schema (all keys optional unless marked)::
 
     base = "default"            (optional: start from another scenario, see load_scenario)
-    name = "default"            description = "..."        seed = 1
-    [physics]   substep_hz = 8000, solver_iterations = 30, gravity_m_s2 = 9.81
+    name = "default"            description = "..."        seed = 1 (0..2**32-1)
+    [physics]   substep_hz = 8000 (5000..1000000: SUBSTEP_HZ_MAX), solver_iterations = 30
+                (1..1000), gravity_m_s2 = 9.81
     [timing]    encoder_period_s = 0.001, heartbeat_period_s = 0.1
     [arm]       payload_kg = 0.0
     [arm.link1] / [arm.link2]   mass_kg, length_m, com_m, inertia_com_kgm2 (required),
@@ -131,6 +134,21 @@ class Scenario:
 
 BUILTIN_SCENARIOS = ("ideal", "default", "case1", "case2")
 
+SEED_MAX = 2**32 - 1
+"""Seeds are 0..SEED_MAX, as the host's ``--seed`` and Sim_Reset's 32-bit Seed field."""
+
+SUBSTEP_HZ_MIN = 5000.0
+SUBSTEP_HZ_MAX = 1_000_000.0
+"""The physics substep rate's ceiling, 1 MHz: one substep costs ~1.5 us of CPU or more
+(Chipmunk plus the firmware, measured with the axes idle), so at 1 MHz one simulated
+millisecond already takes longer than a millisecond (real-time mode falls behind, lockstep
+runs slower than real time); far above it one step takes seconds to hours and the host gives
+up waiting for its feedback ("no complete feedback within 1 s")."""
+
+SOLVER_ITERATIONS_MAX = 1000
+"""Chipmunk's solver iterations per substep, at most: 1000 already costs ~11 times the 30 of
+the built-ins (~0.4 ms of CPU per simulated ms at 8 kHz), and Chipmunk holds it in a C int."""
+
 
 def builtin_scenario_names() -> tuple[str, ...]:
     return BUILTIN_SCENARIOS
@@ -212,7 +230,15 @@ def _table(data: Mapping[str, Any], key: str, where: str) -> Mapping[str, Any]:
     return value
 
 
-def _number(table: Mapping[str, Any], key: str, where: str, default: float | None = None) -> float:
+def _number(
+    table: Mapping[str, Any],
+    key: str,
+    where: str,
+    default: float | None = None,
+    *,
+    finite: bool = True,
+) -> float:
+    """A number (NaN refused; +-inf too unless ``finite`` is False)."""
     if key not in table:
         if default is None:
             raise ScenarioError(f"{where}: missing required key '{key}'")
@@ -222,6 +248,8 @@ def _number(table: Mapping[str, Any], key: str, where: str, default: float | Non
         raise ScenarioError(f"{where}.{key}: expected a number, got {value!r}")
     if math.isnan(value):
         raise ScenarioError(f"{where}.{key}: NaN is not allowed")
+    if finite and math.isinf(value):
+        raise ScenarioError(f"{where}.{key}: must be a finite number, got {value!r}")
     return float(value)
 
 
@@ -244,6 +272,8 @@ def _pair(table: Mapping[str, Any], key: str, where: str) -> tuple[float, float]
         or not all(isinstance(v, int | float) and not isinstance(v, bool) for v in value)
     ):
         raise ScenarioError(f"{where}.{key}: expected a list of two numbers, got {value!r}")
+    if not all(math.isfinite(v) for v in value):
+        raise ScenarioError(f"{where}.{key}: expected two finite numbers, got {value!r}")
     return (float(value[0]), float(value[1]))
 
 
@@ -289,8 +319,8 @@ def _firmware(table: Mapping[str, Any], where: str) -> AxisConfig:
             values[key] = raw
         elif isinstance(current, int):
             values[key] = _integer(table, key, where)
-        else:
-            values[key] = _number(table, key, where)
+        else:  # inf is AxisConfig's to refuse or accept (it validates every field)
+            values[key] = _number(table, key, where, finite=False)
     try:
         return AxisConfig(**values)
     except (TypeError, ValueError) as exc:
@@ -434,11 +464,21 @@ def parse_scenario(data: Mapping[str, Any], source: str = "scenario") -> Scenari
     )
 
     substep_hz = _number(physics, "substep_hz", f"{source}: physics", 8000.0)
-    if substep_hz < 5000.0:
-        raise ScenarioError(f"{source}: physics.substep_hz must be at least 5000, got {substep_hz}")
+    if substep_hz < SUBSTEP_HZ_MIN:
+        raise ScenarioError(
+            f"{source}: physics.substep_hz must be at least {SUBSTEP_HZ_MIN:g}, got {substep_hz}"
+        )
+    if substep_hz > SUBSTEP_HZ_MAX:
+        raise ScenarioError(
+            f"{source}: physics.substep_hz must be at most {SUBSTEP_HZ_MAX:.0f} (1 MHz: already "
+            f"slower than real time), got {substep_hz:g}"
+        )
     iterations = _integer(physics, "solver_iterations", f"{source}: physics", 30)
-    if iterations < 1:
-        raise ScenarioError(f"{source}: physics.solver_iterations must be at least 1")
+    if not 1 <= iterations <= SOLVER_ITERATIONS_MAX:
+        raise ScenarioError(
+            f"{source}: physics.solver_iterations must be in 1..{SOLVER_ITERATIONS_MAX}, "
+            f"got {iterations}"
+        )
     encoder_period = _number(timing, "encoder_period_s", f"{source}: timing", 0.001)
     heartbeat_period = _number(timing, "heartbeat_period_s", f"{source}: timing", 0.1)
     if not (0.0 < encoder_period <= 1.0 and 0.0 < heartbeat_period <= 10.0):
@@ -457,10 +497,13 @@ def parse_scenario(data: Mapping[str, Any], source: str = "scenario") -> Scenari
     description = data.get("description", "")
     if not isinstance(name, str) or not isinstance(description, str):
         raise ScenarioError(f"{source}: 'name' and 'description' must be strings")
+    seed = _integer(data, "seed", source, 0)
+    if not 0 <= seed <= SEED_MAX:
+        raise ScenarioError(f"{source}: seed must be in 0..{SEED_MAX}, got {seed}")
     return Scenario(
         name=name,
         description=description,
-        seed=_integer(data, "seed", source, 0),
+        seed=seed,
         arm=arm,
         initial=ArmState(q0[0], q0[1], dq0[0], dq0[1]),
         drives=drives,
