@@ -442,10 +442,15 @@ def parse_faults(text: str | Mapping[str, object], where: str = "--fault") -> Fa
     items: dict[str, object]
     if isinstance(text, str):
         items = {}
-        for part in filter(None, (p.strip() for p in text.split(","))):
+        parts = [p.strip() for p in text.split(",")]
+        if text.strip() and not all(parts):
+            raise ValueError(f"{where}: an empty item in {text!r} (a stray comma?)")
+        for part in filter(None, parts):
             key, sep, value = part.partition("=")
             if not sep:
                 raise ValueError(f"{where}: expected NAME=VALUE, got {part!r}")
+            if key.strip() in items:
+                raise ValueError(f"{where}: {key.strip()!r} given twice")
             items[key.strip()] = value.strip()
     else:
         items = dict(text)

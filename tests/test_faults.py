@@ -46,6 +46,8 @@ def test_parse_faults_names_what_is_wrong() -> None:
         ("drop", "expected NAME=VALUE"),
         ("drop=2", "probability in [0, 1]"),
         ("drop=lots", "must be a number"),
+        ("drop=0.1,drop=0.2", "'drop' given twice"),
+        ("drop=0.1,,", "an empty item"),
     ):
         with pytest.raises(ValueError, match=fragment.replace("[", r"\[").replace("]", r"\]")):
             parse_faults(bad)
