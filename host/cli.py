@@ -672,6 +672,13 @@ def _play(o: PlayOptions) -> int:
     )
     ref = traj.sample(np.arange(settings.cycles) / o.rate)
     check_joint_limits(config, ref.t, ref.q + np.asarray(o.initial_error))
+    ends = traj.duration_s
+    if ends is not None and ends < o.duration and not o.quiet:
+        click.echo(
+            f"canarm: note: {traj.name} ends at {ends:g} s; its last point is held for the rest "
+            f"of the {o.duration:g} s run",
+            err=True,
+        )
     _prepare_out(o.out)
     if o.rt_priority is not None:
         use_fifo(o.rt_priority)  # before the emulator starts: it inherits the policy

@@ -332,6 +332,27 @@ def test_a_killed_emulator_ends_a_lockstep_run_at_its_first_unanswered_step(
 
 
 @pytest.mark.crossprocess
+def test_a_csv_shorter_than_the_run_is_noted_and_its_last_point_held(tmp_path: Path) -> None:
+    csv = tmp_path / "short.csv"
+    csv.write_text("t,q1,q2\n0,-0.37,-0.12\n0.2,-0.36,-0.11\n")
+    res = _play(tmp_path / "out", str(csv), "--duration", "0.5")
+    assert res.returncode == 0, res.stderr
+    # _play runs --quiet: the note is shown only without it, so run the check on the trace
+    rows = np.loadtxt(tmp_path / "out" / "trace.csv", delimiter=",", skiprows=1)
+    held = rows[rows[:, 0] >= 0.2]
+    assert np.all(held[:, 1] == -0.36) and np.all(held[:, 2] == -0.11)
+    loud = subprocess.run(
+        [*CANARM, "play", str(csv), "--duration", "0.5", "--out", str(tmp_path / "loud")],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        cwd=ROOT,
+    )
+    assert loud.returncode == 0, loud.stderr
+    assert f"note: {csv} ends at 0.2 s; its last point is held" in loud.stderr
+
+
+@pytest.mark.crossprocess
 def test_host_nodes_the_emulator_lacks_are_named_with_the_ones_it_has(tmp_path: Path) -> None:
     cfg = tmp_path / "host.toml"
     cfg.write_text("[[joint]]\nnode_id = 5\n[[joint]]\nnode_id = 6\n")
