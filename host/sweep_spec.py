@@ -580,8 +580,9 @@ def emulator_check(scenario_text: str) -> str | None:
         )
     if proc.returncode != 2:  # 2 is click's usage error: the emulator refused the scenario
         return None
-    lines = [ln for ln in proc.stderr.splitlines() if ln.startswith("Error:")]
-    return (lines[-1].removeprefix("Error: ") if lines else proc.stderr.strip()).replace(
+    prefix = "canarm-drive: error: "  # the emulator's one-line errors (drive_emulator.cli)
+    lines = [ln for ln in proc.stderr.splitlines() if ln.startswith(prefix)]
+    return (lines[-1].removeprefix(prefix) if lines else proc.stderr.strip()).replace(
         str(path), "scenario"
     )
 

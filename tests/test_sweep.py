@@ -188,6 +188,7 @@ def test_cli_bad_spec_is_one_line_and_exit_2(text: str, fragment: str, tmp_path:
     assert result.exit_code == 2, result.output
     lines = result.output.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("canarm: error: ") and fragment in lines[0]
+    assert "canarm-drive: error" not in lines[0]  # the emulator's complaint, without its prefix
     assert "Traceback" not in result.output
     assert not (tmp_path / "out" / "runs").exists()
 
