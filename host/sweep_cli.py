@@ -80,6 +80,25 @@ def _prepare(out: Path) -> None:
         raise CanarmError(f"cannot write to output directory {out}: {exc}") from None
 
 
+def _check_writable(out: Path) -> None:
+    """That a real run could write to ``out``, leaving no trace of the check: the folders it
+    had to make are removed again."""
+    made: list[Path] = []
+    try:
+        for folder in reversed([out, *out.parents]):
+            if not folder.exists():
+                folder.mkdir()
+                made.append(folder)
+        probe = out / ".canarm-write-test"
+        probe.write_text("")
+        probe.unlink()
+    except OSError as exc:
+        raise CanarmError(f"cannot write to output directory {out}: {exc}") from None
+    finally:
+        for folder in reversed(made):
+            folder.rmdir()
+
+
 def sweep_command(
     spec: Path,
     out: Path,
@@ -92,6 +111,7 @@ def sweep_command(
         raise CanarmError("--workers sizes the local cluster: the one at --scheduler has its own")
     sweep = load_spec(spec)
     if dry_run:
+        _check_writable(out)
         runs, pending = plan(sweep, out)
         click.echo(
             f"canarm: sweep '{sweep.name}': {len(runs)} runs, {len(runs) - len(pending)} "

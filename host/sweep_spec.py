@@ -131,6 +131,10 @@ METRIC_COLUMNS = (
 DEFAULT_METRICS = ("rms_cartesian_error_m", "max_cartesian_error_full_m")
 DISTRIBUTIONS = ("uniform", "loguniform", "integers", "choice")
 SWEEP_KEYS = ("name", "samples", "random_seed", "metrics")
+MAX_RUNS = 100_000
+"""The most runs one spec may make. At the ~0.35 runs/s of one worker of a 2-core machine
+(docs/sweeps.md) 100,000 runs are ~3 days of a 2-worker cluster; every run's parameters and
+results are held in memory while the sweep is planned and assembled."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -333,6 +337,11 @@ def parse_spec(
             raise SweepSpecError(
                 f"{source}: sweep.samples makes the seeds 1..{samples}: drop the 'seed' parameter"
             )
+        if samples > MAX_RUNS:  # before making the seeds: 1e8 of them would take minutes
+            raise SweepSpecError(
+                f"{source}: sweep.samples = {samples:,}: at most {MAX_RUNS:,} runs in one sweep "
+                "(split it into several specs)"
+            )
         grid.append(("seed", tuple(range(1, samples + 1))))
 
     random: list[tuple[str, str, tuple[Any, ...]]] = []
@@ -347,6 +356,12 @@ def parse_spec(
     if random and "seed" not in fixed and not any(k == "seed" for k, _ in grid):
         raise SweepSpecError(
             f"{source}: [random] draws one value per seed: give sweep.samples = N (or grid.seed)"
+        )
+    total = math.prod(len(values) for _, values in grid)
+    if total > MAX_RUNS:
+        raise SweepSpecError(
+            f"{source}: the spec makes {total:,} runs; at most {MAX_RUNS:,} in one sweep "
+            "(split it into several specs)"
         )
     return SweepSpec(
         name=name,

@@ -163,6 +163,18 @@ def test_bad_specs_name_the_key(tables: dict[str, Any], fragment: str) -> None:
     assert fragment in str(info.value)
 
 
+def test_a_dry_run_checks_the_output_folder_and_leaves_no_trace(tmp_path: Path) -> None:
+    spec = tmp_path / "ok.toml"
+    spec.write_text("[grid]\ncase = [0, 1]\n")
+    bad = CliRunner().invoke(main, ["sweep", str(spec), "--dry-run", "--out", "/proc/canarm-x"])
+    assert bad.exit_code == 2 and "cannot write to output directory /proc/canarm-x" in bad.output
+    good = CliRunner().invoke(
+        main, ["sweep", str(spec), "--dry-run", "--out", str(tmp_path / "a" / "b")]
+    )
+    assert good.exit_code == 0 and "2 runs" in good.output, good.output
+    assert not (tmp_path / "a").exists()  # the check made the folders and took them away
+
+
 def test_unknown_gain_is_refused_before_anything_runs() -> None:
     spec = _spec(grid={"gain.kp": [1.0]})
     with pytest.raises(SweepSpecError, match="unknown gain 'kp'"):
@@ -179,6 +191,13 @@ def test_unknown_gain_is_refused_before_anything_runs() -> None:
         # a scenario key only the emulator knows is wrong: it is asked before anything runs
         ("[fixed]\n'scenario.arm.link1.colour' = 1\n", "unknown key 'colour'"),
         ("[grid]\n'fault.drop' = [0.0, 1.5]\n", "drop"),
+        ("[sweep]\nsamples = 100000000\n", "at most 100,000 runs in one sweep"),
+        (
+            "[sweep]\nsamples = 1000\n[grid]\ncase = [0, 1, 2]\n'gain.kd_per_s' = "
+            + str([float(v) for v in range(1, 41)])
+            + "\n",
+            "the spec makes 120,000 runs; at most 100,000",
+        ),
     ],
 )
 def test_cli_bad_spec_is_one_line_and_exit_2(text: str, fragment: str, tmp_path: Path) -> None:
