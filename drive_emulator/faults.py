@@ -294,7 +294,7 @@ def _bus_off(raw: object, name: str, where: str) -> dict[str, Any]:
             rate_duration = duration
         else:
             start = _number(first, f"{name} start", where)
-            _in_range(start, 0.0, 1e6, f"{name} start", where, "a time >= 0 s")
+            _in_range(start, 0.0, 1e6, f"{name} start", where, "in 0..1e6 s")
             windows.append(Window(start, duration))
     return {
         "bus_off": tuple(sorted(windows, key=lambda w: w.start_s)),
@@ -321,7 +321,7 @@ def _event(value_name: str | None, with_duration: bool, per_node: bool = True) -
                 raise ValueError(f"{where}: {name}: node {node} is outside 0..63")
         first, sep, second = body.partition(":")
         t_s = _number(first, f"{name} time", where)
-        _in_range(t_s, 0.0, 1e6, f"{name} time", where, "a time >= 0 s")
+        _in_range(t_s, 0.0, 1e6, f"{name} time", where, "in 0..1e6 s")
         event = DriveEvent(t_s, node=node)
         if value_name is not None:
             if not sep:

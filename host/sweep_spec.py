@@ -171,11 +171,17 @@ def _is_number(value: object) -> bool:
     return isinstance(value, int | float) and not isinstance(value, bool)
 
 
+def _bound(v: float) -> str:
+    """A range's end as written (2**32 - 1 in full, not 4.29497e+09)."""
+    return str(int(v)) if math.isfinite(v) and float(v).is_integer() else f"{v:g}"
+
+
 def _number(name: str, value: Any, where: str, p: Param | None = None) -> float:
     if not _is_number(value) or math.isnan(value):
         raise SweepSpecError(f"{where}: {name} must be a number, got {value!r}")
     if p is not None and not p.lo <= value <= p.hi:
-        raise SweepSpecError(f"{where}: {name} = {value!r} is outside [{p.lo:g}, {p.hi:g}]")
+        lo, hi = _bound(p.lo), _bound(p.hi)
+        raise SweepSpecError(f"{where}: {name} = {value!r} is outside [{lo}, {hi}]")
     return float(value)
 
 
@@ -449,6 +455,10 @@ def _resolve(params: dict[str, Any], where: str) -> dict[str, Any]:
     if params["window_s"] is None:
         params["window_s"] = [max(0.0, duration - 2.0), duration]
     t0, t1 = params["window_s"]
+    if not t0 < t1:
+        raise SweepSpecError(
+            f"{where}: window_s {params['window_s']}: its start must come before its end"
+        )
     if not 0.0 <= t0 < t1 <= duration + 1e-9:
         raise SweepSpecError(
             f"{where}: window_s {params['window_s']} is not inside [0, {duration}]"

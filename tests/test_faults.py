@@ -147,7 +147,7 @@ def test_bad_fault_values_are_named() -> None:
     for bad, fragment in (
         ("bus_off=2", "expects START:DURATION"),
         ("bus_off=2:0", "duration must be in (0, 3600] s"),
-        ("bus_off=-1:0.1", "bus_off start must be a time >= 0 s"),
+        ("bus_off=-1:0.1", "bus_off start must be in 0..1e6 s"),
         ("delay_s=2", "delay_s must be in [0, 1] s"),
         ("babble_hz=1e6", "babble_hz must be in [0, 20000]"),
         ("babble_count=2.5", "babble_count must be an integer"),

@@ -141,6 +141,11 @@ def test_gain_overrides_are_set_style_text() -> None:
         ({"fixed": {"duration_s": "long"}}, "fixed.duration_s: duration_s must be a number"),
         ({"fixed": {"case": 3}}, "fixed.case: case must be one of 0, 1, 2"),
         ({"fixed": {"model_error": 2.0}}, "model_error = 2.0 is outside [0, 0.9]"),
+        ({"fixed": {"seed": -5}}, "seed = -5 is outside [0, 4294967295]"),
+        (
+            {"fixed": {"duration_s": 10.0, "window_s": [5.0, 3.0]}},
+            "window_s [5.0, 3.0]: its start must come before its end",
+        ),
         ({"fixed": {"fault.drop": [0.1]}}, "fixed.fault.drop: fault.drop must be a number"),
         ({"fixed": {"scenario.seed": 3}}, "scenario.seed: a scenario key needs its table"),
         ({"sweep": {"sample": 3}}, "sweep.sample: unknown key"),
