@@ -199,6 +199,9 @@ def _load_raw(
     if not isinstance(base, str):
         raise ScenarioError(f"{source}: 'base' must be a scenario name or path")
     base_data, _ = _load_raw(base, folder, (*seen, source))
+    if folder is not None:  # a file on its base: its own name, not the base's, unless given
+        data.setdefault("name", Path(source).stem)
+        data.setdefault("description", f"{base_data.get('name', base)} with {Path(source).name}")
     return _merge(base_data, data), source
 
 

@@ -99,6 +99,14 @@ def test_base_merges_tables_and_replaces_arrays(tmp_path: Path) -> None:
     assert len(s.disturbances) == 1
 
 
+def test_a_file_on_a_base_is_named_by_the_file_unless_it_names_itself(tmp_path: Path) -> None:
+    p = tmp_path / "light-payload.toml"
+    p.write_text('base = "default"\n[arm]\npayload_kg = 0.5\n')
+    s = load_scenario(str(p))
+    assert s.name == "light-payload" and s.description == "default with light-payload.toml"
+    assert load_scenario("case1").name == "case1"  # the built-ins keep their own
+
+
 def test_base_relative_path_and_loops(tmp_path: Path) -> None:
     (tmp_path / "a.toml").write_text('base = "b.toml"\n')
     (tmp_path / "b.toml").write_text('base = "a.toml"\n')
