@@ -240,7 +240,12 @@ def bench_cmd(out: Path, quick: bool, duration: float | None, rt_priority: int |
 @click.option(
     "--seed", type=click.IntRange(0, 2**32 - 1), default=None, help="Default: as recorded."
 )
-@click.option("--out", type=click.Path(file_okay=False, path_type=Path), default=None)
+@click.option(
+    "--out",
+    type=click.Path(file_okay=False, path_type=Path),
+    default=None,
+    help="Where the replay's emulator log and truth go (default: replay/ beside the log).",
+)
 def replay_cmd(bus_log: Path, scenario: str | None, seed: int | None, out: Path | None) -> None:
     """Replay a lockstep run's host frames into a fresh emulator; check it answers bit for bit."""
     import json
@@ -286,7 +291,7 @@ def replay_cmd(bus_log: Path, scenario: str | None, seed: int | None, out: Path 
         chosen_seed = seed if seed is not None else int(meta.get("seed") or 0)
     except (TypeError, ValueError):
         raise _CliError(f"{meta_path}: seed {meta.get('seed')!r} is not an integer") from None
-    target = out or bus_log.parent
+    target = out or bus_log.parent / "replay"  # not among the recorded run's own files
     try:
         _prepare_out(target)
         result = replay(bus_log, world, chosen_seed, target)

@@ -546,8 +546,10 @@ def test_replay_reproduces_a_lockstep_run_bit_for_bit(tmp_path: Path) -> None:
         res = replay_alone()
         assert res.returncode == 2 and why in res.stderr, res.stderr
         assert "give --scenario and --seed" in res.stderr and "Traceback" not in res.stderr
-    res = replay_alone("--scenario", "default", "--seed", "0", "--out", str(alone / "r"))
+    res = replay_alone("--scenario", "default", "--seed", "0")
     assert res.returncode == 0 and "replay identical" in res.stdout, res.stderr
+    # its own files go to replay/, not among the recorded run's
+    assert sorted(p.name for p in alone.iterdir()) == ["bus.log", "metrics.json", "replay"]
     # A run with injected faults logged their retries and resent frames: refused, not
     # reported as a divergence.
     (alone / "metrics.json").write_text(json.dumps({**meta, "faults": {"duplicate": 0.05}}))
