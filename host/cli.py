@@ -530,6 +530,14 @@ def sweep_cmd(**options: Any) -> None:
     "short_dlc, delay_s, jitter_s, bus_off, babble, encoder faults, ... (docs/faults.md).",
 )
 @click.option(
+    "--max-following-error",
+    type=_FloatRange(0.001, 10.0),
+    default=None,
+    metavar="RAD",
+    help="Stop safely once a measured joint angle is this far from the reference, rad "
+    "(default: no limit; canarm faults uses 0.1).",
+)
+@click.option(
     "--feedback-hold",
     type=_FloatRange(0.0, 10.0),
     default=0.1,
@@ -617,6 +625,7 @@ class PlayOptions:
     feedback_timeout: float | None
     fault: str | None
     feedback_hold: float
+    max_following_error: float | None
     log_format: str
     pace_bitrate: int | None
     rt_priority: int | None
@@ -674,6 +683,7 @@ def _play(o: PlayOptions) -> int:
         mode=o.mode,
         feedback_timeout_s=o.feedback_timeout,
         feedback_hold_s=o.feedback_hold,
+        max_following_error_rad=o.max_following_error,
     )
     ref = traj.sample(np.arange(settings.cycles) / o.rate)
     check_joint_limits(config, ref.t, ref.q + np.asarray(o.initial_error))

@@ -235,8 +235,8 @@ def run_loop(
                     j = int(np.argmax(err))
                     rec.stop(
                         "following-error",
-                        f"following error of joint {j + 1} {err[j]:.3f} rad > {following:.3f} rad"
-                        f" at t = {ref.t[k]:.3f} s",
+                        f"following error of joint {j + 1} {err[j]:.4f} rad exceeds its limit, "
+                        f"{following:.4f} rad, at t = {ref.t[k]:.3f} s",
                     )
                     break
             if sim:

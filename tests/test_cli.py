@@ -332,6 +332,23 @@ def test_a_killed_emulator_ends_a_lockstep_run_at_its_first_unanswered_step(
 
 
 @pytest.mark.crossprocess
+def test_a_following_error_limit_stops_a_stuck_encoder_run_safely(tmp_path: Path) -> None:
+    """A frozen encoder: without a limit the computed-torque law runs the arm far off its
+    path until a drive trips (docs/faults.md); --max-following-error stops the run first."""
+    res = _play(
+        tmp_path, "--fault", "stuck_encoder=1.0@0", "--max-following-error", "0.1",
+        "--duration", "3",
+    )  # fmt: skip
+    assert res.returncode == 1, res.stderr
+    m = _metrics(tmp_path)
+    assert m["partial"] is True and m["stop_kind"] == "following-error"
+    assert "exceeds its limit, 0.1000 rad" in m["stop_reason"]
+    # the limit is checked on the measured angle, once a cycle: the run ends the cycle it
+    # is passed, long before the 3 s
+    assert 1000 < m["cycles"] < 2000
+
+
+@pytest.mark.crossprocess
 def test_a_csv_shorter_than_the_run_is_noted_and_its_last_point_held(tmp_path: Path) -> None:
     csv = tmp_path / "short.csv"
     csv.write_text("t,q1,q2\n0,-0.37,-0.12\n0.2,-0.36,-0.11\n")
