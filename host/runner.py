@@ -235,8 +235,8 @@ def run_loop(
                     j = int(np.argmax(err))
                     rec.stop(
                         "following-error",
-                        f"following error of joint {j + 1} {err[j]:.4f} rad exceeds its limit, "
-                        f"{following:.4f} rad, at t = {ref.t[k]:.3f} s",
+                        f"following error of joint {j + 1} {err[j]:.6g} rad, over its limit of "
+                        f"{following:g} rad, at t = {ref.t[k]:.3f} s",
                     )
                     break
             if sim:

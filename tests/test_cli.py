@@ -342,7 +342,7 @@ def test_a_following_error_limit_stops_a_stuck_encoder_run_safely(tmp_path: Path
     assert res.returncode == 1, res.stderr
     m = _metrics(tmp_path)
     assert m["partial"] is True and m["stop_kind"] == "following-error"
-    assert "exceeds its limit, 0.1000 rad" in m["stop_reason"]
+    assert "rad, over its limit of 0.1 rad" in m["stop_reason"]
     # the limit is checked on the measured angle, once a cycle: the run ends the cycle it
     # is passed, long before the 3 s
     assert 1000 < m["cycles"] < 2000
