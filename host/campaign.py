@@ -23,6 +23,15 @@ Times are simulated seconds from the fault's onset: ``detect_s`` to the host's f
 reaction (a cycle run on held feedback, or the stop), ``safe_s`` to the moment the last
 axis was disarmed (from the emulator's own record). ``frames_lost`` are the frames the
 emulator dropped or did not send (drop, drop_in, bus-off, feedback dropout).
+
+Resumable, as ``canarm compare`` is (host/compare.py): each finished run's row and what it
+ran (its spec, world and the campaign's supervision) go to ``OUT/runs/<id>.json``
+atomically the moment it ends, next to its trace; the same command again reuses them and
+runs only the rest. A run that could not run (crashed before its first cycle: it left no
+trace) is tried again; the baseline columns are computed afresh from the traces each time.
+Interrupted (Ctrl-C), the campaign starts no further run and writes faults.csv and
+report.md for the runs that finished, the report headed as interrupted ("interrupted: N of
+M runs"); a run the interrupt stopped half way has no row and runs again next time.
 """
 
 from __future__ import annotations
@@ -31,8 +40,7 @@ import math
 import os
 import re
 from collections.abc import Callable, Sequence
-from concurrent.futures import Future, ProcessPoolExecutor, as_completed
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
@@ -40,7 +48,15 @@ import numpy as np
 
 from ._udpbus import no_spin_in_this_process_tree
 from .arm_model import ArmParams
-from .compare import run_through_bench, write_csv
+from .compare import (
+    RUNS_DIR,
+    BatchInterrupted,
+    run_in_workers,
+    run_through_bench,
+    store_row,
+    stored_row,
+    write_csv,
+)
 from .config import HostConfig
 from .errors import CanarmError
 from .metrics import cartesian_error_m
@@ -279,6 +295,8 @@ def execute(spec: CampaignRun, out: Path, rt_priority: int | None = None) -> dic
     except CanarmError as exc:
         return {**row, "status": "crashed", "stop_reason": f"could not run: {exc}"}
     rec = result.record
+    if rec.stop_kind == "interrupted":
+        raise KeyboardInterrupt  # stopped half way by a Ctrl-C: not a result (run_in_workers)
     np.savez_compressed(
         out / "runs" / f"{spec.run_id}.npz",
         t=rec.t,
@@ -327,6 +345,35 @@ def _with_baseline(rows: list[dict[str, Any]], out: Path, arm: ArmParams) -> Non
             row["rms_ratio"] = row["rms_cartesian_error_mm"] / rms
 
 
+def _recorded_spec(spec: CampaignRun) -> dict[str, Any]:
+    """What a run ran, as recorded with its row: a row is reused only for the same."""
+    return {
+        **asdict(spec),
+        "scenario": scenario_text(spec),
+        "controller": list(CONTROLLER),
+        "trajectory": TRAJECTORY,
+        "following_error_rad": FOLLOWING_ERROR_RAD,
+        "survive_error_m": SURVIVE_ERROR_M,
+    }
+
+
+def _reusable(runs: Path, spec: CampaignRun) -> dict[str, Any] | None:
+    row = stored_row(runs, spec.run_id, _recorded_spec(spec))
+    # A run that ran has its cycles counted (execute); one that could not run, or whose
+    # worker broke, has not, and no trace: it is tried again, as one whose trace is gone.
+    if row is None or "cycles" not in row or not (runs / f"{spec.run_id}.npz").exists():
+        return None
+    return row
+
+
+def _assemble(out: Path, rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """The rows with their baseline columns (from the traces); faults.csv of them."""
+    rows = [dict(r) for r in rows]  # the stored rows stay as stored
+    _with_baseline(rows, out, HostConfig().arm)
+    write_csv(out / "faults.csv", rows, FAULTS_COLUMNS)
+    return rows
+
+
 def run_campaign(
     out: Path,
     quick: bool = False,
@@ -334,51 +381,85 @@ def run_campaign(
     progress: Callable[[int, int, dict[str, Any]], None] | None = None,
     runs: Sequence[CampaignRun] | None = None,
     rt_priority: int | None = None,
+    *,
+    run: Callable[[CampaignRun, Path, int | None], dict[str, Any]] = execute,
+    on_start: Callable[[int, int], None] | None = None,
 ) -> list[dict[str, Any]]:
-    """Run the campaign: the lockstep runs in a pool of worker processes, then the real-time
-    ones one at a time (a real-time run must not share the machine with another; with
-    ``rt_priority`` under SCHED_FIFO). Write faults.csv; return the rows in campaign order."""
+    """Run the campaign, except the runs already finished in ``out``: the lockstep runs in
+    a pool of worker processes, then the real-time ones one at a time (a real-time run must
+    not share the machine with another; with ``rt_priority`` under SCHED_FIFO). Write
+    faults.csv; return the rows in campaign order.
+
+    ``progress(done, total, row)`` after each run, the reused ones first; ``on_start(total,
+    reused)`` before. Interrupted: faults.csv of the finished runs, then
+    :class:`~host.compare.BatchInterrupted` (a KeyboardInterrupt) carrying their rows."""
     specs = list(runs) if runs is not None else campaign(quick)
     (out / "scenarios").mkdir(parents=True, exist_ok=True)
-    (out / "runs").mkdir(parents=True, exist_ok=True)
+    store = out / RUNS_DIR
+    store.mkdir(parents=True, exist_ok=True)
     for spec in specs:
         (out / "scenarios" / f"{spec.run_id}.toml").write_text(scenario_text(spec))
-    rows: list[dict[str, Any]] = []
+    done: dict[int, dict[str, Any]] = {}
+    for i, spec in enumerate(specs):
+        row = _reusable(store, spec)
+        if row is not None:
+            done[i] = row
+    if on_start is not None:
+        on_start(len(specs), len(done))
+    count = 0
+
+    def tick(row: dict[str, Any]) -> None:
+        nonlocal count
+        count += 1
+        if progress is not None:
+            progress(count, len(specs), row)
+
     stages = (
-        ([s for s in specs if s.mode != "realtime"], workers or max(1, os.cpu_count() or 1)),
-        ([s for s in specs if s.mode == "realtime"], 1),
+        ([i for i, s in enumerate(specs) if s.mode != "realtime"], workers or os.cpu_count() or 1),
+        ([i for i, s in enumerate(specs) if s.mode == "realtime"], 1),
     )
-    for stage, n_workers in stages:
-        if not stage:
-            continue
-        # Lockstep runs in parallel: throughput, not latency (rtsched.py); the real-time
-        # runs, one at a time, keep the CPU wake-up latency request.
-        init = throughput_worker if n_workers > 1 else no_spin_in_this_process_tree
-        with ProcessPoolExecutor(max_workers=n_workers, initializer=init) as pool:
-            futures = {pool.submit(execute, spec, out, rt_priority): spec for spec in stage}
-            for future in as_completed(futures):
-                rows.append(_row_of(future, futures[future]))
-                if progress is not None:
-                    progress(len(rows), len(specs), rows[-1])
-    order = {s.run_id: i for i, s in enumerate(specs)}
-    rows.sort(key=lambda r: order[r["run_id"]])
-    _with_baseline(rows, out, HostConfig().arm)
-    write_csv(out / "faults.csv", rows, FAULTS_COLUMNS)
-    return rows
-
-
-def _row_of(future: Future[dict[str, Any]], spec: CampaignRun) -> dict[str, Any]:
     try:
-        return future.result()
-    except Exception as exc:  # a bug in a run is the campaign's failure: a crash row
-        return {
-            "fault": spec.fault,
-            "level": spec.level,
-            "mode": spec.mode,
-            "run_id": spec.run_id,
-            "status": "crashed",
-            "stop_reason": f"{type(exc).__name__}: {exc}",
-        }
+        for i in sorted(done):
+            tick(done[i])  # reused runs count as done
+        for stage, n_workers in stages:
+            todo = [i for i in stage if i not in done]
+            if not todo:
+                continue
+
+            def finished(j: int, row: dict[str, Any], todo: list[int] = todo) -> None:
+                spec = specs[todo[j]]
+                done[todo[j]] = store_row(store, spec.run_id, _recorded_spec(spec), row)
+
+            def broken(j: int, exc: Exception, todo: list[int] = todo) -> dict[str, Any]:
+                return _crash_row(specs[todo[j]], exc)
+
+            # Lockstep runs in parallel: throughput, not latency (rtsched.py); the real-time
+            # runs, one at a time, keep the CPU wake-up latency request.
+            run_in_workers(
+                run,
+                [(specs[i], out, rt_priority) for i in todo],
+                n_workers,
+                throughput_worker if n_workers > 1 else no_spin_in_this_process_tree,
+                finished,
+                lambda j, row: tick(row),
+                broken,
+            )
+    except KeyboardInterrupt as exc:
+        rows = _assemble(out, [done[i] for i in sorted(done)])
+        raise BatchInterrupted(rows, len(specs)) from exc
+    return _assemble(out, [done[i] for i in sorted(done)])
+
+
+def _crash_row(spec: CampaignRun, exc: Exception) -> dict[str, Any]:
+    """A bug in a run is the campaign's failure: a crash row."""
+    return {
+        "fault": spec.fault,
+        "level": spec.level,
+        "mode": spec.mode,
+        "run_id": spec.run_id,
+        "status": "crashed",
+        "stop_reason": f"{type(exc).__name__}: {exc}",
+    }
 
 
 def _fmt(value: Any, digits: int = 3) -> str:
@@ -393,14 +474,29 @@ def _ms(seconds: float | None) -> str:
     return _fmt(seconds * 1e3 if seconds is not None else None, 1)
 
 
-def write_report(out: Path, rows: Sequence[dict[str, Any]], quick: bool, machine: str) -> Path:
-    """``report.md``: the table, what the statuses mean, and the crashes if any."""
+def write_report(
+    out: Path,
+    rows: Sequence[dict[str, Any]],
+    quick: bool,
+    machine: str,
+    interrupted_of: int | None = None,
+) -> Path:
+    """``report.md``: the table, what the statuses mean, and the crashes if any.
+    ``interrupted_of``: the campaign was interrupted, and had this many runs in all."""
     counts: dict[str, int] = {}
     for r in rows:
         counts[r["status"]] = counts.get(r["status"], 0) + 1
-    lines = [
-        f"# Fault campaign{' (quick)' if quick else ''}",
-        "",
+    title = f"# Fault campaign{' (quick)' if quick else ''}"
+    lines = [title, ""]
+    if interrupted_of is not None:
+        lines[0] += ", interrupted"
+        lines += [
+            f"**Partial: interrupted: {len(rows)} of {interrupted_of} runs.** The table holds "
+            "the runs that finished; the same command again (same output folder) runs only "
+            "the others.",
+            "",
+        ]
+    lines += [
         f"{len(rows)} runs through the bench ({CONTROLLER[0]} ({CONTROLLER[1]}) on "
         f"'{TRAJECTORY}', scenario 'default' plus each run's faults; {machine}). "
         + ", ".join(f"{n} {s}" for s, n in sorted(counts.items()))
@@ -442,9 +538,17 @@ def write_report(out: Path, rows: Sequence[dict[str, Any]], quick: bool, machine
 
 
 def faults_command(
-    out: Path, quick: bool, workers: int | None, rt_priority: int | None = None
+    out: Path,
+    quick: bool,
+    workers: int | None,
+    rt_priority: int | None = None,
+    *,
+    runs: Sequence[CampaignRun] | None = None,
+    run: Callable[[CampaignRun, Path, int | None], dict[str, Any]] = execute,
 ) -> int:
-    """``canarm faults``: run, report, and the exit code (0, or 1 if any run crashed)."""
+    """``canarm faults``: run (what ``out`` does not hold yet), report, and the exit code (0,
+    1 if any run crashed, 130 if interrupted: faults.csv and report.md then hold the runs
+    that finished)."""
     import platform
 
     import click
@@ -455,19 +559,39 @@ def faults_command(
         (out / ".canarm-write-test").unlink()
     except OSError as exc:
         raise CanarmError(f"cannot write to output directory {out}: {exc}") from None
+    machine = f"{platform.machine()} ({os.cpu_count()} cores), Python {platform.python_version()}"
+    reused = 0
+
+    def start(total: int, already: int) -> None:
+        nonlocal reused
+        reused = already
+        if already:
+            click.echo(
+                f"faults: {already} of {total} runs already finished in {out}: not run again",
+                err=True,
+            )
 
     def line(done: int, total: int, row: dict[str, Any]) -> None:
-        click.echo(f"faults: {done}/{total} {row['run_id']}: {row['status']}", err=True)
+        if done > reused:
+            click.echo(f"faults: {done}/{total} {row['run_id']}: {row['status']}", err=True)
 
     try:
         if rt_priority is not None:
             use_fifo(rt_priority)  # fails here, in one line, if it cannot be had
             os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
-        rows = run_campaign(out, quick, workers, line, rt_priority=rt_priority)
-    except KeyboardInterrupt:
-        click.echo("canarm: fault campaign interrupted", err=True)
+        rows = run_campaign(out, quick, workers, line, runs, rt_priority, run=run, on_start=start)
+    except BatchInterrupted as exc:
+        report = write_report(out, exc.rows, quick, machine, interrupted_of=exc.total)
+        click.echo(
+            f"canarm: fault campaign interrupted: {len(exc.rows)} of {exc.total} runs "
+            f"finished, in {out / 'faults.csv'} and {report}; the same command again runs "
+            "only the others",
+            err=True,
+        )
         return 130
-    machine = f"{platform.machine()} ({os.cpu_count()} cores), Python {platform.python_version()}"
+    except KeyboardInterrupt:
+        click.echo("canarm: fault campaign interrupted before any run", err=True)
+        return 130
     report = write_report(out, rows, quick, machine)
     crashed = [r["run_id"] for r in rows if r["status"] == "crashed"]
     counts = {s: sum(r["status"] == s for r in rows) for s in STATUSES}

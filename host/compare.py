@@ -10,16 +10,30 @@ disturbance), so every run can be repeated by hand with ``canarm play --scenario
 Runs go to a pool of worker processes (one per core by default); each run records its
 trace to ``runs/<id>.npz`` for the report's figures. A run that goes unstable or trips a
 drive is a result (``status`` unstable / drive-fault), not a crash.
+
+Resumable: the moment a run finishes, its row and what it ran (its spec and world) are
+written next to its trace, ``runs/<id>.json`` (atomically: a temporary file, fsync,
+rename). The next invocation with the same ``--out`` does not run again a run whose row is
+there, was recorded for the same spec and world, and whose trace is there too: its row is
+reused (and counted as done by the progress callback). Runs that could not start (status
+``error``) are tried again. An interrupt (Ctrl-C) starts no further run, keeps every row
+that finished, writes results.csv and closed_curve.csv from them and raises
+:class:`BatchInterrupted`, a KeyboardInterrupt. A run the interrupt stopped half way is
+not a result: it leaves no row and runs again next time.
 """
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import json
 import math
+import multiprocessing
 import os
+import signal
+import tempfile
 from collections.abc import Callable, Iterable, Mapping, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import Future, ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -38,6 +52,7 @@ from .trajectories import load_trajectory
 
 __all__ = [
     "AMPLITUDES",
+    "BatchInterrupted",
     "CASES",
     "RunSpec",
     "ABLATIONS",
@@ -47,6 +62,7 @@ __all__ = [
     "record_metrics",
     "run_through_bench",
     "run_compare",
+    "run_in_workers",
     "write_csv",
     "RESULT_COLUMNS",
 ]
@@ -54,6 +70,7 @@ __all__ = [
 AMPLITUDES = {"a1": 0.363, "a2": 2.285, "a3": 1.702}
 CASES = (1, 2)
 WINDOW_S = (8.0, 10.0)
+RUNS_DIR = "runs"
 UNSTABLE_ERROR_M = 0.5
 """A run whose Cartesian error passes this is called unstable (the arm is 2 m long)."""
 
@@ -352,6 +369,8 @@ def execute(spec: RunSpec, out: Path) -> dict[str, Any]:
             "overrides": ";".join(f"{k}={v}" for k, v in spec.overrides),
         }
     rec = result.record
+    if rec.stop_kind == "interrupted":
+        raise KeyboardInterrupt  # stopped half way by a Ctrl-C: not a result (run_in_workers)
     arrays: dict[str, np.ndarray] = {
         "t": rec.t,
         "q_ref": rec.q_ref.astype(np.float32),
@@ -385,31 +404,200 @@ def _empty(value: object) -> bool:
     return value is None or (isinstance(value, float) and math.isnan(value))
 
 
-def run_compare(
-    out: Path,
-    quick: bool = False,
-    workers: int | None = None,
-    controllers: Sequence[str] | None = None,
-    progress: Callable[[int, int, dict[str, Any]], None] | None = None,
-) -> list[dict[str, Any]]:
-    """Run the matrix, write results.csv and closed_curve.csv; return all rows."""
-    specs = matrix(quick, controllers)
-    (out / "scenarios").mkdir(parents=True, exist_ok=True)
-    for case in CASES:
-        for name, value in AMPLITUDES.items():
-            (out / "scenarios" / f"case{case}-{name}.toml").write_text(scenario_toml(case, value))
-    workers = workers or max(1, os.cpu_count() or 1)
-    rows: list[dict[str, Any]] = []
-    # Throughput, not latency: the other workers' runs need the CPU (rtsched.py).
-    with ProcessPoolExecutor(max_workers=workers, initializer=throughput_worker) as pool:
-        futures = [pool.submit(execute, spec, out) for spec in specs]
-        for future in as_completed(futures):
+# --- finished runs on disk (shared with ``canarm faults``) ---------------------------------
+
+
+def write_atomic(path: Path, text: str) -> None:
+    """Write ``text`` to ``path`` so that a reader (or a later run) sees all of it or none."""
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    try:
+        os.fchmod(fd, 0o644)  # mkstemp's 0600 is for secrets; these are results
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            fh.write(text)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise
+
+
+def _json_safe(value: Any) -> Any:
+    """``value`` as JSON keeps it: NaN as None (an empty cell in the CSV either way)."""
+    if isinstance(value, float) and math.isnan(value):
+        return None
+    if isinstance(value, Mapping):
+        return {str(k): _json_safe(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_json_safe(v) for v in value]
+    if isinstance(value, np.generic):
+        return _json_safe(value.item())
+    return value
+
+
+def _as_stored(value: Any) -> Any:
+    """``value`` as it reads back from a row file."""
+    return json.loads(json.dumps(_json_safe(value)))
+
+
+def store_row(
+    runs: Path, run_id: str, spec: Mapping[str, Any], row: Mapping[str, Any]
+) -> dict[str, Any]:
+    """Record a finished run: ``runs/<run_id>.json`` holds its row and ``spec`` (what it
+    ran). Returns the row as stored, which is what a later invocation reuses."""
+    record = {"run_id": run_id, "spec": _json_safe(spec), "row": _json_safe(row)}
+    text = json.dumps(record, indent=1) + "\n"
+    write_atomic(runs / f"{run_id}.json", text)
+    stored: dict[str, Any] = json.loads(text)["row"]
+    return stored
+
+
+def stored_row(runs: Path, run_id: str, spec: Mapping[str, Any]) -> dict[str, Any] | None:
+    """The row recorded in ``runs/<run_id>.json`` if it was recorded for this very ``spec``
+    (None if there is none, it is unreadable, or it ran something else)."""
+    try:
+        record = json.loads((runs / f"{run_id}.json").read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    if not isinstance(record, dict) or record.get("run_id") != run_id:
+        return None
+    row = record.get("row")
+    if record.get("spec") != _as_stored(spec) or not isinstance(row, dict):
+        return None
+    return row
+
+
+class BatchInterrupted(KeyboardInterrupt):
+    """``compare`` or ``faults`` stopped by an interrupt. ``rows``: the runs that finished
+    (reused ones included), in run order, already written to the command's CSV files;
+    ``total``: how many runs there were."""
+
+    def __init__(self, rows: list[dict[str, Any]], total: int) -> None:
+        super().__init__(f"{len(rows)} of {total} runs finished")
+        self.rows = rows
+        self.total = total
+
+
+# --- the worker processes (shared with ``canarm faults``) ----------------------------------
+
+_stop: Any = None
+"""In a worker process: the batch's stop event (set once the batch is interrupted)."""
+
+
+def _worker_init(stop: Any, then: Callable[[], None] | None) -> None:
+    # A terminal's Ctrl-C reaches every process of its group, the workers too. Between runs
+    # a worker ignores it (the parent stops the batch, in order); during one it stops the
+    # run (_in_worker), which is then not a result.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    global _stop
+    _stop = stop
+    if then is not None:
+        then()
+
+
+def _in_worker(run: Callable[..., dict[str, Any]], *args: Any) -> dict[str, Any] | None:
+    if _stop is not None and _stop.is_set():
+        return None  # queued before the interrupt, not started: never started
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        return run(*args)
+    except KeyboardInterrupt:
+        if _stop is not None:
+            _stop.set()  # before this worker (or another) can take up its next run
+        raise
+    finally:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def run_in_workers(
+    run: Callable[..., dict[str, Any]],
+    jobs: Sequence[tuple[Any, ...]],
+    workers: int,
+    initializer: Callable[[], None] | None,
+    finished: Callable[[int, dict[str, Any]], None],
+    progress: Callable[[int, dict[str, Any]], None],
+    broken: Callable[[int, Exception], dict[str, Any]],
+) -> None:
+    """``run(*jobs[i])`` for every job in a pool of ``workers`` processes (``run`` returns
+    the run's row and never raises for a run that fails). As each run ends, in this process:
+    ``finished(i, row)`` (recording it), then ``progress(i, row)``; a run that raised gets
+    the row ``broken(i, exc)``. A KeyboardInterrupt (in this process, a callback's included,
+    or from a run: a terminal's Ctrl-C reaches the workers, and the runs going stop) ends the
+    batch: no run starts any more, the runs still going are waited for, those of them that
+    finished are handed to ``finished`` (progress is not reported any more), and the
+    KeyboardInterrupt is raised again. A run that was interrupted has no row."""
+    ctx = multiprocessing.get_context()
+    stop = ctx.Event()
+
+    def collect(future: Future[dict[str, Any] | None], i: int) -> dict[str, Any] | None:
+        try:
             row = future.result()
-            rows.append(row)
-            if progress is not None:
-                progress(len(rows), len(specs), row)
-    order = {s.run_id: i for i, s in enumerate(specs)}
-    rows.sort(key=lambda r: order.get(r["run_id"], 0))
+        except KeyboardInterrupt:
+            raise  # the run was stopped half way (Ctrl-C): not a result
+        except Exception as exc:  # the worker died, or the run itself broke
+            row = broken(i, exc)
+        if row is not None:
+            finished(i, row)
+        return row
+
+    with ProcessPoolExecutor(
+        max_workers=max(1, min(workers, len(jobs))),
+        mp_context=ctx,
+        initializer=_worker_init,
+        initargs=(stop, initializer),
+    ) as pool:
+        futures = {pool.submit(_in_worker, run, *job): i for i, job in enumerate(jobs)}
+        going = set(futures)
+        try:
+            for future in as_completed(futures):
+                going.discard(future)
+                row = collect(future, futures[future])
+                if row is not None:
+                    progress(futures[future], row)
+        except KeyboardInterrupt:
+            stop.set()
+            for future in going:
+                future.cancel()  # those not handed to a worker yet
+            for future in as_completed(going):  # a second interrupt abandons them
+                if not future.cancelled():
+                    with contextlib.suppress(KeyboardInterrupt):
+                        collect(future, futures[future])
+            raise
+
+
+# --- the command -----------------------------------------------------------------------------
+
+
+def _recorded_spec(spec: RunSpec) -> dict[str, Any]:
+    """What a run ran, as recorded with its row: a row is reused only for the same."""
+    return {
+        **asdict(spec),
+        "scenario": scenario_toml(spec.case, AMPLITUDES[spec.amplitude]),
+        "window_s": WINDOW_S,
+        "unstable_error_m": UNSTABLE_ERROR_M,
+    }
+
+
+def _error_row(spec: RunSpec, exc: Exception) -> dict[str, Any]:
+    return {
+        **asdict(spec),
+        "run_id": spec.run_id,
+        "status": "error",
+        "stop_reason": f"{type(exc).__name__}: {exc}",
+        "overrides": ";".join(f"{k}={v}" for k, v in spec.overrides),
+    }
+
+
+def _reusable(runs: Path, spec: RunSpec) -> dict[str, Any] | None:
+    row = stored_row(runs, spec.run_id, _recorded_spec(spec))
+    if row is None or row.get("status") == "error" or not (runs / f"{spec.run_id}.npz").exists():
+        return None  # not run yet, run differently, could not start, or its trace is gone
+    return row
+
+
+def write_results(out: Path, rows: Sequence[dict[str, Any]]) -> None:
+    """results.csv (the matrix runs) and closed_curve.csv (the laps) from ``rows``."""
     matrix_rows = [r for r in rows if r.get("kind", "matrix") == "matrix"]
     write_csv(out / "results.csv", matrix_rows, RESULT_COLUMNS)
     laps = [
@@ -439,4 +627,69 @@ def run_compare(
             "rms_cartesian_error_m",
         ),
     )
+
+
+def run_compare(
+    out: Path,
+    quick: bool = False,
+    workers: int | None = None,
+    controllers: Sequence[str] | None = None,
+    progress: Callable[[int, int, dict[str, Any]], None] | None = None,
+    *,
+    specs: Sequence[RunSpec] | None = None,
+    run: Callable[[RunSpec, Path], dict[str, Any]] = execute,
+    on_start: Callable[[int, int], None] | None = None,
+) -> list[dict[str, Any]]:
+    """Run the matrix (or ``specs``), except the runs already finished in ``out``; write
+    results.csv and closed_curve.csv; return every run's row, in matrix order.
+
+    ``progress(done, total, row)`` after each run, the reused ones first; ``on_start(total,
+    reused)`` before. Interrupted: :class:`BatchInterrupted` (see the module docstring)."""
+    specs = list(specs) if specs is not None else matrix(quick, controllers)
+    (out / "scenarios").mkdir(parents=True, exist_ok=True)
+    for case in CASES:
+        for name, value in AMPLITUDES.items():
+            (out / "scenarios" / f"case{case}-{name}.toml").write_text(scenario_toml(case, value))
+    runs = out / RUNS_DIR
+    runs.mkdir(exist_ok=True)
+    done: dict[int, dict[str, Any]] = {}
+    for i, spec in enumerate(specs):
+        row = _reusable(runs, spec)
+        if row is not None:
+            done[i] = row
+    todo = [i for i in range(len(specs)) if i not in done]
+    if on_start is not None:
+        on_start(len(specs), len(done))
+    count = 0
+
+    def tick(row: dict[str, Any]) -> None:
+        nonlocal count
+        count += 1
+        if progress is not None:
+            progress(count, len(specs), row)
+
+    def finished(j: int, row: dict[str, Any]) -> None:
+        spec = specs[todo[j]]
+        done[todo[j]] = store_row(runs, spec.run_id, _recorded_spec(spec), row)
+
+    try:
+        for i in sorted(done):
+            tick(done[i])  # reused runs count as done
+        if todo:
+            # Throughput, not latency: the other workers' runs need the CPU (rtsched.py).
+            run_in_workers(
+                run,
+                [(specs[i], out) for i in todo],
+                workers or max(1, os.cpu_count() or 1),
+                throughput_worker,
+                finished,
+                lambda j, row: tick(row),
+                lambda j, exc: _error_row(specs[todo[j]], exc),
+            )
+    except KeyboardInterrupt as exc:
+        rows = [done[i] for i in sorted(done)]
+        write_results(out, rows)
+        raise BatchInterrupted(rows, len(specs)) from exc
+    rows = [done[i] for i in sorted(done)]
+    write_results(out, rows)
     return rows
