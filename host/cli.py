@@ -326,7 +326,7 @@ def compare_cmd(out: Path, quick: bool, workers: int | None, controllers: tuple[
     bench, then write results.csv, closed_curve.csv, report.md and figures to OUT."""
     import platform
 
-    from .compare import matrix, run_compare
+    from .compare import BatchInterrupted, matrix, run_compare
     from .report import write_report
 
     unknown = [c for c in controllers if c not in CONTROLLERS]
@@ -372,11 +372,16 @@ def compare_cmd(out: Path, quick: bool, workers: int | None, controllers: tuple[
                 rows = run_compare(out, quick, workers, controllers or None, tick)
         else:
             rows = run_compare(out, quick, workers, controllers or None, progress_line)
-    except KeyboardInterrupt:
+    except BatchInterrupted as exc:
         click.echo(
-            f"canarm: compare interrupted; finished runs are in {out / 'runs'}/*.npz", err=True
+            f"canarm: compare interrupted: {len(exc.rows)} of {exc.total} runs finished, in "
+            f"{out / 'results.csv'}; the same command again runs only the rest",
+            err=True,
         )
-        sys.exit(130)
+        sys.exit(EXIT_INTERRUPTED)
+    except KeyboardInterrupt:  # before the runs were handed out
+        click.echo("canarm: compare interrupted before any run finished", err=True)
+        sys.exit(EXIT_INTERRUPTED)
     machine = f"{platform.machine()} ({os.cpu_count()} cores), Python {platform.python_version()}"
     report = write_report(out, rows, load_host_config(None).arm, quick, machine)
     click.echo(f"canarm: {len(rows)} runs ({failures} could not start); report in {report}")
