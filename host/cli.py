@@ -66,13 +66,14 @@ class _OneLineErrors(click.Group):
             return super().main(*args, **kwargs)
         except click.exceptions.Exit as exc:
             sys.exit(exc.exit_code)
-        except click.exceptions.NoArgsIsHelpError as exc:  # plain ``canarm``: the help
-            click.echo(exc.format_message())
-            sys.exit(EXIT_BAD_INPUT)
         except click.Abort:
             click.echo("canarm: aborted", err=True)
             sys.exit(EXIT_PARTIAL)
         except click.ClickException as exc:
+            # Plain ``canarm``: the help (click >= 8.2 raises NoArgsIsHelpError for it).
+            if type(exc).__name__ == "NoArgsIsHelpError":
+                click.echo(exc.format_message())
+                sys.exit(EXIT_BAD_INPUT)
             click.echo(f"canarm: error: {exc.format_message()}", err=True)
             sys.exit(exc.exit_code if isinstance(exc, _CliError) else EXIT_BAD_INPUT)
         except CanarmError as exc:  # one a command did not turn into a _CliError itself

@@ -5,6 +5,10 @@ used to end in a forty-line ``KeyboardInterrupt`` traceback from deep inside som
 nothing has started yet, so the program now simply ends, as any Unix program interrupted
 there does (killed by SIGINT, exit status 130 in a shell). Once the CLI is loaded, Python's
 own handler is back and every interrupt is handled as ``host.cli`` says.
+
+Only Python's own handler is swapped: a program started with SIGINT ignored (a background
+job of a non-interactive shell) keeps ignoring it. (A Ctrl-C in the interpreter's own
+start-up, the ~15 ms before this function runs, is still Python's traceback.)
 """
 
 from __future__ import annotations
@@ -13,8 +17,11 @@ import signal
 
 
 def entry() -> None:
-    signal.signal(signal.SIGINT, signal.SIG_DFL)
+    ours = signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    if ours:
+        signal.signal(signal.SIGINT, signal.SIG_DFL)
     from .cli import entry as run
 
-    signal.signal(signal.SIGINT, signal.default_int_handler)
+    if ours:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
     run()

@@ -7,7 +7,6 @@ import json
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -129,22 +128,46 @@ def test_the_program_keeps_bad_input_to_one_line_and_exit_2(tmp_path: Path) -> N
     assert "unknown controller 'nope'" in res.stderr
 
 
-@pytest.mark.crossprocess
-def test_an_interrupt_while_the_program_loads_ends_it_without_a_traceback(
-    tmp_path: Path,
-) -> None:
-    """Ctrl-C in the ~0.3 s the CLI's imports take: nothing has started, the program ends
-    (killed by SIGINT) instead of printing a KeyboardInterrupt traceback from an import."""
-    proc = subprocess.Popen(
-        [*ENTRY, "play", "--duration", "5", "--out", str(tmp_path), "--quiet"],
+# A Ctrl-C delivered exactly while the program imports its CLI: an import hook sends it.
+_INTERRUPTED_IMPORT = """
+import os, signal, sys
+class _Hook:
+    def find_spec(self, name, path, target=None):
+        if name == "host.cli":
+            os.kill(os.getpid(), signal.SIGINT)
+        return None
+sys.meta_path.insert(0, _Hook())
+from host.program import entry
+entry()
+"""
+
+
+def test_an_interrupt_while_the_program_loads_ends_it_without_a_traceback() -> None:
+    """Nothing has started while the CLI is imported: the program ends (killed by SIGINT),
+    with no KeyboardInterrupt traceback from inside an import."""
+    res = subprocess.run(
+        [sys.executable, "-c", _INTERRUPTED_IMPORT, "play", "--duration", "5"],
         cwd=ROOT,
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.PIPE,
+        capture_output=True,
         text=True,
+        timeout=60,
     )
-    time.sleep(0.03)  # the interpreter is up, the CLI not yet imported
-    proc.send_signal(signal.SIGINT)
-    _, err = proc.communicate(timeout=60)
-    assert "Traceback" not in err and "KeyboardInterrupt" not in err, err
-    assert proc.returncode == -signal.SIGINT, (proc.returncode, err)
-    assert not (tmp_path / "bus.log").exists()  # nothing had started
+    assert "Traceback" not in res.stderr and "KeyboardInterrupt" not in res.stderr, res.stderr
+    assert res.returncode == -signal.SIGINT, (res.returncode, res.stderr)
+
+
+_IGNORED = """
+import signal
+signal.signal(signal.SIGINT, signal.SIG_IGN)  # as a non-interactive shell starts a job with &
+import host.cli
+host.cli.entry = lambda: print(signal.getsignal(signal.SIGINT) is signal.SIG_IGN)
+from host.program import entry
+entry()
+"""
+
+
+def test_a_program_started_with_sigint_ignored_keeps_ignoring_it() -> None:
+    res = subprocess.run(
+        [sys.executable, "-c", _IGNORED], cwd=ROOT, capture_output=True, text=True, timeout=60
+    )
+    assert res.returncode == 0 and res.stdout.strip() == "True", res.stdout + res.stderr
