@@ -722,8 +722,7 @@ def _play(o: PlayOptions) -> int:
             and (o.compiled_emulator if o.compiled_emulator is not None else o.mode == "lockstep")
         ),
     )
-    shield = _InterruptShield()
-    try:
+    with _InterruptShield() as shield:
         try:
             with _progress(len(ref.t), o.quiet) as tick:
                 result = run_session(
@@ -737,62 +736,76 @@ def _play(o: PlayOptions) -> int:
                     progress=tick,
                     log_format=o.log_format,
                     meanwhile=_load_result_modules,
-                    loop_ended=shield.engage,
+                    loop_ended=shield.closing,
                 )
-        except KeyboardInterrupt:
-            if shield.engaged:
-                click.echo(
-                    "canarm: closing abandoned; the run's results were not written", err=True
-                )
-            else:
-                click.echo(
-                    "canarm: interrupted before the run started; drives set to IDLE", err=True
-                )
+        except KeyboardInterrupt:  # only the first interrupt raises, and only before the loop
+            click.echo("canarm: interrupted before the run started; drives set to IDLE", err=True)
             return EXIT_INTERRUPTED
-        return _write_results(o, result, ctrl.name, preset, traj.name, config)
-    except KeyboardInterrupt:
-        click.echo("canarm: writing the results abandoned; they may be incomplete", err=True)
-        return EXIT_INTERRUPTED
-    finally:
-        shield.release()
+        shield.writing()
+        try:
+            return _write_results(o, result, ctrl.name, preset, traj.name, config)
+        except KeyboardInterrupt:
+            click.echo("canarm: writing the results abandoned; they may be incomplete", err=True)
+            return EXIT_INTERRUPTED
 
 
 class _InterruptShield:
-    """Once a run's loop has ended, its record is worth more than a quick exit: interrupts
-    (SIGINT, SIGTERM) while the run is closed and its results written are deferred. The
-    first says so; only a third in that time abandons the closing (KeyboardInterrupt)."""
+    """SIGINT and SIGTERM while ``canarm play`` runs, in three phases.
 
-    _ABANDON_AT = 3
+    * Running (start-up and the control loop): the first interrupt raises
+      KeyboardInterrupt, which ends the loop (the record is kept, marked partial) or the
+      start-up, and moves to closing at once, so that no second one can escape the loop's
+      own handling.
+    * Closing (the drives made safe, the emulator and the bus closed; ``closing()``, which
+      ``run_session`` calls as the loop ends): every interrupt is deferred and said to be.
+      This part is bounded by its own timeouts, and abandoning it could leave armed drives.
+    * Writing the results (``writing()``): deferred too; the third abandons the writing.
+    """
+
+    ABANDON_AT = 3
 
     def __init__(self) -> None:
-        self.engaged = False
-        self.deferred = 0
+        self.phase = "running"
+        self.while_writing = 0
         self._previous: dict[int, Any] = {}
 
-    def engage(self) -> None:
-        if self.engaged:
-            return
+    def __enter__(self) -> _InterruptShield:
         for sig in (signal.SIGINT, signal.SIGTERM):
-            self._previous[sig] = signal.signal(sig, self._defer)
-        self.engaged = True
+            self._previous[sig] = signal.signal(sig, self._handle)
+        return self
 
-    def release(self) -> None:
+    def __exit__(self, *exc: object) -> None:
         for sig, handler in self._previous.items():
             signal.signal(sig, handler)
         self._previous.clear()
 
-    def _defer(self, signum: int, frame: object) -> None:
-        self.deferred += 1
-        if self.deferred >= self._ABANDON_AT:
-            self.release()
+    def closing(self) -> None:
+        if self.phase == "running":
+            self.phase = "closing"
+
+    def writing(self) -> None:
+        self.phase = "writing"
+
+    def _handle(self, signum: int, frame: object) -> None:
+        if self.phase == "running":
+            self.phase = "closing"
+            _say("canarm: interrupted; closing the run safely")
             raise KeyboardInterrupt
-        if self.deferred == 1:
-            with contextlib.suppress(OSError):
-                click.echo(
-                    "canarm: closing the run and writing its results (about a second); "
-                    f"interrupt {self._ABANDON_AT - 1} more times to abandon them",
-                    err=True,
-                )
+        if self.phase == "closing":
+            _say("canarm: still closing the run safely (drives to IDLE, the emulator stopped)")
+            return
+        self.while_writing += 1
+        left = self.ABANDON_AT - self.while_writing
+        if left <= 0:
+            raise KeyboardInterrupt
+        _say(f"canarm: writing the run's results; interrupt {left} more time(s) to abandon them")
+
+
+def _say(line: str) -> None:
+    """One line to stderr from a signal handler: never an error of its own (a closed
+    stream, or a write the handler interrupted)."""
+    with contextlib.suppress(OSError, RuntimeError, ValueError):
+        click.echo(line, err=True)
 
 
 def _write_results(

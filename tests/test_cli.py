@@ -7,6 +7,7 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -258,50 +259,76 @@ def test_a_bad_scenario_is_reported_as_one_line(tmp_path: Path) -> None:
     assert "Traceback" not in res.stderr
 
 
-def _interrupt_lockstep_run(out: Path, signals: int) -> tuple[int, str]:
-    """A 60 s lockstep run sent ``signals`` SIGINTs 20 ms apart once it is ~2,000 steps in."""
+@pytest.mark.crossprocess
+def test_a_second_interrupt_while_closing_keeps_the_results(tmp_path: Path) -> None:
+    """Ctrl-C pressed twice: the first ends the loop, the second (sent once the first was
+    heard, so the two cannot merge into one) lands while the run is closed and is deferred:
+    every result is there, marked partial."""
     proc = subprocess.Popen(
-        [*CANARM, "play", "--out", str(out), "--quiet", "--duration", "60"],
+        [*CANARM, "play", "--out", str(tmp_path), "--quiet", "--duration", "60"],
         stdout=subprocess.DEVNULL,
         stderr=subprocess.PIPE,
         text=True,
         cwd=ROOT,
     )
+    lines: list[str] = []
+    heard = threading.Event()
+
+    def read() -> None:
+        assert proc.stderr is not None
+        for line in proc.stderr:
+            lines.append(line)
+            if "interrupted; closing the run safely" in line:
+                heard.set()
+
+    reader = threading.Thread(target=read, daemon=True)
+    reader.start()
     try:
-        wait_for_truth(proc, out, 2000 * 58, timeout=60)
-        for _ in range(signals):
-            proc.send_signal(signal.SIGINT)
-            time.sleep(0.02)
-        _, err = proc.communicate(timeout=30)
+        wait_for_truth(proc, tmp_path, 20_000, timeout=60)
+        proc.send_signal(signal.SIGINT)
+        assert heard.wait(30), "".join(lines)
+        proc.send_signal(signal.SIGINT)
+        proc.wait(timeout=60)
     finally:
         if proc.poll() is None:
             proc.kill()
-    return proc.returncode, err
-
-
-@pytest.mark.crossprocess
-def test_a_second_interrupt_while_closing_keeps_the_results(tmp_path: Path) -> None:
-    """Ctrl-C pressed twice: the first ends the loop, the second lands while the run is
-    closed and its results written, and is deferred: every result is there, marked partial."""
-    code, err = _interrupt_lockstep_run(tmp_path, 2)
-    assert code == 1, err
-    assert "closing the run and writing its results" in err and "Traceback" not in err
+    reader.join(10)
+    err = "".join(lines)
+    assert proc.returncode == 1, err
+    assert "still closing the run safely" in err or "writing the run's results" in err, err
+    assert "Traceback" not in err
     m = _metrics(tmp_path)
     assert m["partial"] is True and m["stop_reason"] == "interrupted"
-    assert 1000 <= m["cycles"] < 60000
     assert len((tmp_path / "trace.csv").read_text().splitlines()) == m["cycles"] + 1
     assert (tmp_path / "tracking.png").stat().st_size > 0
     assert _emulator_pids(tmp_path) == []
 
 
-@pytest.mark.crossprocess
-def test_interrupts_insisted_on_abandon_the_closing_and_say_so(tmp_path: Path) -> None:
-    code, err = _interrupt_lockstep_run(tmp_path, 4)  # the loop's, then three while closing
-    assert code == 130, err
-    # abandoned while the run was closed, or while its results were written
-    assert "abandoned" in err and "before the run started" not in err
-    assert "Traceback" not in err
-    assert _emulator_pids(tmp_path) == []
+def test_the_interrupt_shield_defers_while_closing_and_abandons_writing_at_the_third(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    from host.cli import _InterruptShield
+
+    def interrupt() -> None:
+        os.kill(os.getpid(), signal.SIGINT)  # the handler runs before the next bytecode
+        time.sleep(0.001)
+
+    before = signal.getsignal(signal.SIGINT)
+    with _InterruptShield() as shield:
+        with pytest.raises(KeyboardInterrupt):  # running: the first ends the loop
+            interrupt()
+        assert shield.phase == "closing"
+        for _ in range(5):  # closing: never abandoned (the drives are being made safe)
+            interrupt()
+        shield.writing()
+        interrupt()
+        interrupt()
+        with pytest.raises(KeyboardInterrupt):
+            interrupt()
+    assert signal.getsignal(signal.SIGINT) is before
+    err = capsys.readouterr().err
+    assert err.count("still closing the run safely") == 5
+    assert "interrupt 2 more time(s)" in err and "interrupt 1 more time(s)" in err
 
 
 @pytest.mark.crossprocess
