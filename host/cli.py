@@ -595,7 +595,7 @@ def play_cmd(**options: Any) -> None:
     finally:
         signal.signal(signal.SIGTERM, previous)
     if code == EXIT_INTERRUPTED:
-        # Interrupted before the run, or again while it was being closed: a log's tail may
+        # Interrupted before the run, or the writing of its results abandoned: a log's tail may
         # still sit in a file object, so the interpreter's own teardown ends this one.
         sys.exit(code)
     raise _Finished(code)  # every result is written and closed, the emulator is gone

@@ -337,6 +337,7 @@ class ArmClient:
         for all of its nodes at once, so ours are not among them."""
         for axis in self.axes:
             axis.heartbeat = None
+        self.other_nodes.clear()
         start = time.monotonic()
         deadline = start + timeout
         asked_others = False
@@ -359,8 +360,9 @@ class ArmClient:
             if now > deadline or wrong_nodes:
                 nodes = ", ".join(str(a.node_id) for a in missing)
                 waited = f"within {timeout:g} s" if now > deadline else "from the emulator"
+                answering = sorted({*others, *(a.node_id for a in self.axes if a.heartbeat)})
                 heard = (
-                    f"; the drives answering are node(s) {', '.join(map(str, sorted(others)))}: "
+                    f"; the drives answering are node(s) {', '.join(map(str, answering))}: "
                     "check the host config's node_id values against them"
                     if others
                     else ""
@@ -385,11 +387,18 @@ class ArmClient:
         a run never clears it for them, neither by its bring-up's Clear_Errors nor by a
         simulation reset (which restarts an emulated drive's firmware). Call it with fresh
         heartbeats (after ``wait_present``) and before any reset or bring-up."""
-        stopped = [
-            a.node_id
-            for a in self.axes
-            if a.heartbeat is not None and a.heartbeat.axis_error & AxisError.ESTOP_REQUESTED
-        ]
+
+        def stopped_now() -> list[int]:
+            return [
+                a.node_id
+                for a in self.axes
+                if a.heartbeat is not None and a.heartbeat.axis_error & AxisError.ESTOP_REQUESTED
+            ]
+
+        stopped = stopped_now()
+        if stopped:  # asked again first: one corrupted heartbeat must not refuse a run
+            self.refresh_heartbeats(0.3)
+            stopped = stopped_now()
         if stopped:
             nodes = ", ".join(map(str, stopped))
             raise DriveFault(
@@ -611,7 +620,7 @@ class ArmClient:
                 )
             # Anything else (an unknown status: a corrupted frame) is asked for again.
             alive = self.peer_alive
-            if done is None and alive is not None and not alive():
+            if alive is not None and not alive():
                 raise BusError(f"step {step_index}: the emulator stopped answering")
             attempt += 1
             self.stats.step_retries += 1

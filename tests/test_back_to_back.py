@@ -110,3 +110,33 @@ def test_the_host_never_commands_beyond_its_joint_torque_limit(virtual_channel: 
         rec = play(b, duration_s=0.3, host_config=cfg)
     assert np.nanmax(np.abs(rec.tau[:, 0])) == 40.0
     assert np.nanmax(np.abs(rec.tau[:, 1])) > 0.0
+
+
+def test_an_estop_refuses_the_run_only_when_a_fresh_heartbeat_confirms_it(
+    virtual_channel: str,
+) -> None:
+    from dbc import AxisError
+    from host.errors import DriveFault
+
+    with bench(load_scenario("default"), virtual_channel) as b:
+        b.client.wait_present(5.0)
+        # One heartbeat whose error bits a corrupted frame turned into ESTOP_REQUESTED: the
+        # drive, asked again, says otherwise, and the run goes on.
+        axis = b.client.axes[0]
+        assert axis.heartbeat is not None
+        axis.heartbeat = dataclasses.replace(
+            axis.heartbeat, axis_error=int(AxisError.ESTOP_REQUESTED)
+        )
+        b.client.refuse_if_estopped()
+        # A real Estop is latched: refused, bring-up included, until cleared on purpose.
+        b.client.estop_all()
+        b.client.refresh_heartbeats(0.3)
+        with pytest.raises(DriveFault, match=r"node\(s\) 0, 1 emergency-stopped"):
+            b.client.refuse_if_estopped()
+        with pytest.raises(DriveFault, match="emergency-stopped"):
+            b.client.bring_up()
+        b.client.clear_errors_all()
+        b.client.refresh_heartbeats(0.3)
+        b.client.bring_up()
+        assert all(a.heartbeat.axis_state == AxisState.CLOSED_LOOP_CONTROL for a in b.client.axes)  # type: ignore[union-attr]
+        b.client.idle_all()
