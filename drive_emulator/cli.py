@@ -8,6 +8,7 @@ import math
 import os
 import stat
 import sys
+import tempfile
 import time
 from dataclasses import asdict, replace
 from pathlib import Path
@@ -65,7 +66,7 @@ class _FiniteFloatRange(click.FloatRange):
 def _check_output(option: str, path: Path, *, replaced: bool = False) -> None:
     """Refuse, as a usage error, an output file that cannot be written, before anything
     starts; a file already there is not touched (opened to append, never truncated).
-    ``replaced``: the file is written beside it (``NAME.tmp``) and renamed over it."""
+    ``replaced``: the file is written beside it (a fresh temporary name) and renamed over it."""
 
     def fail(why: str) -> NoReturn:
         raise click.UsageError(f"{option}: cannot write {path}: {why}")
@@ -85,11 +86,10 @@ def _check_output(option: str, path: Path, *, replaced: bool = False) -> None:
             fail("not a regular file")
         return  # a device or a pipe (/dev/null, /dev/stdout): opening it may block; let it be
     try:
-        if replaced:
-            probe = path.with_name(path.name + ".tmp")
-            with open(probe, "w", encoding="utf-8"):
-                pass
-            probe.unlink()
+        if replaced:  # a fresh name of its own in the folder: no file of anyone's touched
+            fd, probe = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+            os.close(fd)
+            os.unlink(probe)
         elif st is not None:
             with open(path, "a", encoding="utf-8"):
                 pass
@@ -449,9 +449,15 @@ def _write_summary(
             for e in core.disarms
         ],
     }
-    tmp = path.with_name(path.name + ".tmp")
     try:
-        tmp.write_text(json.dumps(data, indent=2) + "\n", encoding="utf-8")
-        os.replace(tmp, path)
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+        try:
+            with os.fdopen(fd, "w", encoding="utf-8") as fh:
+                fh.write(json.dumps(data, indent=2) + "\n")
+            os.replace(tmp, path)
+        except BaseException:
+            with contextlib.suppress(OSError):
+                os.unlink(tmp)
+            raise
     except OSError as exc:
         print(f"canarm-drive: cannot write {path}: {exc}", file=sys.stderr, flush=True)

@@ -154,7 +154,7 @@ def test_an_output_under_a_file_is_refused(tmp_path: Path, option: str) -> None:
 
 
 def test_a_summary_is_never_renamed_over_a_fifo_or_device(tmp_path: Path) -> None:
-    """The summary is written as NAME.tmp and renamed over NAME: over a device (as root,
+    """The summary is written to a temporary name and renamed over NAME: over a device (as root,
     ``--summary /dev/null`` replaced /dev/null with a file) or a pipe that is refused. A
     FIFO of our own stands in for the device, so that a regression cannot harm the machine."""
     fifo = tmp_path / "fifo"
@@ -162,6 +162,16 @@ def test_a_summary_is_never_renamed_over_a_fifo_or_device(tmp_path: Path) -> Non
     res = _drive(*UDP, "--summary", str(fifo), "--idle-timeout", "0")
     _refused(res, "--summary", str(fifo), "not a regular file")
     assert fifo.is_fifo() and sorted(tmp_path.iterdir()) == [fifo]
+
+
+def test_a_file_named_like_the_summary_plus_tmp_is_nobody_s_scratch(tmp_path: Path) -> None:
+    summary, theirs = tmp_path / "s.json", tmp_path / "s.json.tmp"
+    theirs.write_text("a user's own file\n")
+    res = _drive(*UDP, "--summary", str(summary), "--idle-timeout", "0")
+    assert "Traceback" not in res.stderr
+    assert json.loads(summary.read_text())["reason"]  # written, by a name of its own
+    assert theirs.read_text() == "a user's own file\n"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["s.json", "s.json.tmp"]
 
 
 def test_two_outputs_in_one_file_are_refused(tmp_path: Path) -> None:
