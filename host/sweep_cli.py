@@ -96,7 +96,8 @@ def _check_writable(out: Path) -> None:
         raise CanarmError(f"cannot write to output directory {out}: {exc}") from None
     finally:
         for folder in reversed(made):
-            folder.rmdir()
+            with contextlib.suppress(OSError):  # someone else's files in it meanwhile: keep
+                folder.rmdir()
 
 
 def sweep_command(

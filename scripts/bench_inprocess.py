@@ -155,14 +155,19 @@ def _bring_up_one_thread(
     channel = f"canarm-lean-{uuid.uuid4().hex}"
     ebus = can.Bus(interface="virtual", channel=channel)
     vbus = can.Bus(interface="virtual", channel=channel)
-    core = EmulatorCore(load_scenario("default"), Codec(), "lockstep")
-    runner = EmulatorRunner(ebus, core, RunnerConfig(host_timeout_s=10.0, once=True))
-    runner.announce()
-    hbus = _EmulatorTurnBus(vbus, runner)
-    client = ArmClient(hbus, cfg.joints, core.codec, channel_name="can0")
-    client.wait_present(5.0)
-    client.sim_reset(ref.q[0], ref.dq[0])
-    client.bring_up()
+    try:
+        core = EmulatorCore(load_scenario("default"), Codec(), "lockstep")
+        runner = EmulatorRunner(ebus, core, RunnerConfig(host_timeout_s=10.0, once=True))
+        runner.announce()
+        hbus = _EmulatorTurnBus(vbus, runner)
+        client = ArmClient(hbus, cfg.joints, core.codec, channel_name="can0")
+        client.wait_present(5.0)
+        client.sim_reset(ref.q[0], ref.dq[0])
+        client.bring_up()
+    except BaseException:
+        vbus.shutdown()
+        ebus.shutdown()
+        raise
     return ebus, vbus, core, hbus, client
 
 
@@ -320,6 +325,8 @@ def measure(duration_s: float, out: Path, threaded: bool = False) -> dict[str, A
     if row.get("us_per_cycle") is not None:
         floor["all_else_us"] = round(row["us_per_cycle"] - floor["sum_us"], 1)
     row["floor"] = floor
+    if threaded:  # the leanest loop is one thread's: measured with that run
+        return row
     lean = measure_lean(duration_s)
     seen = lean.pop("feedback")
     cycles = min(len(seen), rec.cycles)

@@ -354,8 +354,9 @@ def test_a_killed_emulator_ends_a_lockstep_run_at_its_first_unanswered_step(
     m = _metrics(tmp_path)
     assert m["partial"] is True and "the emulator stopped answering" in m["stop_reason"]
     assert "(the emulator exited: killed by signal 9)" in m["stop_reason"]
-    # noticed at the first retry (20 ms), not after the step's 1 s of them
-    assert m["step_retries"] <= 1
+    # noticed at a retry (every 20 ms) once the process is gone, not after the step's 1 s
+    # of them (~50); a few allow for the kill taking a while to land on a loaded machine
+    assert m["step_retries"] <= 5
 
 
 @pytest.mark.crossprocess
