@@ -25,13 +25,20 @@ axis was disarmed (from the emulator's own record). ``frames_lost`` are the fram
 emulator dropped or did not send (drop, drop_in, bus-off, feedback dropout).
 
 Resumable, as ``canarm compare`` is (host/compare.py): each finished run's row and what it
-ran (its spec, world and the campaign's supervision) go to ``OUT/runs/<id>.json``
-atomically the moment it ends, next to its trace; the same command again reuses them and
-runs only the rest. A run that could not run (crashed before its first cycle: it left no
-trace) is tried again; the baseline columns are computed afresh from the traces each time.
-Interrupted (Ctrl-C), the campaign starts no further run and writes faults.csv and
-report.md for the runs that finished, the report headed as interrupted ("interrupted: N of
-M runs"); a run the interrupt stopped half way has no row and runs again next time.
+ran go to ``OUT/runs/<id>.json`` atomically the moment it ends, next to its trace (written
+atomically too, its size and SHA-256 in the json). What it ran: its spec, its world (its
+scenario file and the built-in ``default`` it starts from, as text), the controller's
+resolved gains, the run settings (the campaign's supervision included), the host config
+and the code (version, source digest, libraries). The same command again reuses a row only
+if all of that is the same and the trace is the one recorded, and runs the rest, deleting
+their old row and trace first. A ``crashed`` run is always run again: it could not run,
+its worker broke, the emulator died or the run stopped for no detection (a crash fails the
+campaign; as ``compare`` retries its ``error`` runs, a re-run must not report an old crash
+as if it were the code's answer now). The baseline columns are computed afresh from the
+traces each time. Interrupted (Ctrl-C), the campaign starts no further run and writes
+faults.csv and report.md for the runs that finished, the report headed as interrupted
+("interrupted: N of M runs"); a run the interrupt stopped half way has no row and runs
+again next time.
 """
 
 from __future__ import annotations
@@ -51,8 +58,13 @@ from .arm_model import ArmParams
 from .compare import (
     RUNS_DIR,
     BatchInterrupted,
+    code_identity,
+    controller_config,
+    forget_run,
+    resolved_scenario,
     run_in_workers,
     run_through_bench,
+    save_trace,
     store_row,
     stored_row,
     write_csv,
@@ -259,13 +271,30 @@ def classify(
     return ("survived" if worst <= SURVIVE_ERROR_M else "degraded"), detect, None
 
 
+INITIAL_ERROR_RAD = (0.0, 0.0)
+
+
+def _settings(spec: CampaignRun) -> RunSettings:
+    """The run's settings: the campaign's supervision (the feedback hold of RunSettings'
+    default and :data:`FOLLOWING_ERROR_RAD`)."""
+    return RunSettings(
+        duration_s=spec.duration_s,
+        mode=spec.mode,
+        max_following_error_rad=FOLLOWING_ERROR_RAD,
+    )
+
+
+def _scenario_path(out: Path, spec: CampaignRun) -> Path:
+    return out / "scenarios" / f"{spec.run_id}.toml"
+
+
 def execute(spec: CampaignRun, out: Path, rt_priority: int | None = None) -> dict[str, Any]:
     """One campaign run (in a worker process); never raises for a run that fails."""
     if rt_priority is not None and spec.mode == "realtime":
         use_fifo(rt_priority)  # the emulator this run starts inherits it
     host = HostConfig()
-    work = out / "runs" / spec.run_id
-    scenario = out / "scenarios" / f"{spec.run_id}.toml"
+    work = out / RUNS_DIR / spec.run_id
+    scenario = _scenario_path(out, spec)
     row: dict[str, Any] = {
         "fault": spec.fault,
         "level": spec.level,
@@ -274,11 +303,6 @@ def execute(spec: CampaignRun, out: Path, rt_priority: int | None = None) -> dic
         "run_id": spec.run_id,
         "fault_text": spec.faults,
     }
-    settings = RunSettings(
-        duration_s=spec.duration_s,
-        mode=spec.mode,
-        max_following_error_rad=FOLLOWING_ERROR_RAD,
-    )
     try:
         result = run_through_bench(
             CONTROLLER[0],
@@ -286,10 +310,10 @@ def execute(spec: CampaignRun, out: Path, rt_priority: int | None = None) -> dic
             {},
             0.0,
             TRAJECTORY,
-            settings,
+            _settings(spec),
             str(scenario),
             work,
-            (0.0, 0.0),
+            INITIAL_ERROR_RAD,
             host=host,
         )
     except CanarmError as exc:
@@ -297,12 +321,9 @@ def execute(spec: CampaignRun, out: Path, rt_priority: int | None = None) -> dic
     rec = result.record
     if rec.stop_kind == "interrupted":
         raise KeyboardInterrupt  # stopped half way by a Ctrl-C: not a result (run_in_workers)
-    np.savez_compressed(
-        out / "runs" / f"{spec.run_id}.npz",
-        t=rec.t,
-        q_ref=rec.q_ref,
-        q=rec.q,
-        held=rec.held,
+    save_trace(
+        out / RUNS_DIR / f"{spec.run_id}.npz",
+        {"t": rec.t, "q_ref": rec.q_ref, "q": rec.q, "held": rec.held},
     )
     error = cartesian_error_m(host.arm, rec.q_ref, rec.q) if rec.cycles else np.zeros(0)
     status, detect, safe = classify(rec, rec.emulator, spec.onset_s, error)
@@ -345,23 +366,32 @@ def _with_baseline(rows: list[dict[str, Any]], out: Path, arm: ArmParams) -> Non
             row["rms_ratio"] = row["rms_cartesian_error_mm"] / rms
 
 
-def _recorded_spec(spec: CampaignRun) -> dict[str, Any]:
-    """What a run ran, as recorded with its row: a row is reused only for the same."""
+def _recorded_spec(spec: CampaignRun, out: Path, rt_priority: int | None) -> dict[str, Any]:
+    """What a run ran, as recorded with its row: a row is reused only for the same. Not only
+    the spec: what it resolves to (gains, world, settings, host, code), which can change
+    under the same spec (a re-tuned preset, an edited built-in scenario, a new version)."""
     return {
         **asdict(spec),
-        "scenario": scenario_text(spec),
+        "scenario": resolved_scenario(scenario_text(spec), _scenario_path(out, spec).parent),
         "controller": list(CONTROLLER),
+        "gains": controller_config(*CONTROLLER, {}),
         "trajectory": TRAJECTORY,
+        "settings": asdict(_settings(spec)),
+        "initial_error_rad": INITIAL_ERROR_RAD,
+        "seed": 0,
+        "host": asdict(HostConfig()),
+        "rt_priority": rt_priority if spec.mode == "realtime" else None,
         "following_error_rad": FOLLOWING_ERROR_RAD,
         "survive_error_m": SURVIVE_ERROR_M,
+        "code": code_identity(),
     }
 
 
-def _reusable(runs: Path, spec: CampaignRun) -> dict[str, Any] | None:
-    row = stored_row(runs, spec.run_id, _recorded_spec(spec))
-    # A run that ran has its cycles counted (execute); one that could not run, or whose
-    # worker broke, has not, and no trace: it is tried again, as one whose trace is gone.
-    if row is None or "cycles" not in row or not (runs / f"{spec.run_id}.npz").exists():
+def _reusable(runs: Path, spec: CampaignRun, recorded: dict[str, Any]) -> dict[str, Any] | None:
+    row = stored_row(runs, spec.run_id, recorded)
+    # A crashed run is run again (the module docstring): it could not run, its worker broke,
+    # or it crashed; so is one with no row for this spec, or whose trace is not the one.
+    if row is None or row.get("status") == "crashed":
         return None
     return row
 
@@ -398,12 +428,16 @@ def run_campaign(
     store = out / RUNS_DIR
     store.mkdir(parents=True, exist_ok=True)
     for spec in specs:
-        (out / "scenarios" / f"{spec.run_id}.toml").write_text(scenario_text(spec))
+        _scenario_path(out, spec).write_text(scenario_text(spec))
+    recorded = [_recorded_spec(spec, out, rt_priority) for spec in specs]
     done: dict[int, dict[str, Any]] = {}
     for i, spec in enumerate(specs):
-        row = _reusable(store, spec)
+        row = _reusable(store, spec, recorded[i])
         if row is not None:
             done[i] = row
+    for i, spec in enumerate(specs):
+        if i not in done:
+            forget_run(store, spec.run_id)
     if on_start is not None:
         on_start(len(specs), len(done))
     count = 0
@@ -427,8 +461,8 @@ def run_campaign(
                 continue
 
             def finished(j: int, row: dict[str, Any], todo: list[int] = todo) -> None:
-                spec = specs[todo[j]]
-                done[todo[j]] = store_row(store, spec.run_id, _recorded_spec(spec), row)
+                i = todo[j]
+                done[i] = store_row(store, specs[i].run_id, recorded[i], row)
 
             def broken(j: int, exc: Exception, todo: list[int] = todo) -> dict[str, Any]:
                 return _crash_row(specs[todo[j]], exc)

@@ -11,13 +11,19 @@ Runs go to a pool of worker processes (one per core by default); each run record
 trace to ``runs/<id>.npz`` for the report's figures. A run that goes unstable or trips a
 drive is a result (``status`` unstable / drive-fault), not a crash.
 
-Resumable: the moment a run finishes, its row and what it ran (its spec and world) are
-written next to its trace, ``runs/<id>.json`` (atomically: a temporary file, fsync,
-rename). The next invocation with the same ``--out`` does not run again a run whose row is
-there, was recorded for the same spec and world, and whose trace is there too: its row is
-reused (and counted as done by the progress callback). Runs that could not start (status
-``error``) are tried again. An interrupt (Ctrl-C) starts no further run, keeps every row
-that finished, writes results.csv and closed_curve.csv from them and raises
+Resumable: the moment a run finishes, its row and what it ran are written next to its
+trace, ``runs/<id>.json`` (atomically: a temporary file, fsync, rename; the trace too). What
+it ran is what the run resolved to, not just its name: the spec, the controller's gains as
+resolved (preset and overrides), the world (the run's scenario file and the text of each
+base it names, ``default`` included), the run settings, the initial error, the host config,
+and the code (canarm's version, a digest of the source of the host and the emulator: any
+edit to it, committed or not, runs everything again; the versions of the libraries a run
+computes with, Python's). The json also holds the trace's size and SHA-256. The next invocation with the same ``--out`` reuses a run's row only if
+all of that is the same and the trace on disk is the one recorded; every other run is run
+again, its old row and trace deleted first (so a row is never paired with another run's
+trace, even if an interrupt lands between the two writes). Runs that could not start
+(status ``error``) are tried again. An interrupt (Ctrl-C) starts no further run, keeps
+every row that finished, writes results.csv and closed_curve.csv from them and raises
 :class:`BatchInterrupted`, a KeyboardInterrupt. A run the interrupt stopped half way is
 not a result: it leaves no row and runs again next time.
 """
@@ -26,23 +32,31 @@ from __future__ import annotations
 
 import contextlib
 import csv
+import functools
+import hashlib
+import importlib.metadata
+import importlib.util
 import json
 import math
 import multiprocessing
 import os
+import platform
 import signal
+import subprocess
 import tempfile
+import tomllib
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from concurrent.futures import Future, ProcessPoolExecutor, as_completed
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, is_dataclass
 from pathlib import Path
-from typing import Any
+from typing import IO, Any
 
 import numpy as np
 
 from .arm_model import ArmParams
 from .config import HostConfig
 from .controllers import CONTROLLERS, make_controller
+from .controllers.overrides import apply_overrides
 from .errors import CanarmError
 from .metrics import compute_metrics, hf_power_fraction
 from .rtsched import throughput_worker
@@ -340,11 +354,24 @@ def run_through_bench(
     )
 
 
+def _settings(spec: RunSpec) -> RunSettings:
+    return RunSettings(duration_s=spec.duration_s)
+
+
+def _initial_error(spec: RunSpec) -> tuple[float, float]:
+    # The paper's initial error (spec §2) for the tracking runs; the closed curves start on
+    # the curve, so every lap measures tracking, not the initial transient.
+    return (0.0, 0.0) if spec.kind == "closed" else (0.05, -0.05)
+
+
+def _scenario_path(out: Path, spec: RunSpec) -> Path:
+    return out / "scenarios" / f"case{spec.case}-{spec.amplitude}.toml"
+
+
 def execute(spec: RunSpec, out: Path) -> dict[str, Any]:
     """Run one cell through the bench (in a worker process); never raises for run failures."""
     host = HostConfig()
-    runs = out / "runs"
-    scenario = out / "scenarios" / f"case{spec.case}-{spec.amplitude}.toml"
+    runs = out / RUNS_DIR
     try:
         result = run_through_bench(
             spec.controller,
@@ -352,12 +379,10 @@ def execute(spec: RunSpec, out: Path) -> dict[str, Any]:
             dict(spec.overrides),
             spec.model_error,
             spec.trajectory,
-            RunSettings(duration_s=spec.duration_s),
-            str(scenario),
+            _settings(spec),
+            str(_scenario_path(out, spec)),
             runs / spec.run_id,
-            # The paper's initial error (spec §2) for the tracking runs; the closed curves
-            # start on the curve, so every lap measures tracking, not the initial transient.
-            (0.0, 0.0) if spec.kind == "closed" else (0.05, -0.05),
+            _initial_error(spec),
             host=host,
         )
     except CanarmError as exc:
@@ -378,7 +403,7 @@ def execute(spec: RunSpec, out: Path) -> dict[str, Any]:
         "tau": rec.tau.astype(np.float32),
     }
     arrays.update({f"diag_{k}": v.astype(np.float32) for k, v in rec.diagnostics.items()})
-    np.savez_compressed(runs / f"{spec.run_id}.npz", **arrays)  # type: ignore[arg-type]
+    save_trace(runs / f"{spec.run_id}.npz", arrays)
     row = summarise(spec, rec, host.arm, result.wall_total_s)
     if spec.kind == "closed":
         m = compute_metrics(
@@ -407,13 +432,14 @@ def _empty(value: object) -> bool:
 # --- finished runs on disk (shared with ``canarm faults``) ---------------------------------
 
 
-def write_atomic(path: Path, text: str) -> None:
-    """Write ``text`` to ``path`` so that a reader (or a later run) sees all of it or none."""
+def _replace_atomically(path: Path, write: Callable[[IO[bytes]], object]) -> None:
+    """Write ``path`` through ``write`` so that a reader (or a later run) sees all of it or
+    none: a temporary file beside it, fsync, rename."""
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
     try:
         os.fchmod(fd, 0o644)  # mkstemp's 0600 is for secrets; these are results
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
+        with os.fdopen(fd, "wb") as fh:
+            write(fh)
             fh.flush()
             os.fsync(fh.fileno())
         os.replace(tmp, path)
@@ -421,6 +447,16 @@ def write_atomic(path: Path, text: str) -> None:
         with contextlib.suppress(OSError):
             os.unlink(tmp)
         raise
+
+
+def write_atomic(path: Path, text: str) -> None:
+    """Write ``text`` to ``path`` so that a reader (or a later run) sees all of it or none."""
+    _replace_atomically(path, lambda fh: fh.write(text.encode("utf-8")))
+
+
+def save_trace(path: Path, arrays: Mapping[str, np.ndarray]) -> None:
+    """A run's trace, ``np.savez_compressed`` of ``arrays``, written atomically."""
+    _replace_atomically(path, lambda fh: np.savez_compressed(fh, **arrays))  # type: ignore[arg-type]
 
 
 def _json_safe(value: Any) -> Any:
@@ -441,12 +477,32 @@ def _as_stored(value: Any) -> Any:
     return json.loads(json.dumps(_json_safe(value)))
 
 
+def _trace_digest(path: Path) -> dict[str, Any] | None:
+    """What ties a row to its trace: the file's size and SHA-256 (None: no trace)."""
+    digest = hashlib.sha256()
+    try:
+        with open(path, "rb") as fh:
+            size = os.fstat(fh.fileno()).st_size
+            for block in iter(lambda: fh.read(1 << 20), b""):
+                digest.update(block)
+    except FileNotFoundError:
+        return None
+    return {"size": size, "sha256": digest.hexdigest()}
+
+
 def store_row(
     runs: Path, run_id: str, spec: Mapping[str, Any], row: Mapping[str, Any]
 ) -> dict[str, Any]:
-    """Record a finished run: ``runs/<run_id>.json`` holds its row and ``spec`` (what it
-    ran). Returns the row as stored, which is what a later invocation reuses."""
-    record = {"run_id": run_id, "spec": _json_safe(spec), "row": _json_safe(row)}
+    """Record a finished run: ``runs/<run_id>.json`` holds its row, ``spec`` (what it ran)
+    and the size and SHA-256 of its trace ``runs/<run_id>.npz`` as it is now (None if there
+    is none). Returns the row as stored, which is what a later invocation reuses."""
+    record = {
+        "run_id": run_id,
+        "spec": _json_safe(spec),
+        "trace": _trace_digest(runs / f"{run_id}.npz"),
+        "source_commit": source_commit(),  # for the reader: not compared (code_identity is)
+        "row": _json_safe(row),
+    }
     text = json.dumps(record, indent=1) + "\n"
     write_atomic(runs / f"{run_id}.json", text)
     stored: dict[str, Any] = json.loads(text)["row"]
@@ -455,7 +511,8 @@ def store_row(
 
 def stored_row(runs: Path, run_id: str, spec: Mapping[str, Any]) -> dict[str, Any] | None:
     """The row recorded in ``runs/<run_id>.json`` if it was recorded for this very ``spec``
-    (None if there is none, it is unreadable, or it ran something else)."""
+    and next to the trace ``runs/<run_id>.npz`` holds now (None if there is none, it is
+    unreadable, it ran something else, it had no trace, or the trace is not the same)."""
     try:
         record = json.loads((runs / f"{run_id}.json").read_text(encoding="utf-8"))
     except (OSError, ValueError):
@@ -465,7 +522,152 @@ def stored_row(runs: Path, run_id: str, spec: Mapping[str, Any]) -> dict[str, An
     row = record.get("row")
     if record.get("spec") != _as_stored(spec) or not isinstance(row, dict):
         return None
+    trace = record.get("trace")
+    if trace is None or trace != _trace_digest(runs / f"{run_id}.npz"):
+        return None
     return row
+
+
+def forget_run(runs: Path, run_id: str) -> None:
+    """Delete a run's row and trace before it runs again: until it finishes, no row of it is
+    there to be paired with the new trace (or the old trace with the new row)."""
+    for suffix in (".json", ".npz"):
+        with contextlib.suppress(FileNotFoundError):
+            (runs / f"{run_id}{suffix}").unlink()
+
+
+# --- what a run resolves to (recorded with its row) ----------------------------------------
+
+SOURCE_PACKAGES = ("host", "drive_emulator", "firmware_model", "dbc")
+"""The packages a bench run executes: the host's and the emulator's (a child process)."""
+SOURCE_SUFFIXES = (".py", ".toml", ".dbc", ".csv")
+RUN_LIBRARIES = ("numpy", "scipy", "pymunk", "numba", "python-can", "cantools", "msgpack")
+"""The libraries whose versions can change a run's numbers."""
+
+
+def _package_dir(name: str) -> Path | None:
+    # find_spec of a top-level package locates it without importing it: the host still
+    # never imports the emulator. It is the package ``python -m drive_emulator`` runs (the
+    # same interpreter and environment: host/spawn.py).
+    try:
+        found = importlib.util.find_spec(name)
+    except (ImportError, ValueError):
+        return None
+    if found is None or not found.submodule_search_locations:
+        return None
+    return Path(next(iter(found.submodule_search_locations)))
+
+
+def _version(name: str) -> str | None:
+    try:
+        return importlib.metadata.version(name)
+    except importlib.metadata.PackageNotFoundError:
+        return None
+
+
+@functools.cache
+def code_identity() -> dict[str, Any]:
+    """The code a run executes: canarm's version, a SHA-256 over the source files of
+    :data:`SOURCE_PACKAGES` (committed or not), the versions of :data:`RUN_LIBRARIES` and
+    Python's. Computed once per process (~10 ms)."""
+    digest = hashlib.sha256()
+    for name in SOURCE_PACKAGES:
+        folder = _package_dir(name)
+        digest.update(f"{name}:{folder is not None}\0".encode())
+        if folder is None:
+            continue
+        files = sorted(
+            p
+            for p in folder.rglob("*")
+            if p.suffix in SOURCE_SUFFIXES and "__pycache__" not in p.parts and p.is_file()
+        )
+        for path in files:
+            digest.update(f"{path.relative_to(folder).as_posix()}\0".encode())
+            digest.update(hashlib.sha256(path.read_bytes()).digest())
+    return {
+        "canarm": _version("canarm"),
+        "source_sha256": digest.hexdigest(),
+        "libraries": {name: _version(name) for name in RUN_LIBRARIES},
+        "python": platform.python_version(),
+    }
+
+
+@functools.cache
+def source_commit() -> str | None:
+    """The git commit of the source tree, if it is a git checkout (for the record only:
+    :func:`code_identity` is what decides, and sees uncommitted changes too)."""
+    folder = _package_dir("host")
+    if folder is None or not (folder.parent / ".git").exists():
+        return None
+    try:
+        done = subprocess.run(
+            ["git", "-C", str(folder.parent), "rev-parse", "HEAD"],
+            capture_output=True,
+            text=True,
+            timeout=10,
+            check=False,
+        )
+    except (OSError, subprocess.SubprocessError):
+        return None
+    commit = done.stdout.strip()
+    return commit if done.returncode == 0 and commit else None
+
+
+def builtin_scenarios_dir() -> Path | None:
+    """drive_emulator's folder of built-in scenarios (found, not imported)."""
+    folder = _package_dir("drive_emulator")
+    return folder / "scenarios" if folder is not None else None
+
+
+def resolved_scenario(text: str, folder: Path | None) -> dict[str, Any]:
+    """A scenario file's world as the emulator resolves it: its text, and the text of each
+    base it starts from (``base = "default"``: a built-in name, else a path relative to the
+    file's ``folder``), in order. A base that cannot be read is recorded as such (the run
+    itself then says why it cannot start)."""
+    bases: list[dict[str, Any]] = []
+    current = text
+    for _ in range(16):  # a longer chain loops (the emulator refuses it)
+        try:
+            base = tomllib.loads(current).get("base")
+        except tomllib.TOMLDecodeError as exc:
+            bases.append({"error": f"not valid TOML: {exc}"})
+            break
+        if not isinstance(base, str):
+            break
+        builtin = builtin_scenarios_dir()
+        path: Path | None = None
+        if builtin is not None and "/" not in base and (builtin / f"{base}.toml").is_file():
+            path = builtin / f"{base}.toml"
+        elif folder is not None:
+            path = folder / base
+        try:
+            if path is None:
+                raise OSError("no folder to find it in")
+            current = path.read_text(encoding="utf-8")
+        except (OSError, UnicodeDecodeError) as exc:
+            bases.append({"base": base, "error": str(exc)})
+            break
+        bases.append({"base": base, "text": current})
+        folder = None if path.parent == builtin else path.parent  # as the emulator's _read
+    return {"text": text, "bases": bases}
+
+
+def controller_config(
+    controller: str, preset: str, overrides: Mapping[str, str] | Iterable[tuple[str, str]]
+) -> dict[str, Any]:
+    """The controller's gains as a run resolves them: its preset's config with the overrides
+    applied, every field (a controller or preset that does not exist: the error, which the
+    run itself reports)."""
+    entry = CONTROLLERS.get(controller)
+    try:
+        if entry is None or preset not in entry.presets:
+            raise CanarmError(f"no preset {preset!r} of controller {controller!r}")
+        config = apply_overrides(entry.presets[preset], dict(overrides))
+    except CanarmError as exc:
+        return {"error": str(exc)}
+    if is_dataclass(config) and not isinstance(config, type):
+        return {"type": type(config).__qualname__, **asdict(config)}
+    return {"type": type(config).__qualname__, "repr": repr(config)}
 
 
 class BatchInterrupted(KeyboardInterrupt):
@@ -529,6 +731,7 @@ def run_in_workers(
     KeyboardInterrupt is raised again. A run that was interrupted has no row."""
     ctx = multiprocessing.get_context()
     stop = ctx.Event()
+    collected: set[Future[dict[str, Any] | None]] = set()
 
     def collect(future: Future[dict[str, Any] | None], i: int) -> dict[str, Any] | None:
         try:
@@ -539,6 +742,10 @@ def run_in_workers(
             row = broken(i, exc)
         if row is not None:
             finished(i, row)
+        # Only now: an interrupt before this line (in finished too) leaves the future to the
+        # except path below, which hands its row to finished (again, if finished had
+        # recorded it already: the same row, written the same way).
+        collected.add(future)
         return row
 
     with ProcessPoolExecutor(
@@ -548,18 +755,17 @@ def run_in_workers(
         initargs=(stop, initializer),
     ) as pool:
         futures = {pool.submit(_in_worker, run, *job): i for i, job in enumerate(jobs)}
-        going = set(futures)
         try:
             for future in as_completed(futures):
-                going.discard(future)
                 row = collect(future, futures[future])
                 if row is not None:
                     progress(futures[future], row)
         except KeyboardInterrupt:
             stop.set()
-            for future in going:
+            left = [f for f in futures if f not in collected]
+            for future in left:
                 future.cancel()  # those not handed to a worker yet
-            for future in as_completed(going):  # a second interrupt abandons them
+            for future in as_completed(left):  # a second interrupt abandons them
                 if not future.cancelled():
                     with contextlib.suppress(KeyboardInterrupt):
                         collect(future, futures[future])
@@ -569,13 +775,23 @@ def run_in_workers(
 # --- the command -----------------------------------------------------------------------------
 
 
-def _recorded_spec(spec: RunSpec) -> dict[str, Any]:
-    """What a run ran, as recorded with its row: a row is reused only for the same."""
+def _recorded_spec(spec: RunSpec, out: Path) -> dict[str, Any]:
+    """What a run ran, as recorded with its row: a row is reused only for the same. Not only
+    the spec: what it resolves to (gains, world, settings, host, code), which can change
+    under the same spec (a re-tuned preset, an edited built-in scenario, a new version)."""
+    scenario = scenario_toml(spec.case, AMPLITUDES[spec.amplitude])
     return {
         **asdict(spec),
-        "scenario": scenario_toml(spec.case, AMPLITUDES[spec.amplitude]),
+        "gains": controller_config(spec.controller, spec.preset, spec.overrides),
+        "scenario": resolved_scenario(scenario, _scenario_path(out, spec).parent),
+        "settings": asdict(_settings(spec)),
+        "initial_error_rad": _initial_error(spec),
+        "seed": 0,
+        "host": asdict(HostConfig()),
         "window_s": WINDOW_S,
         "unstable_error_m": UNSTABLE_ERROR_M,
+        "closed_curve_period_s": CLOSED_CURVE_PERIOD_S,
+        "code": code_identity(),
     }
 
 
@@ -589,10 +805,10 @@ def _error_row(spec: RunSpec, exc: Exception) -> dict[str, Any]:
     }
 
 
-def _reusable(runs: Path, spec: RunSpec) -> dict[str, Any] | None:
-    row = stored_row(runs, spec.run_id, _recorded_spec(spec))
-    if row is None or row.get("status") == "error" or not (runs / f"{spec.run_id}.npz").exists():
-        return None  # not run yet, run differently, could not start, or its trace is gone
+def _reusable(runs: Path, spec: RunSpec, recorded: Mapping[str, Any]) -> dict[str, Any] | None:
+    row = stored_row(runs, spec.run_id, recorded)
+    if row is None or row.get("status") == "error":
+        return None  # not run yet, run differently, could not start, or its trace is not it
     return row
 
 
@@ -652,12 +868,15 @@ def run_compare(
             (out / "scenarios" / f"case{case}-{name}.toml").write_text(scenario_toml(case, value))
     runs = out / RUNS_DIR
     runs.mkdir(exist_ok=True)
+    recorded = [_recorded_spec(spec, out) for spec in specs]
     done: dict[int, dict[str, Any]] = {}
     for i, spec in enumerate(specs):
-        row = _reusable(runs, spec)
+        row = _reusable(runs, spec, recorded[i])
         if row is not None:
             done[i] = row
     todo = [i for i in range(len(specs)) if i not in done]
+    for i in todo:
+        forget_run(runs, specs[i].run_id)
     if on_start is not None:
         on_start(len(specs), len(done))
     count = 0
@@ -669,8 +888,8 @@ def run_compare(
             progress(count, len(specs), row)
 
     def finished(j: int, row: dict[str, Any]) -> None:
-        spec = specs[todo[j]]
-        done[todo[j]] = store_row(runs, spec.run_id, _recorded_spec(spec), row)
+        i = todo[j]
+        done[i] = store_row(runs, specs[i].run_id, recorded[i], row)
 
     try:
         for i in sorted(done):

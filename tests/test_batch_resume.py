@@ -11,10 +11,13 @@ to start or to be hit by a Ctrl-C half way. Two tests at the end use the real be
 from __future__ import annotations
 
 import csv
+import dataclasses
+import functools
 import json
 import math
 import os
 import re
+import shutil
 import signal
 import subprocess
 import sys
@@ -22,13 +25,19 @@ import time
 import uuid
 from collections import Counter
 from pathlib import Path
+from types import MappingProxyType
 from typing import Any
 
 import numpy as np
 import pytest
 
+import host.campaign
+import host.compare
 from host.campaign import CampaignRun, faults_command, run_campaign
-from host.compare import BatchInterrupted, RunSpec, run_compare
+from host.compare import BatchInterrupted, RunSpec, run_compare, run_in_workers
+from host.config import HostConfig, JointConfig
+from host.controllers import _REGISTRY
+from host.runner import RunSettings
 
 # --- the stand-in runs ---------------------------------------------------------------------
 
@@ -75,6 +84,11 @@ def fake_compare(spec: RunSpec, out: Path) -> dict[str, Any]:
     if what == "error":  # (next to a trace an earlier run of it left)
         np.savez_compressed(out / "runs" / f"{spec.run_id}.npz", t=np.arange(3.0))
         return {**base, "status": "error", "stop_reason": "could not start"}
+    if what == "trace-then-ctrl-c":  # the Ctrl-C lands between its trace and its row
+        np.savez_compressed(out / "runs" / f"{spec.run_id}.npz", t=np.arange(spec.duration_s))
+        os.kill(os.getpid(), signal.SIGINT)
+        time.sleep(10)
+        raise AssertionError("the run was not interrupted")
     time.sleep(0.25 * spec.duration_s)
     np.savez_compressed(out / "runs" / f"{spec.run_id}.npz", t=np.arange(3.0))
     x = (len(spec.run_id) + spec.case) * 1e-4 + spec.duration_s * 1e-6
@@ -111,7 +125,7 @@ def fake_campaign(spec: CampaignRun, out: Path, rt_priority: int | None) -> dict
     if what == "could-not-run":  # (next to a trace an earlier run of it left)
         np.savez_compressed(out / "runs" / f"{spec.run_id}.npz", t=np.zeros(1))
         return {**row, "status": "crashed", "stop_reason": "could not run: no emulator"}
-    time.sleep(0.2)
+    time.sleep(0.2 * spec.duration_s)
     n = 50
     t = np.arange(n) * 1e-3
     q_ref = np.stack([0.3 + 0.1 * t, 0.6 - 0.1 * t], axis=1)
@@ -132,6 +146,8 @@ def fake_campaign(spec: CampaignRun, out: Path, rt_priority: int | None) -> dict
         stop_reason="",
         wall_time_s=0.2,
     )
+    if what == "crash":  # it ran, with a trace, and then the emulator died
+        row.update(status="crashed", stop_reason="the emulator died")
     return row
 
 
@@ -193,7 +209,16 @@ def test_compare_again_runs_nothing_and_gives_the_same_rows(tmp_path: Path) -> N
     assert set(stored) == set(IDS)
     record = stored[IDS[0]]
     assert record["spec"]["duration_s"] == 1.0 and record["spec"]["controller"] == "smc"
-    assert "[[disturbance]]" in record["spec"]["scenario"]
+    assert "[[disturbance]]" in record["spec"]["scenario"]["text"]
+    # what it resolved to, recorded too: the built-in base's text, the gains, the settings
+    (base,) = record["spec"]["scenario"]["bases"]
+    assert base["base"] == "default" and "[physics]" in base["text"]
+    assert record["spec"]["gains"]["kv_per_s"] == [5.0, 5.0]
+    assert record["spec"]["settings"]["rate_hz"] == 1000.0
+    assert record["spec"]["initial_error_rad"] == [0.05, -0.05]
+    assert record["spec"]["code"]["canarm"] and record["spec"]["code"]["source_sha256"]
+    trace = out / "runs" / f"{IDS[0]}.npz"
+    assert record["trace"]["size"] == trace.stat().st_size and len(record["trace"]["sha256"]) == 64
     assert record["row"]["hf_torque_power_fraction"] is None  # NaN: an empty cell either way
     assert not list((out / "runs").glob(".*"))  # no temporary file left behind
 
@@ -264,6 +289,137 @@ def test_a_row_recorded_for_another_spec_or_without_its_trace_is_not_reused(
     # and back: the run of 1 s is not the one recorded now
     _compare(out)
     assert _executions(out)[IDS[3]] == 3 and sum(_executions(out).values()) == 11
+
+
+def _retuned(monkeypatch: pytest.MonkeyPatch, controller: str, preset: str, **gains: Any) -> None:
+    """As if ``preset`` had been re-tuned (scripts/tune.py, then its new gains in the code)."""
+    entry = _REGISTRY[controller]
+    presets = {**entry.presets, preset: dataclasses.replace(entry.presets[preset], **gains)}
+    monkeypatch.setitem(
+        _REGISTRY, controller, dataclasses.replace(entry, presets=MappingProxyType(presets))
+    )
+
+
+def _edited_default(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
+    """As if the emulator's built-in ``default`` scenario had been edited."""
+    builtin = host.compare.builtin_scenarios_dir()
+    assert builtin is not None
+    edited = tmp_path / "scenarios"
+    shutil.copytree(builtin, edited)
+    text = (edited / "default.toml").read_text()
+    (edited / "default.toml").write_text(text.replace("substep_hz = 8000", "substep_hz = 16000"))
+    assert (edited / "default.toml").read_text() != text
+    monkeypatch.setattr(host.compare, "builtin_scenarios_dir", lambda: edited)
+
+
+FEW = [
+    RunSpec("smc", "tuned", 2, "a2", 0.1, duration_s=0.4),
+    RunSpec("ctpd", "default", 1, "a3", 0.0, duration_s=0.4),
+]
+FEW_IDS = [s.run_id for s in FEW]
+
+
+@pytest.mark.parametrize(
+    "change",
+    ["gains", "settings", "initial error", "built-in base", "host config", "code"],
+)
+def test_a_run_that_would_resolve_differently_under_the_same_spec_runs_again(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, change: str
+) -> None:
+    """The same spec and run id, but what it resolves to has changed: a re-tuned preset's
+    gains, the run settings' defaults, the initial error, the built-in scenario the world
+    starts from, the host config, the code. The rows no longer apply: those runs run again
+    (and, once run, are reused again)."""
+    out = tmp_path / "compare"
+    _compare(out, FEW)
+    assert _executions(out) == Counter(FEW_IDS)
+    rerun = FEW_IDS
+    if change == "gains":
+        _retuned(monkeypatch, "smc", "tuned", kv_per_s=(6.0, 6.0))
+        rerun = FEW_IDS[:1]  # the ctpd run's gains are what they were
+    elif change == "settings":
+        monkeypatch.setattr(
+            host.compare, "RunSettings", functools.partial(RunSettings, rate_hz=500.0)
+        )
+    elif change == "initial error":
+        monkeypatch.setattr(host.compare, "_initial_error", lambda spec: (0.1, -0.1))
+    elif change == "built-in base":
+        _edited_default(monkeypatch, tmp_path)
+    elif change == "host config":
+        host_config = HostConfig(joints=(JointConfig(0, torque_limit_nm=50.0), JointConfig(1)))
+        monkeypatch.setattr(host.compare, "HostConfig", lambda: host_config)
+    else:
+        code = {**host.compare.code_identity(), "source_sha256": "another tree"}
+        monkeypatch.setattr(host.compare, "code_identity", lambda: code)
+    _compare(out, FEW)
+    assert _executions(out) == Counter(FEW_IDS) + Counter(rerun)
+    _compare(out, FEW)
+    assert _executions(out) == Counter(FEW_IDS) + Counter(rerun)
+
+
+def test_a_row_whose_trace_is_not_the_one_recorded_is_not_reused(tmp_path: Path) -> None:
+    out = tmp_path / "compare"
+    _compare(out, FEW)
+    # another trace under its name (a run of another spec, a copy from elsewhere)
+    np.savez_compressed(out / "runs" / f"{FEW_IDS[0]}.npz", t=np.arange(7.0))
+    _compare(out, FEW)
+    assert _executions(out) == Counter(FEW_IDS) + Counter(FEW_IDS[:1])
+    with np.load(out / "runs" / f"{FEW_IDS[0]}.npz") as trace:
+        assert len(trace["t"]) == 3  # the run's own again
+
+
+def test_an_interrupt_between_a_runs_trace_and_its_row_pairs_no_row_with_that_trace(
+    tmp_path: Path,
+) -> None:
+    """A run of another spec under the same id, interrupted after it wrote its trace and
+    before its row: the old row was deleted before it started, so the old spec is not
+    reused next to the new trace; it runs again."""
+    out = tmp_path / "compare"
+    _compare(out, FEW)
+    longer = [dataclasses.replace(FEW[0], duration_s=0.8), FEW[1]]
+    assert longer[0].run_id == FEW_IDS[0]
+    _order(out, FEW_IDS[0], "trace-then-ctrl-c")
+    with pytest.raises(BatchInterrupted) as caught:
+        _compare(out, longer)
+    assert [r["run_id"] for r in caught.value.rows] == FEW_IDS[1:]  # reused
+    assert not (out / "runs" / f"{FEW_IDS[0]}.json").exists()  # the old row is gone
+    assert (out / "runs" / f"{FEW_IDS[0]}.npz").exists()  # the new trace, with no row
+    rows = _compare(out, FEW)
+    assert _executions(out) == Counter(FEW_IDS) + Counter([FEW_IDS[0]] * 2)
+    assert rows[0]["cycles"] == 400
+    with np.load(out / "runs" / f"{FEW_IDS[0]}.npz") as trace:
+        assert len(trace["t"]) == 3
+
+
+def _double(x: int) -> dict[str, Any]:
+    time.sleep(0.1)
+    return {"x": 2 * x}
+
+
+def test_a_run_that_finished_is_kept_when_the_interrupt_comes_while_it_is_recorded() -> None:
+    """A Ctrl-C that lands while a finished run's row is being recorded (in ``finished``,
+    before it is stored): the interrupted batch still collects that row."""
+    recorded: dict[int, dict[str, Any]] = {}
+    calls: list[int] = []
+
+    def finished(i: int, row: dict[str, Any]) -> None:
+        calls.append(i)
+        if len(calls) == 1:
+            raise KeyboardInterrupt  # before this row was stored
+        recorded[i] = row
+
+    with pytest.raises(KeyboardInterrupt):
+        run_in_workers(
+            _double,
+            [(1,), (2,), (3,)],
+            1,
+            None,
+            finished,
+            lambda i, row: None,
+            lambda i, exc: pytest.fail(f"run {i} broke: {exc!r}"),
+        )
+    assert calls[0] in recorded and recorded[calls[0]] == {"x": 2 * (calls[0] + 1)}
+    assert calls.count(calls[0]) == 2 and len(calls) == len(set(calls)) + 1
 
 
 CTRL_C_SCRIPT = """
@@ -376,6 +532,44 @@ def test_campaign_again_reuses_every_run_that_ran_and_retries_what_could_not(
     assert _executions(out)[CAMPAIGN_IDS[3]] == 3 and sum(_executions(out).values()) == 7
     assert rows[3]["onset_s"] == 0.5
     capsys.readouterr()
+
+
+def test_a_crashed_run_is_run_again(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """A run that ran, left its trace and crashed (the emulator died): as compare retries its
+    error runs, the campaign runs it again instead of reporting the old crash for ever."""
+    out = tmp_path / "faults"
+    runs = CAMPAIGN[:2]
+    _order(out, CAMPAIGN_IDS[1], "crash")
+    assert _faults(out, runs) == 1
+    stored = _stored(out)[CAMPAIGN_IDS[1]]
+    assert stored["row"]["status"] == "crashed" and stored["row"]["cycles"] == 50
+    assert stored["trace"] is not None
+    assert _faults(out, runs) == 0
+    assert _executions(out) == Counter(CAMPAIGN_IDS[:2]) + Counter(CAMPAIGN_IDS[1:2])
+    assert [r["status"] for r in _read(out / "faults.csv")] == ["survived", "survived"]
+    capsys.readouterr()
+
+
+@pytest.mark.parametrize("change", ["gains", "settings"])
+def test_a_campaign_run_that_would_resolve_differently_runs_again(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, change: str
+) -> None:
+    """The campaign's controller preset re-tuned, or its run settings changed, with the same
+    run ids: every run runs again."""
+    out = tmp_path / "faults"
+    runs = [dataclasses.replace(r, duration_s=0.5) for r in CAMPAIGN[:2]]
+    rows = run_campaign(out, runs=runs, run=fake_campaign, workers=2)
+    assert [r["status"] for r in rows] == ["survived", "survived"]
+    if change == "gains":
+        _retuned(monkeypatch, "ctpd", "default", kp_per_s2=500.0)
+    else:
+        monkeypatch.setattr(
+            host.campaign, "RunSettings", functools.partial(RunSettings, feedback_hold_s=0.2)
+        )
+    run_campaign(out, runs=runs, run=fake_campaign, workers=2)
+    assert _executions(out) == Counter(CAMPAIGN_IDS[:2] * 2)
+    run_campaign(out, runs=runs, run=fake_campaign, workers=2)
+    assert _executions(out) == Counter(CAMPAIGN_IDS[:2] * 2)
 
 
 # --- through the real bench ------------------------------------------------------------------
