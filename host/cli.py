@@ -336,6 +336,16 @@ def compare_cmd(out: Path, quick: bool, workers: int | None, controllers: tuple[
     _prepare_out(out)
     total = len(matrix(quick, controllers or None))
     failures = 0
+    reused = 0
+
+    def start(total: int, already: int) -> None:
+        nonlocal reused
+        reused = already
+        if already:
+            click.echo(
+                f"compare: {already} of {total} runs already finished in {out}: not run again",
+                err=True,
+            )
 
     def count(row: dict[str, Any]) -> None:
         nonlocal failures
@@ -343,7 +353,8 @@ def compare_cmd(out: Path, quick: bool, workers: int | None, controllers: tuple[
 
     def progress_line(done: int, total: int, row: dict[str, Any]) -> None:
         count(row)  # not a terminal (CI, a pipe): a line per run, as faults and sweep do
-        click.echo(f"compare: {done}/{total} {row['run_id']}: {row['status']}", err=True)
+        if done > reused:  # the reused ones: the one line of start, as faults does
+            click.echo(f"compare: {done}/{total} {row['run_id']}: {row['status']}", err=True)
 
     try:
         if sys.stderr.isatty():
@@ -370,9 +381,11 @@ def compare_cmd(out: Path, quick: bool, workers: int | None, controllers: tuple[
                         task, completed=done, description=f"{row['run_id']}: {row['status']}"
                     )
 
-                rows = run_compare(out, quick, workers, controllers or None, tick)
+                rows = run_compare(out, quick, workers, controllers or None, tick, on_start=start)
         else:
-            rows = run_compare(out, quick, workers, controllers or None, progress_line)
+            rows = run_compare(
+                out, quick, workers, controllers or None, progress_line, on_start=start
+            )
     except BatchInterrupted as exc:
         click.echo(
             f"canarm: compare interrupted: {len(exc.rows)} of {exc.total} runs finished, in "
