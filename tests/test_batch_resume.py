@@ -677,7 +677,9 @@ def test_ctrl_c_in_a_real_campaign_reports_the_runs_that_finished(tmp_path: Path
     assert match and int(match.group(1)) == len(stored) < 11, stderr
     rows = _read(out / "faults.csv")
     assert sorted(r["run_id"] for r in rows) == sorted(stored)
-    assert {r["status"] for r in rows} <= {"survived", "safe-stopped"}, rows
+    # a run the interrupt had cut short would be 'crashed'; 'degraded' is a real result
+    # (a real-time run on a loaded machine can end above the survival bound)
+    assert {r["status"] for r in rows} <= {"survived", "safe-stopped", "degraded"}, rows
     report = (out / "report.md").read_text()
     assert f"interrupted: {len(stored)} of 11 runs" in report
     assert report.count("\n| ") == len(stored) + 1
