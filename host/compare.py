@@ -18,8 +18,9 @@ resolved (preset and overrides), the world (the run's scenario file and the text
 base it names, ``default`` included), the run settings, the initial error, the host config,
 and the code (canarm's version, a digest of the source of the host and the emulator: any
 edit to it, committed or not, runs everything again; the versions of the libraries a run
-computes with, Python's). The json also holds the trace's size and SHA-256. The next invocation with the same ``--out`` reuses a run's row only if
-all of that is the same and the trace on disk is the one recorded; every other run is run
+computes with, Python's). The json also holds the trace's size and SHA-256. The next
+invocation with the same ``--out`` reuses a run's row only if all of that is the same and
+the trace on disk is the one recorded; every other run is run
 again, its old row and trace deleted first (so a row is never paired with another run's
 trace, even if an interrupt lands between the two writes). Runs that could not start
 (status ``error``) are tried again. An interrupt (Ctrl-C) starts no further run, keeps
@@ -43,13 +44,12 @@ import os
 import platform
 import signal
 import subprocess
-import tempfile
 import tomllib
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from concurrent.futures import Future, ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass, is_dataclass
 from pathlib import Path
-from typing import IO, Any
+from typing import Any
 
 import numpy as np
 
@@ -59,6 +59,7 @@ from .controllers import CONTROLLERS, make_controller
 from .controllers.overrides import apply_overrides
 from .errors import CanarmError
 from .metrics import compute_metrics, hf_power_fraction
+from .output import replace_atomically, write_atomic
 from .rtsched import throughput_worker
 from .runner import RunRecord, RunSettings
 from .session import BusChoice, SessionResult, run_session
@@ -432,31 +433,9 @@ def _empty(value: object) -> bool:
 # --- finished runs on disk (shared with ``canarm faults``) ---------------------------------
 
 
-def _replace_atomically(path: Path, write: Callable[[IO[bytes]], object]) -> None:
-    """Write ``path`` through ``write`` so that a reader (or a later run) sees all of it or
-    none: a temporary file beside it, fsync, rename."""
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    try:
-        os.fchmod(fd, 0o644)  # mkstemp's 0600 is for secrets; these are results
-        with os.fdopen(fd, "wb") as fh:
-            write(fh)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        raise
-
-
-def write_atomic(path: Path, text: str) -> None:
-    """Write ``text`` to ``path`` so that a reader (or a later run) sees all of it or none."""
-    _replace_atomically(path, lambda fh: fh.write(text.encode("utf-8")))
-
-
 def save_trace(path: Path, arrays: Mapping[str, np.ndarray]) -> None:
     """A run's trace, ``np.savez_compressed`` of ``arrays``, written atomically."""
-    _replace_atomically(path, lambda fh: np.savez_compressed(fh, **arrays))  # type: ignore[arg-type]
+    replace_atomically(path, lambda fh: np.savez_compressed(fh, **arrays))  # type: ignore[arg-type]
 
 
 def _json_safe(value: Any) -> Any:

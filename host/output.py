@@ -7,18 +7,52 @@ with the same scenario and seed give byte-identical files. Wall-clock figures go
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
-from collections.abc import Mapping
+import os
+import tempfile
+from collections.abc import Callable, Mapping
 from pathlib import Path
-from typing import Any
+from typing import IO, Any
 
 import numpy as np
 
 from .arm_model import ArmParams
 from .runner import RunRecord
 
-__all__ = ["TRACE_COLUMNS", "write_trace", "write_metrics", "plot_tracking"]
+__all__ = [
+    "TRACE_COLUMNS",
+    "replace_atomically",
+    "write_atomic",
+    "write_trace",
+    "write_metrics",
+    "plot_tracking",
+]
+
+
+def replace_atomically(path: Path, write: Callable[[IO[bytes]], object]) -> None:
+    """Write ``path`` through ``write`` so that a reader (or a later run) sees all of it or
+    none: a temporary file beside it, fsync, rename (the resumable sweeps, comparisons and
+    campaigns keep their finished runs this way)."""
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    try:
+        os.fchmod(fd, 0o644)  # mkstemp's 0600 is for secrets; these are results
+        with os.fdopen(fd, "wb") as fh:
+            write(fh)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise
+
+
+def write_atomic(path: Path, text: str) -> None:
+    """Write ``text`` to ``path`` so that a reader (or a later run) sees all of it or none."""
+    replace_atomically(path, lambda fh: fh.write(text.encode("utf-8")))
+
 
 TRACE_COLUMNS = (
     "t",

@@ -34,6 +34,7 @@ from typing import Any
 from .compare import record_metrics, run_through_bench, write_csv
 from .config import HostConfig
 from .errors import CanarmError
+from .output import write_atomic
 from .rtsched import throughput_worker
 from .runner import RunSettings
 from .sweep_spec import (
@@ -122,22 +123,6 @@ def execute_task(task: RunTask) -> dict[str, Any]:
 # --- results on disk ---------------------------------------------------------------------
 
 
-def _write_atomic(path: Path, text: str) -> None:
-    """Write ``text`` to ``path`` so that a reader (or a later run) sees all of it or none."""
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    try:
-        os.fchmod(fd, 0o644)  # mkstemp's 0600 is for secrets; these are results
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        raise
-
-
 def _json_safe(value: Any) -> Any:
     if isinstance(value, float) and value != value:
         return None  # NaN: JSON has none; an empty cell in the CSV
@@ -146,7 +131,7 @@ def _json_safe(value: Any) -> Any:
 
 def _store(out: Path, run: SweepRun, row: Mapping[str, Any]) -> dict[str, Any]:
     record = {"key": run.key, **run.params, **{k: _json_safe(v) for k, v in row.items()}}
-    _write_atomic(out / RUNS_DIR / f"{run.key}.json", json.dumps(record, indent=1) + "\n")
+    write_atomic(out / RUNS_DIR / f"{run.key}.json", json.dumps(record, indent=1) + "\n")
     return record
 
 
