@@ -60,8 +60,8 @@ from .compare import (
     BatchInterrupted,
     code_identity,
     controller_config,
-    forget_run,
     resolved_scenario,
+    resume,
     run_in_workers,
     run_through_bench,
     save_trace,
@@ -430,23 +430,13 @@ def run_campaign(
     for spec in specs:
         _scenario_path(out, spec).write_text(scenario_text(spec))
     recorded = [_recorded_spec(spec, out, rt_priority) for spec in specs]
-    done: dict[int, dict[str, Any]] = {}
-    for i, spec in enumerate(specs):
-        row = _reusable(store, spec, recorded[i])
-        if row is not None:
-            done[i] = row
-    for i, spec in enumerate(specs):
-        if i not in done:
-            forget_run(store, spec.run_id)
-    if on_start is not None:
-        on_start(len(specs), len(done))
-    count = 0
-
-    def tick(row: dict[str, Any]) -> None:
-        nonlocal count
-        count += 1
-        if progress is not None:
-            progress(count, len(specs), row)
+    done, tick = resume(
+        store,
+        [s.run_id for s in specs],
+        lambda i: _reusable(store, specs[i], recorded[i]),
+        progress,
+        on_start,
+    )
 
     stages = (
         ([i for i, s in enumerate(specs) if s.mode != "realtime"], workers or os.cpu_count() or 1),

@@ -507,6 +507,39 @@ def stored_row(runs: Path, run_id: str, spec: Mapping[str, Any]) -> dict[str, An
     return row
 
 
+def resume(
+    runs: Path,
+    run_ids: Sequence[str],
+    reusable: Callable[[int], dict[str, Any] | None],
+    progress: Callable[[int, int, dict[str, Any]], None] | None,
+    on_start: Callable[[int, int], None] | None,
+) -> tuple[dict[int, dict[str, Any]], Callable[[dict[str, Any]], None]]:
+    """Where a resumed batch (compare, a fault campaign) starts: the rows a previous
+    invocation finished that still apply (``reusable(i)``), by run index; every other run's
+    old row and trace deleted (``forget_run``); ``on_start(total, reused)`` told; and the
+    ``tick(row)`` that counts a run as done for ``progress`` (the caller ticks the reused
+    rows first)."""
+    done: dict[int, dict[str, Any]] = {}
+    for i in range(len(run_ids)):
+        row = reusable(i)
+        if row is not None:
+            done[i] = row
+    for i, run_id in enumerate(run_ids):
+        if i not in done:
+            forget_run(runs, run_id)
+    if on_start is not None:
+        on_start(len(run_ids), len(done))
+    count = 0
+
+    def tick(row: dict[str, Any]) -> None:
+        nonlocal count
+        count += 1
+        if progress is not None:
+            progress(count, len(run_ids), row)
+
+    return done, tick
+
+
 def forget_run(runs: Path, run_id: str) -> None:
     """Delete a run's row and trace before it runs again: until it finishes, no row of it is
     there to be paired with the new trace (or the old trace with the new row)."""
@@ -848,23 +881,14 @@ def run_compare(
     runs = out / RUNS_DIR
     runs.mkdir(exist_ok=True)
     recorded = [_recorded_spec(spec, out) for spec in specs]
-    done: dict[int, dict[str, Any]] = {}
-    for i, spec in enumerate(specs):
-        row = _reusable(runs, spec, recorded[i])
-        if row is not None:
-            done[i] = row
+    done, tick = resume(
+        runs,
+        [s.run_id for s in specs],
+        lambda i: _reusable(runs, specs[i], recorded[i]),
+        progress,
+        on_start,
+    )
     todo = [i for i in range(len(specs)) if i not in done]
-    for i in todo:
-        forget_run(runs, specs[i].run_id)
-    if on_start is not None:
-        on_start(len(specs), len(done))
-    count = 0
-
-    def tick(row: dict[str, Any]) -> None:
-        nonlocal count
-        count += 1
-        if progress is not None:
-            progress(count, len(specs), row)
 
     def finished(j: int, row: dict[str, Any]) -> None:
         i = todo[j]
