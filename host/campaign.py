@@ -58,6 +58,7 @@ from .arm_model import ArmParams
 from .compare import (
     RUNS_DIR,
     BatchInterrupted,
+    RunLines,
     code_identity,
     controller_config,
     resolved_scenario,
@@ -584,26 +585,14 @@ def faults_command(
     except OSError as exc:
         raise CanarmError(f"cannot write to output directory {out}: {exc}") from None
     machine = f"{platform.machine()} ({os.cpu_count()} cores), Python {platform.python_version()}"
-    reused = 0
-
-    def start(total: int, already: int) -> None:
-        nonlocal reused
-        reused = already
-        if already:
-            click.echo(
-                f"faults: {already} of {total} runs already finished in {out}: not run again",
-                err=True,
-            )
-
-    def line(done: int, total: int, row: dict[str, Any]) -> None:
-        if done > reused:
-            click.echo(f"faults: {done}/{total} {row['run_id']}: {row['status']}", err=True)
-
+    lines = RunLines("faults", out)
     try:
         if rt_priority is not None:
             use_fifo(rt_priority)  # fails here, in one line, if it cannot be had
             os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
-        rows = run_campaign(out, quick, workers, line, runs, rt_priority, run=run, on_start=start)
+        rows = run_campaign(
+            out, quick, workers, lines.line, runs, rt_priority, run=run, on_start=lines.start
+        )
     except BatchInterrupted as exc:
         report = write_report(out, exc.rows, quick, machine, interrupted_of=exc.total)
         click.echo(

@@ -327,7 +327,7 @@ def compare_cmd(out: Path, quick: bool, workers: int | None, controllers: tuple[
     bench, then write results.csv, closed_curve.csv, report.md and figures to OUT."""
     import platform
 
-    from .compare import BatchInterrupted, matrix, run_compare
+    from .compare import BatchInterrupted, RunLines, matrix, run_compare
     from .report import write_report
 
     unknown = [c for c in controllers if c not in CONTROLLERS]
@@ -336,16 +336,7 @@ def compare_cmd(out: Path, quick: bool, workers: int | None, controllers: tuple[
     _prepare_out(out)
     total = len(matrix(quick, controllers or None))
     failures = 0
-    reused = 0
-
-    def start(total: int, already: int) -> None:
-        nonlocal reused
-        reused = already
-        if already:
-            click.echo(
-                f"compare: {already} of {total} runs already finished in {out}: not run again",
-                err=True,
-            )
+    lines = RunLines("compare", out)
 
     def count(row: dict[str, Any]) -> None:
         nonlocal failures
@@ -353,8 +344,7 @@ def compare_cmd(out: Path, quick: bool, workers: int | None, controllers: tuple[
 
     def progress_line(done: int, total: int, row: dict[str, Any]) -> None:
         count(row)  # not a terminal (CI, a pipe): a line per run, as faults and sweep do
-        if done > reused:  # the reused ones: the one line of start, as faults does
-            click.echo(f"compare: {done}/{total} {row['run_id']}: {row['status']}", err=True)
+        lines.line(done, total, row)
 
     try:
         if sys.stderr.isatty():
@@ -381,10 +371,12 @@ def compare_cmd(out: Path, quick: bool, workers: int | None, controllers: tuple[
                         task, completed=done, description=f"{row['run_id']}: {row['status']}"
                     )
 
-                rows = run_compare(out, quick, workers, controllers or None, tick, on_start=start)
+                rows = run_compare(
+                    out, quick, workers, controllers or None, tick, on_start=lines.start
+                )
         else:
             rows = run_compare(
-                out, quick, workers, controllers or None, progress_line, on_start=start
+                out, quick, workers, controllers or None, progress_line, on_start=lines.start
             )
     except BatchInterrupted as exc:
         click.echo(

@@ -66,6 +66,7 @@ from .session import BusChoice, SessionResult, run_session
 from .trajectories import load_trajectory
 
 __all__ = [
+    "RunLines",
     "AMPLITUDES",
     "BatchInterrupted",
     "CASES",
@@ -538,6 +539,35 @@ def resume(
             progress(count, len(run_ids), row)
 
     return done, tick
+
+
+class RunLines:
+    """The plain progress lines of a resumed batch (``canarm faults``; ``canarm compare`` off
+    a terminal): one line for the runs an earlier invocation finished (``start``, as
+    ``on_start``), then one per run this one runs (``line``, as ``progress``)."""
+
+    def __init__(self, command: str, out: Path) -> None:
+        self._command = command
+        self._out = out
+        self.reused = 0
+
+    def start(self, total: int, already: int) -> None:
+        self.reused = already
+        if already:
+            _stderr(
+                f"{self._command}: {already} of {total} runs already finished in {self._out}: "
+                "not run again"
+            )
+
+    def line(self, done: int, total: int, row: Mapping[str, Any]) -> None:
+        if done > self.reused:
+            _stderr(f"{self._command}: {done}/{total} {row['run_id']}: {row['status']}")
+
+
+def _stderr(text: str) -> None:
+    import click
+
+    click.echo(text, err=True)
 
 
 def forget_run(runs: Path, run_id: str) -> None:
