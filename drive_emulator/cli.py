@@ -18,9 +18,10 @@ import can
 import click
 
 from dbc import Codec, ids
+from dbc.transport.settings import BusSettingsError, open_bus
+from dbc.transport.udp import BenchUdpBus
 
 from .babble import Babbler
-from .bus import BusSettingsError, open_bus
 from .core import EmulatorCore, TimeMode
 from .faults import parse_faults
 from .pacing import WirePacer
@@ -310,15 +311,18 @@ def main(
         # Receive filters for our drives' ids and the simulation range (on socketcan the
         # kernel's): another emulator's or drive's traffic on a shared bus never wakes us.
         bus = open_bus(
-            interface, channel, bitrate, port, node_ids=[d.node_id for d in world.drives]
+            interface,
+            channel,
+            bitrate,
+            port,
+            node_ids=[d.node_id for d in world.drives],
+            program="canarm-drive",
         )
     except BusSettingsError as exc:
         raise click.UsageError(str(exc)) from None
     runner: EmulatorRunner | None = None
     try:  # until the run starts, any failure shuts the bus (and closes the records) first
-        where = f"{type(bus).__name__} {getattr(bus, 'channel', None) or channel or ''}".strip()
-        if port is not None:
-            where += f" port {port}"
+        where = _where(bus, channel, port)
         if bus_check:
             taken = _nodes_answering(bus, [d.node_id for d in world.drives])
             if taken:
@@ -355,7 +359,7 @@ def main(
         babbler = None
         if faults.babble_hz > 0.0:
             babbler = Babbler(
-                lambda: open_bus(interface, channel, bitrate, port),
+                lambda: open_bus(interface, channel, bitrate, port, program="canarm-drive"),
                 faults,
                 core.seed,
                 lambda: core.time_us,
@@ -396,6 +400,14 @@ def main(
 
 
 BUS_CHECK_S = 0.2
+
+
+def _where(bus: can.BusABC, channel: str | None, port: int | None) -> str:
+    """The bus as the banner names it: a udp bench bus by its group and port."""
+    if isinstance(bus, BenchUdpBus):
+        return f"canarm_udp group {bus.group} port {bus.port}"
+    where = f"{type(bus).__name__} {getattr(bus, 'channel', None) or channel or ''}".strip()
+    return where + (f" port {port}" if port is not None else "")
 
 
 def _nodes_answering(bus: can.BusABC, nodes: list[int]) -> list[int]:

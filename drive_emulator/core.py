@@ -189,7 +189,7 @@ class EmulatorCore:
         self.truth_sink: Callable[[int, Frame], None] | None = None
         """Where the truth frames of a step whose Sim_Step asks to keep them off the bus
         (``SimStepFlag.TRUTH_OFF_BUS``) go, with the simulated time they hold: the truth
-        record (host/truth.py). Without one they are sent as usual. They reach it at
+        record (host/run/truth.py). Without one they are sent as usual. They reach it at
         ``flush_truth`` (or the next ``handle``), not during the step."""
         self._pending_truth: tuple[int, ArmState] | None = None
         self.disarms: list[DisarmEvent] = []

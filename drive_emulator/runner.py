@@ -27,9 +27,10 @@ from typing import IO, Any
 import can
 
 from dbc import EchoFilter, Frame
+from dbc.transport.gcpause import CollectorPause
+from dbc.transport.message import echoes_own_frames, frame_from_message, message_from_frame
+from dbc.transport.udp import use_lockstep_spin
 
-from ._gcpause import CollectorPause
-from ._udpbus import BenchMessage, echoes_own_frames, use_lockstep_spin
 from .core import EmulatorCore, TimeMode
 from .faults import DelayLine, FaultInjector, FaultSpec
 from .pacing import WirePacer
@@ -40,34 +41,12 @@ _MAX_CATCH_UP = 10
 __all__ = [
     "EmulatorRunner",
     "RunnerConfig",
-    "frame_from_message",
-    "message_from_frame",
     "TruthRecord",
 ]
 
 
-def frame_from_message(msg: can.Message) -> Frame:
-    return Frame(
-        arbitration_id=msg.arbitration_id,
-        data=bytes(msg.data),
-        is_extended=msg.is_extended_id,
-        is_remote=msg.is_remote_frame,
-        dlc=msg.dlc,
-    )
-
-
-def message_from_frame(frame: Frame) -> can.Message:
-    return BenchMessage.make(
-        frame.arbitration_id,
-        frame.data,
-        frame.is_extended,
-        frame.is_remote,
-        frame.dlc if frame.dlc is not None else len(frame.data),
-    )
-
-
 def truth_line(time_us: int, frame: Frame) -> str:
-    """One line of the truth record (host/truth.py reads them)."""
+    """One line of the truth record (host/run/truth.py reads them)."""
     return f"{time_us},{frame.arbitration_id:x},{frame.data.hex()}\n"
 
 
@@ -105,7 +84,7 @@ class RunnerConfig:
     pace_bitrate: int | None = None
     """Pace every frame at its wire time on a bus of this bitrate (see pacing.py)."""
     truth_record_path: Path | None = None
-    """Where the truth frames a host asks to keep off the bus go (host/truth.py)."""
+    """Where the truth frames a host asks to keep off the bus go (host/run/truth.py)."""
 
 
 _IDLE_WAIT_S = 0.01
@@ -128,7 +107,7 @@ class EmulatorRunner:
         """Real time: periods skipped, not simulated, because the emulator fell too far behind."""
         # Interfaces such as udp_multicast hand a sender its own frames back: recognised here
         # and skipped, before decoding (and before any fault draws, so faults stay seeded).
-        # canarm's udp bus has the kernel drop them instead (_udpbus.py).
+        # canarm's udp bus has the kernel drop them instead (dbc/transport/udp.py).
         self._echo = EchoFilter() if echoes_own_frames(bus) else None
         spec = config.faults
         if spec.any:
@@ -145,10 +124,10 @@ class EmulatorRunner:
         self._disarms_logged = 0
         self._truth: TruthRecord | None = None
         if core.mode == TimeMode.LOCKSTEP:
-            use_lockstep_spin(bus)  # udp: poll briefly before sleeping (_udpbus.py)
+            use_lockstep_spin(bus)  # udp: poll briefly before sleeping (dbc/transport/udp.py)
         self.pacer = WirePacer(config.pace_bitrate) if config.pace_bitrate else None
         self.gc = CollectorPause()
-        """The cyclic collector runs only at ``gc.due`` points while ``run`` runs (_gcpause.py)."""
+        """The cyclic collector runs only at ``gc.due`` points while ``run`` runs."""
 
     # --- lifecycle ----------------------------------------------------------------------
 

@@ -29,8 +29,8 @@ from typing import Any
 
 import numpy as np
 
-from .arm_model import DEFAULT_ARM_PRESET, ArmParams, arm_preset
-from .errors import ConfigError, TrajectoryError
+from host.arm.model import DEFAULT_ARM_PRESET, ArmParams, arm_preset
+from host.errors import ConfigError, TrajectoryError
 
 __all__ = ["JointConfig", "HostConfig", "load_host_config", "check_joint_limits"]
 

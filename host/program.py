@@ -4,7 +4,7 @@ Importing the CLI (numpy, click, python-can, cantools) takes ~0.3 s. A Ctrl-C in
 used to end in a forty-line ``KeyboardInterrupt`` traceback from deep inside some import:
 nothing has started yet, so the program now simply ends, as any Unix program interrupted
 there does (killed by SIGINT, exit status 130 in a shell). Once the CLI is loaded, Python's
-own handler is back and every interrupt is handled as ``host.cli`` says.
+own handler is back and every interrupt is handled as ``host.cli.main`` says.
 
 Only Python's own handler is swapped: a program started with SIGINT ignored (a background
 job of a non-interactive shell) keeps ignoring it. (A Ctrl-C in the interpreter's own
@@ -20,7 +20,7 @@ def entry() -> None:
     ours = signal.getsignal(signal.SIGINT) is signal.default_int_handler
     if ours:
         signal.signal(signal.SIGINT, signal.SIG_DFL)
-    from .cli import entry as run
+    from host.cli.main import entry as run
 
     if ours:
         signal.signal(signal.SIGINT, signal.default_int_handler)

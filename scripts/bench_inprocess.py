@@ -26,18 +26,18 @@ import can
 import numpy as np
 
 from dbc import Codec, EncoderEstimates, Frame, SetInputTorque, SimStep, SimStepDone
+from dbc.transport.message import BenchMessage
 from drive_emulator import EmulatorCore, load_scenario
-from drive_emulator._udpbus import BenchMessage
 from drive_emulator.arm import _cp, _ffi
 from drive_emulator.runner import EmulatorRunner, RunnerConfig
-from host.bench import _playback, _rtf
-from host.client import ArmClient
+from host.arm.trajectories import load_trajectory
 from host.config import HostConfig
 from host.controllers import make_controller
 from host.controllers.base import JointState, Reference
-from host.runner import run_loop
-from host.trajectories import load_trajectory
-from host.truth import fill_truth
+from host.drives.client import ArmClient
+from host.run.loop import run_loop
+from host.run.truth import fill_truth
+from host.studies.bench import _playback, _rtf
 
 
 class _EmulatorTurnBus(can.BusABC):
@@ -260,7 +260,7 @@ def measure_lean(duration_s: float) -> dict[str, Any]:
 
 def measure(duration_s: float, out: Path, threaded: bool = False) -> dict[str, Any]:
     how = (
-        "the emulator's EmulatorRunner.run in a thread of its own, host.runner.run_loop in the "
+        "the emulator's EmulatorRunner.run in a thread of its own, host.run.loop.run_loop in the "
         "main thread"
         if threaded
         else "one thread: the emulator's EmulatorRunner.drain runs whenever the host waits for "

@@ -32,8 +32,8 @@ import psutil
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from host.sweep import run_sweep  # noqa: E402
-from host.sweep_spec import parse_spec  # noqa: E402
+from host.studies.sweep import run_sweep  # noqa: E402
+from host.studies.sweep_spec import parse_spec  # noqa: E402
 
 
 def _own_cpu_s() -> float:

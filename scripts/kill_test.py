@@ -48,9 +48,9 @@ sys.path.insert(0, str(ROOT))
 import can  # noqa: E402
 import cantools  # noqa: E402
 
-from host.spawn import emulator_pids  # noqa: E402
+from host.drives.spawn import emulator_pids  # noqa: E402
 
-CANARM = [sys.executable, "-c", "from host.cli import main; main()"]
+CANARM = [sys.executable, "-c", "from host.cli.main import main; main()"]
 DRIVE = [sys.executable, "-m", "drive_emulator"]
 WATCHDOG_S = 0.1  # the default scenario's watchdog_timeout_s
 CONTROL_PERIOD_S = 0.001  # 1 kHz
@@ -80,7 +80,7 @@ def _fresh_bus() -> list[str]:
 
 def _group_of(log: Path) -> str:
     first = log.read_text().splitlines()[0]
-    return first.split(" on BenchUdpBus ")[1].split()[0]
+    return first.split(" on canarm_udp group ")[1].split()[0]
 
 
 def _wait_moving(out: Path, proc: subprocess.Popen[bytes], timeout: float = 30.0) -> float:

@@ -29,13 +29,13 @@ import numpy as np
 from bench_inprocess import median_us
 
 from dbc import Codec, EncoderEstimates, SetInputTorque, SimStep, SimStepDone
+from dbc.transport.message import BenchMessage
 from drive_emulator import EmulatorCore, load_scenario
-from drive_emulator._udpbus import BenchMessage
-from host.client import ArmClient
+from host.arm.trajectories import load_trajectory
 from host.config import HostConfig
 from host.controllers import make_controller
 from host.controllers.base import JointState, Reference
-from host.trajectories import load_trajectory
+from host.drives.client import ArmClient
 
 
 class _Sink(can.BusABC):

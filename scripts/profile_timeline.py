@@ -81,10 +81,10 @@ def _emulator_main() -> None:
 def _host(duration: float, compiled: bool) -> None:
     from dbc import SIM_KIND_STEP, sim_arbitration_id
     from dbc.ids import SIM_GLOBAL_NODE
-    from host import spawn
-    from host.bench import _playback
-    from host.client import ArmClient
-    from host.session import BusChoice, run_session
+    from host.drives import spawn
+    from host.drives.client import ArmClient
+    from host.run.session import BusChoice, run_session
+    from host.studies.bench import _playback
 
     work = Path(tempfile.mkdtemp(prefix="canarm-timeline-"))
     os.environ[STAMPS_ENV] = str(work / "emulator.json")

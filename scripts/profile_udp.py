@@ -22,8 +22,8 @@ import tempfile
 import time
 from pathlib import Path
 
-from host.bench import _playback
-from host.session import BusChoice, run_session
+from host.run.session import BusChoice, run_session
+from host.studies.bench import _playback
 
 
 def _usage() -> tuple[float, float, float, float, float]:

@@ -30,7 +30,7 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 from typing import Any
 
-from host.compare import AMPLITUDES, RunSpec, execute, scenario_toml
+from host.studies.compare import AMPLITUDES, RunSpec, execute, scenario_toml
 
 TV_BUDGET_NM_S = 5000.0
 """Torque total variation per second allowed on 8-10 s (both joints): an average change of

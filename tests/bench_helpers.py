@@ -12,17 +12,15 @@ from pathlib import Path
 from typing import Any
 
 import can
-import numpy as np
 
 from dbc import Codec
 from drive_emulator import EmulatorCore, Scenario
 from drive_emulator.faults import FaultSpec
 from drive_emulator.runner import EmulatorRunner, RunnerConfig
-from host.client import ArmClient
 from host.config import HostConfig
-from host.controllers import make_controller
-from host.runner import RunRecord, RunSettings, run_loop
-from host.trajectories import load_trajectory
+from host.drives.client import ArmClient
+from host.run.loop import RunRecord, RunSettings, run_loop
+from host.run.plan import plan_run
 
 
 class LossyBus(can.BusABC):
@@ -110,13 +108,14 @@ def play(
 ) -> RunRecord:
     cfg = host_config or HostConfig()
     settings = RunSettings(duration_s=duration_s)
-    ref = load_trajectory(trajectory, cfg.arm).sample(np.arange(settings.cycles) / settings.rate_hz)
+    plan = plan_run(cfg, settings, controller, preset, trajectory=trajectory)
+    ref = plan.ref
     b.client.wait_present(5.0)
     b.client.sim_reset(ref.q[0], ref.dq[0])
     b.client.bring_up()
     rec = run_loop(
         b.client,
-        make_controller(controller, preset, cfg.arm),
+        plan.controller,
         ref,
         settings,
         truth_on_bus=truth_on_bus,

@@ -1,4 +1,4 @@
-"""Unit tests of the host's analytic 2-link arm model (host/arm_model.py).
+"""Unit tests of the host's analytic 2-link arm model (host/arm/model.py).
 
 Finite-difference tolerances: a central difference with step h has truncation error
 h²/6·|f‴| and rounding error about eps·|f|/h. With h = 1e-5, |f| ≲ 30 and |f‴| ≲ 100 both are
@@ -12,7 +12,7 @@ import math
 import numpy as np
 import pytest
 
-from host.arm_model import (
+from host.arm.model import (
     ARM_PRESETS,
     COM,
     IK_BOUNDARY_MARGIN_M,

@@ -7,7 +7,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from host.arm_model import ROD
+from host.arm.model import ROD
 from host.controllers import JointState, Reference, make_controller
 from host.controllers.at2fsmc import AT2FSMC, PRESETS, AT2FSMCConfig
 from host.errors import ConfigError

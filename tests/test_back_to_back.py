@@ -10,9 +10,9 @@ from bench_helpers import bench, play
 
 from dbc import AxisState
 from drive_emulator import load_scenario
-from host.arm_model import arm_preset
+from host.arm.model import arm_preset
 from host.config import HostConfig, JointConfig
-from host.metrics import compute_metrics
+from host.run.metrics import compute_metrics
 
 
 def _rms_cart_mm(rec) -> float:  # type: ignore[no-untyped-def]

@@ -25,7 +25,8 @@ from scipy import signal
 from scipy.optimize import fsolve
 from scipy.special import binom, gammaln
 
-from host.arm_model import ROD, ArmParams
+from host.arm.model import ROD, ArmParams
+from host.arm.trajectories import JointSineTrajectory, Trajectory, load_trajectory
 from host.controllers import CONTROLLERS, Controller, JointState, Reference, make_controller
 from host.controllers.computed_torque import ComputedTorque, ComputedTorqueConfig
 from host.controllers.fpid import PRESETS as FPID_PRESETS
@@ -52,7 +53,6 @@ from host.controllers.smc import (
     SmcSatConfig,
 )
 from host.errors import ConfigError
-from host.trajectories import JointSineTrajectory, Trajectory, load_trajectory
 
 DT = 1e-3
 LAM, KV, KMU, PSI = 0.9, 1.67, 5.0, 0.05  # the paper presets (spec §8)

@@ -31,13 +31,14 @@ from typing import Any
 import numpy as np
 import pytest
 
-import host.campaign
-import host.compare
-from host.campaign import CampaignRun, faults_command, run_campaign
-from host.compare import BatchInterrupted, RunSpec, run_compare, run_in_workers
+import host.studies.campaign
+import host.studies.compare
+from host.cli.faults import faults_command
 from host.config import HostConfig, JointConfig
 from host.controllers import _REGISTRY
-from host.runner import RunSettings
+from host.run.loop import RunSettings
+from host.studies.campaign import CampaignRun, run_campaign
+from host.studies.compare import BatchInterrupted, RunSpec, run_compare, run_in_workers
 
 # --- the stand-in runs ---------------------------------------------------------------------
 
@@ -302,14 +303,14 @@ def _retuned(monkeypatch: pytest.MonkeyPatch, controller: str, preset: str, **ga
 
 def _edited_default(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
     """As if the emulator's built-in ``default`` scenario had been edited."""
-    builtin = host.compare.builtin_scenarios_dir()
+    builtin = host.studies.compare.builtin_scenarios_dir()
     assert builtin is not None
     edited = tmp_path / "scenarios"
     shutil.copytree(builtin, edited)
     text = (edited / "default.toml").read_text()
     (edited / "default.toml").write_text(text.replace("substep_hz = 8000", "substep_hz = 16000"))
     assert (edited / "default.toml").read_text() != text
-    monkeypatch.setattr(host.compare, "builtin_scenarios_dir", lambda: edited)
+    monkeypatch.setattr(host.studies.compare, "builtin_scenarios_dir", lambda: edited)
 
 
 FEW = [
@@ -339,18 +340,18 @@ def test_a_run_that_would_resolve_differently_under_the_same_spec_runs_again(
         rerun = FEW_IDS[:1]  # the ctpd run's gains are what they were
     elif change == "settings":
         monkeypatch.setattr(
-            host.compare, "RunSettings", functools.partial(RunSettings, rate_hz=500.0)
+            host.studies.compare, "RunSettings", functools.partial(RunSettings, rate_hz=500.0)
         )
     elif change == "initial error":
-        monkeypatch.setattr(host.compare, "_initial_error", lambda spec: (0.1, -0.1))
+        monkeypatch.setattr(host.studies.compare, "_initial_error", lambda spec: (0.1, -0.1))
     elif change == "built-in base":
         _edited_default(monkeypatch, tmp_path)
     elif change == "host config":
         host_config = HostConfig(joints=(JointConfig(0, torque_limit_nm=50.0), JointConfig(1)))
-        monkeypatch.setattr(host.compare, "HostConfig", lambda: host_config)
+        monkeypatch.setattr(host.studies.compare, "HostConfig", lambda: host_config)
     else:
-        code = {**host.compare.code_identity(), "source_sha256": "another tree"}
-        monkeypatch.setattr(host.compare, "code_identity", lambda: code)
+        code = {**host.studies.compare.code_identity(), "source_sha256": "another tree"}
+        monkeypatch.setattr(host.studies.compare, "code_identity", lambda: code)
     _compare(out, FEW)
     assert _executions(out) == Counter(FEW_IDS) + Counter(rerun)
     _compare(out, FEW)
@@ -427,7 +428,7 @@ import sys
 from pathlib import Path
 sys.path.insert(0, {tests!r})
 from test_batch_resume import fake_compare
-from host.compare import BatchInterrupted, RunSpec, run_compare
+from host.studies.compare import BatchInterrupted, RunSpec, run_compare
 specs = [
     RunSpec("smc", "tuned", 2, "a2", 0.1, duration_s=1.0),
     RunSpec("smc", "tuned", 1, "a1", 0.0, duration_s=1.0),
@@ -564,7 +565,9 @@ def test_a_campaign_run_that_would_resolve_differently_runs_again(
         _retuned(monkeypatch, "ctpd", "default", kp_per_s2=500.0)
     else:
         monkeypatch.setattr(
-            host.campaign, "RunSettings", functools.partial(RunSettings, feedback_hold_s=0.2)
+            host.studies.campaign,
+            "RunSettings",
+            functools.partial(RunSettings, feedback_hold_s=0.2),
         )
     run_campaign(out, runs=runs, run=fake_campaign, workers=2)
     assert _executions(out) == Counter(CAMPAIGN_IDS[:2] * 2)

@@ -1,4 +1,4 @@
-"""host.bench: the bench runs end to end and reports plausible figures. Nothing here judges
+"""host.studies.bench: the bench runs end to end and reports plausible figures. Nothing here judges
 a timing: speeds are reported by the bench, never asserted."""
 
 from __future__ import annotations
@@ -23,8 +23,8 @@ from dbc import (
 )
 from dbc.ids import CMD_HEARTBEAT
 from dbc.wire import frame_bits
-from host.bench import BENCH_FILE, _period_stats, bench_bus_load, format_table, run_bench
 from host.controllers import CONTROLLERS
+from host.studies.bench import BENCH_FILE, _period_stats, bench_bus_load, format_table, run_bench
 
 SECTIONS = (
     "controller_step_us",

@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-CANARM = [sys.executable, "-c", "from host.cli import main; main()"]
+CANARM = [sys.executable, "-c", "from host.cli.main import main; main()"]
 
 
 def _canarm(*args: str, timeout: float = 300.0) -> subprocess.CompletedProcess[str]:

@@ -18,11 +18,11 @@ import pytest
 from bench_helpers import wait_for_truth
 from click.testing import CliRunner
 
-from host.cli import main
-from host.spawn import emulator_pids
+from host.cli.main import main
+from host.drives.spawn import emulator_pids
 
 ROOT = Path(__file__).resolve().parents[1]
-CANARM = [sys.executable, "-c", "from host.cli import main; main()"]
+CANARM = [sys.executable, "-c", "from host.cli.main import main; main()"]
 
 
 def _invoke(*args: str) -> tuple[int, str]:
@@ -132,7 +132,7 @@ def _play(out: Path, *args: str, timeout: float = 120.0) -> subprocess.Completed
 def _emulator_pids(out: Path) -> list[int]:
     """Processes still running the emulator of the run whose results are in ``out``."""
     first = (out / "emulator.log").read_text().splitlines()[0]
-    group = first.split(" on BenchUdpBus ")[1].split()[0]
+    group = first.split(" on canarm_udp group ")[1].split()[0]
     return emulator_pids(group)
 
 
@@ -153,7 +153,7 @@ def test_lockstep_playback_over_udp_multicast(tmp_path: Path) -> None:
     assert m["rms_cartesian_error_m"] <= 2e-3
     # (its speed is the benchmark's to report, not a test's: the machine may be loaded)
     assert m["real_time_factor"] > 0.0 and m["wall_time_s"] > 0.0
-    # the run's CPU wake-up latency request, held or why not (host/rtsched.py)
+    # the run's CPU wake-up latency request, held or why not (host/run/rtsched.py)
     assert m["cpu_wakeup_latency"].startswith(("0 us requested", "not ", "refused"))
     for name in ("metrics.json", "trace.csv", "bus.log", "tracking.png"):
         assert (a / name).stat().st_size > 0
@@ -307,7 +307,7 @@ def test_a_second_interrupt_while_closing_keeps_the_results(tmp_path: Path) -> N
 def test_the_interrupt_shield_defers_while_closing_and_abandons_writing_at_the_third(
     capsys: pytest.CaptureFixture[str],
 ) -> None:
-    from host.cli import _InterruptShield
+    from host.cli.main import _InterruptShield
 
     def interrupt() -> None:
         os.kill(os.getpid(), signal.SIGINT)  # the handler runs before the next bytecode

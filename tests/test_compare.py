@@ -12,10 +12,10 @@ import pytest
 
 from drive_emulator import parse_scenario
 from drive_emulator.scenario import _merge, load_scenario
-from host.arm_model import arm_preset
-from host.compare import AMPLITUDES, RunSpec, matrix, scenario_toml, summarise
+from host.arm.model import arm_preset
 from host.controllers import CONTROLLERS
-from host.runner import RunRecord
+from host.run.loop import RunRecord
+from host.studies.compare import AMPLITUDES, RunSpec, matrix, scenario_toml, summarise
 
 
 def test_full_matrix_covers_every_cell() -> None:
@@ -91,7 +91,7 @@ def test_summary_status_and_window_metrics() -> None:
 def test_quick_compare_runs_through_the_bench(tmp_path: Path) -> None:
     from click.testing import CliRunner
 
-    from host.cli import main
+    from host.cli.main import main
 
     result = CliRunner().invoke(
         main,

@@ -2,7 +2,7 @@
 
 The closed-loop tests integrate the plant here, by RK4 with the torque held over each
 control step (zero-order hold, as on the bench), using dynamics written out independently
-of host/arm_model.py from the spec's formulas.
+of host/arm/model.py from the spec's formulas.
 """
 
 from __future__ import annotations
@@ -14,11 +14,11 @@ import numpy as np
 import pytest
 from scipy.linalg import expm
 
-from host.arm_model import ROD, ArmParams
+from host.arm.model import ROD, ArmParams
+from host.arm.trajectories import JointSineTrajectory, Trajectory, load_trajectory
 from host.controllers import CONTROLLERS, Controller, JointState, Reference, make_controller
 from host.controllers.computed_torque import PRESETS, ComputedTorque, ComputedTorqueConfig
 from host.errors import ConfigError
-from host.trajectories import JointSineTrajectory, Trajectory, load_trajectory
 
 
 def plant_accel(arm: ArmParams, x: np.ndarray, tau: np.ndarray) -> np.ndarray:

@@ -85,7 +85,7 @@ def test_bad_timeouts_are_refused(option: str, value: str, words: tuple[str, ...
 
 
 def test_an_idle_timeout_of_zero_still_runs() -> None:
-    """0 stays valid (host/sweep_spec.py's emulator check runs with it): exit at once."""
+    """0 stays valid (host/studies/sweep_spec.py's emulator check runs with it): exit at once."""
     res = _drive(*UDP, "--idle-timeout", "0", "--host-timeout", "0.5")
     assert res.returncode == 0, res.stderr
     assert "exit (no host within 0 s)" in res.stderr

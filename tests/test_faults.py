@@ -11,6 +11,7 @@ import pytest
 from bench_helpers import bench, play
 
 from dbc import Codec, EncoderEstimates, Frame, SimAxisTruth, SimStatus, SimStepDone
+from dbc.transport.message import message_from_frame
 from drive_emulator import EmulatorCore, load_scenario
 from drive_emulator.babble import Babbler
 from drive_emulator.faults import (
@@ -24,12 +25,11 @@ from drive_emulator.faults import (
     Window,
     parse_faults,
 )
-from drive_emulator.runner import message_from_frame
-from host.client import ArmClient
+from host.arm.trajectories import load_trajectory
 from host.config import HostConfig
 from host.controllers import make_controller
-from host.runner import RunRecord, RunSettings, run_loop
-from host.trajectories import load_trajectory
+from host.drives.client import ArmClient
+from host.run.loop import RunRecord, RunSettings, run_loop
 
 CODEC = Codec()
 
@@ -476,7 +476,7 @@ def test_an_estimate_that_cannot_be_true_is_held_like_a_missing_one() -> None:
     neither can follow from the last estimate at under 100 rad/s, so both are held."""
     from types import SimpleNamespace
 
-    from host.runner import _Hold
+    from host.run.loop import _Hold
 
     axis = SimpleNamespace(encoder_frames=1, encoder_time=0.0, node_id=0)
     hold = _Hold(SimpleNamespace(axes=[axis]), RunSettings())  # type: ignore[arg-type]

@@ -1,4 +1,4 @@
-"""_gcpause.CollectorPause (host/ and drive_emulator/ carry the same file): the cyclic
+"""dbc.transport.gcpause.CollectorPause (both programs' loops use it): the cyclic
 collector frozen out of the control loops, and why that is safe (no cycle made per step)."""
 
 from __future__ import annotations
@@ -7,13 +7,11 @@ import collections
 import gc
 import weakref
 from collections.abc import Iterator
-from pathlib import Path
 
 import pytest
 
+from dbc.transport.gcpause import FULL_EVERY, CollectorPause
 from drive_emulator import load_scenario
-from drive_emulator._gcpause import CollectorPause as EmulatorCopy
-from host._gcpause import FULL_EVERY, CollectorPause
 from tests.bench_helpers import bench, play
 
 
@@ -26,13 +24,6 @@ def collector_on() -> Iterator[None]:
     finally:
         if not was:
             gc.disable()
-
-
-def test_host_and_emulator_carry_the_same_file() -> None:
-    root = Path(__file__).resolve().parents[1]
-    assert (root / "host" / "_gcpause.py").read_bytes() == (
-        root / "drive_emulator" / "_gcpause.py"
-    ).read_bytes()
 
 
 class _Node:
@@ -88,7 +79,7 @@ def test_automatic_collection_is_off_during_the_pause(collector_on: None) -> Non
 
 def test_a_pause_inside_another_leaves_the_collector_to_the_outer(collector_on: None) -> None:
     with CollectorPause() as outer:
-        with EmulatorCopy() as inner:  # the other package's copy, in the same process
+        with CollectorPause() as inner:  # host and emulator in one process
             assert not inner.due(float("inf"))
         assert not gc.isenabled()  # the inner one's exit did not turn it back on
         assert outer.due(float("inf"))

@@ -1,4 +1,4 @@
-"""Tests of host.it2fls: sets, rule base, type reducers, the batched system, pyit2fls."""
+"""Tests of the IT2 fuzzy system: sets, rule base, type reducers, the batched system, pyit2fls."""
 
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as hs
 
-from host.it2fls import (
+from host.controllers.fuzzy.system import (
     IT2FLS,
     PAPER_LABEL_VALUES,
     PAPER_LABELS,
@@ -360,7 +360,7 @@ def test_spec_ekm_counterexample() -> None:
 
 def test_ekm_starts_where_matlab_rounds() -> None:
     # N = 6: round(6 / 2.4) = round(2.5) is 3 in MATLAB (EKM's source) but 2 in Python.
-    from host.it2fls import _round_half_up
+    from host.controllers.fuzzy.system import _round_half_up
 
     assert _round_half_up(6 / 2.4) == 3 and round(6 / 2.4) == 2
     assert _round_half_up(25 / 2.4) == 10 and _round_half_up(25 / 1.7) == 15
@@ -603,7 +603,7 @@ def test_bad_arguments() -> None:
 
 
 # --------------------------------------------------------------------------------------------
-# The compiled fast path (host.it2fls_fast) against the numpy path, the reference
+# The compiled fast path (host.controllers.fuzzy.kernel) against the numpy path, the reference
 # --------------------------------------------------------------------------------------------
 
 
@@ -711,7 +711,7 @@ def test_compiled_type_reduction_equals_the_scalar_reducers(reducer: str) -> Non
 
 
 def test_compiled_zero_firing_and_zero_lower_sums_take_the_numpy_path() -> None:
-    from host import it2fls_fast
+    from host.controllers.fuzzy import kernel as it2fls_fast
 
     no_shoulders = InputPartition(blurred_triangle_sets(shoulders=False))
     fast, ref = fast_and_reference(parts=(no_shoulders, no_shoulders))

@@ -17,15 +17,15 @@ import pytest
 from bench_helpers import wait_for_truth
 
 from dbc import load_database
+from host.arm.trajectories import load_trajectory
 from host.config import HostConfig
 from host.controllers import make_controller
-from host.replay import replay
-from host.runner import RunSettings
-from host.session import BusChoice, run_session
-from host.trajectories import load_trajectory
+from host.run.loop import RunSettings
+from host.run.session import BusChoice, run_session
+from host.studies.replay import replay
 
 ROOT = Path(__file__).resolve().parents[1]
-CANARM = [sys.executable, "-c", "from host.cli import main; main()"]
+CANARM = [sys.executable, "-c", "from host.cli.main import main; main()"]
 
 
 @pytest.mark.crossprocess
@@ -175,7 +175,7 @@ def test_a_recorded_answer_split_by_a_retry_is_still_the_answer() -> None:
     out just before reading it) does not cut the answer; a later, incomplete republication
     (frames lost) does not replace a complete one."""
     from dbc import Codec, EncoderEstimates, SimAxisTruth, SimStatus, SimStep, SimStepDone
-    from host.replay import _recorded_answers
+    from host.studies.replay import _recorded_answers
 
     codec = Codec()
 
@@ -205,7 +205,7 @@ def test_the_client_logs_every_frame_in_order_while_it_waits() -> None:
     """Log lines are written when the client is about to wait, in send/receive order; none
     is dropped, and ``flush_log`` hands over the rest."""
     from dbc import Codec, Heartbeat, RemoteRequest, SetInputTorque
-    from host.client import ArmClient
+    from host.drives.client import ArmClient
 
     channel = f"log-order-{os.getpid()}"
     host_bus = can.Bus(interface="virtual", channel=channel)

@@ -1,4 +1,4 @@
-"""Unit tests of host/metrics.py on synthetic signals with exact expectations."""
+"""Unit tests of host/run/metrics.py on synthetic signals with exact expectations."""
 
 from __future__ import annotations
 
@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from host.arm_model import ROD
-from host.metrics import (
+from host.arm.model import ROD
+from host.run.metrics import (
     compute_metrics,
     hf_power_fraction,
     per_cycle_cartesian_error,

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from drive_emulator.arm import ArmSpec, ArmState, LinkSpec, PymunkArm
-from host.arm_model import ArmParams, arm_preset
+from host.arm.model import ArmParams, arm_preset
 
 
 def _accel(arm: PymunkArm, q: np.ndarray, dq: np.ndarray, tau: np.ndarray, dt: float) -> np.ndarray:

@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 from host.errors import ConfigError
-from host.rtsched import (
+from host.run.rtsched import (
     CPU_LATENCY_DEVICE,
     CPU_LATENCY_ENV,
     CpuWakeupLatency,
@@ -28,7 +28,7 @@ needs_sched = pytest.mark.skipif(
 def test_use_fifo_sets_the_policy_and_children_inherit_it() -> None:
     code = (
         "import os, subprocess, sys\n"
-        "from host.rtsched import use_fifo\n"
+        "from host.run.rtsched import use_fifo\n"
         "try:\n"
         "    use_fifo(10)\n"
         "except Exception as exc:\n"
@@ -130,7 +130,7 @@ def test_the_real_device_takes_the_request(monkeypatch: pytest.MonkeyPatch) -> N
 def test_a_throughput_worker_drops_the_spin_and_the_request_unless_chosen(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
-    from host._udpbus import SPIN_ENV
+    from dbc.transport.udp import SPIN_ENV
 
     monkeypatch.delenv(CPU_LATENCY_ENV, raising=False)
     monkeypatch.delenv(SPIN_ENV, raising=False)

@@ -117,8 +117,8 @@ def _until_sentinel(bus: can.BusABC, timeout: float = 5.0) -> list[can.Message]:
 
 
 def test_frames_cross_a_socketcan_bus(vcan0: str) -> None:
-    from host._socketcan import BenchSocketcanBus
-    from host.bus import open_bus
+    from dbc.transport.socketcan import BenchSocketcanBus
+    from host.drives.bus import open_bus
 
     codec = Codec()
     with open_bus("socketcan", vcan0) as a, open_bus("socketcan", vcan0) as b:
@@ -144,13 +144,13 @@ TRAFFIC = [
 ]
 
 
-@pytest.mark.parametrize("side", ["host", "drive_emulator"])
+@pytest.mark.parametrize("side", ["host.drives.bus", "dbc.transport.settings"])
 def test_node_filters_are_set_in_the_kernel(vcan0: str, side: str) -> None:
     """Both programs' open_bus(node_ids=...) install CAN_RAW_FILTER: only our nodes' standard
     ids and the simulation range get through; an unfiltered socket hears everything."""
     import importlib
 
-    bus_mod = importlib.import_module(f"{side}.bus")
+    bus_mod = importlib.import_module(side)
     with (
         bus_mod.open_bus("socketcan", vcan0, node_ids=[0, 1]) as ours,
         _plain(vcan0) as everything,
@@ -175,7 +175,7 @@ def test_node_filters_are_set_in_the_kernel(vcan0: str, side: str) -> None:
 
 
 def test_bad_node_ids_are_refused() -> None:
-    from host.bus import BusSettingsError, node_filters
+    from host.drives.bus import BusSettingsError, node_filters
 
     with pytest.raises(BusSettingsError, match="node IDs must be in 0..63"):
         node_filters([0, 64])
@@ -186,7 +186,7 @@ def test_error_frames_are_counted_never_read_as_data(
 ) -> None:
     """The kernel delivers error frames to python-can as standard-id messages whose id is the
     error class: TX_TIMEOUT (0x001) decodes as node 0's heartbeat. canarm's bus drops them."""
-    from host.bus import open_bus
+    from host.drives.bus import open_bus
 
     with _plain(vcan0) as raw, open_bus("socketcan", vcan0) as ours, _plain(vcan0) as tx:
         tx.send(_error_frame(CAN_ERR_TX_TIMEOUT))
@@ -213,9 +213,9 @@ def _lockstep_bench(channel: str, emulator_bus: can.BusABC) -> Iterator[object]:
     """The emulator (in a thread, on ``emulator_bus``) and a host client on canarm's bus."""
     from drive_emulator import EmulatorCore, load_scenario
     from drive_emulator.runner import EmulatorRunner, RunnerConfig
-    from host.bus import open_bus
-    from host.client import ArmClient
     from host.config import HostConfig
+    from host.drives.bus import open_bus
+    from host.drives.client import ArmClient
 
     core = EmulatorCore(load_scenario("default"), Codec(), "lockstep")
     runner = EmulatorRunner(emulator_bus, core, RunnerConfig(host_timeout_s=30.0, once=True))
@@ -235,7 +235,7 @@ def _lockstep_bench(channel: str, emulator_bus: can.BusABC) -> Iterator[object]:
 def test_an_error_frame_does_not_estop_the_drives(vcan0: str, emulator_bus: str) -> None:
     """LOSTARB (0x002), common on a busy real bus, reads as node 0's Estop on a plain
     python-can socket. On canarm's bus the armed axes do not notice it."""
-    from drive_emulator.bus import open_bus as emulator_open_bus
+    from dbc.transport.settings import open_bus as emulator_open_bus
 
     ebus = emulator_open_bus("socketcan", vcan0) if emulator_bus == "canarm" else _plain(vcan0)
     with _lockstep_bench(vcan0, ebus) as client, _plain(vcan0) as tx:
@@ -274,7 +274,7 @@ def test_enobufs_is_real_on_a_full_queue_for_plain_python_can(throttled: str) ->
 def _blast(channel: str, n: int, tx_retry_s: float) -> tuple[list[int], int, int]:
     """Send n numbered frames as fast as possible on canarm's bus; return the numbers heard
     by a receiver and the sender's (queue-full, dropped) counts."""
-    from host.bus import open_bus
+    from host.drives.bus import open_bus
 
     with _plain(channel) as rx, open_bus("socketcan", channel) as tx:
         tx.tx_retry_s = tx_retry_s  # type: ignore[attr-defined]
@@ -301,11 +301,11 @@ def test_a_full_queue_drops_and_counts_when_retries_run_out(throttled: str) -> N
 
 
 def _lockstep_record(channel: str, duration_s: float, tx_retry_s: float) -> tuple[object, int]:
-    from drive_emulator.bus import open_bus as emulator_open_bus
+    from dbc.transport.settings import open_bus as emulator_open_bus
+    from host.arm.trajectories import load_trajectory
     from host.config import HostConfig
     from host.controllers import make_controller
-    from host.runner import RunSettings, run_loop
-    from host.trajectories import load_trajectory
+    from host.run.loop import RunSettings, run_loop
 
     cfg = HostConfig()
     settings = RunSettings(duration_s=duration_s)
@@ -333,9 +333,9 @@ def test_lockstep_over_a_saturated_queue_rides_out_enobufs(
     ENOBUFS on every step, ridden out by retrying, never a crash, and the run is bit for bit
     the run on plain vcan. (The client's 20 ms step retry is tuned for 1 Mbit/s; a step takes
     ~130 ms at this rate, so it is lengthened here to keep the test about ENOBUFS.)"""
-    import host.client
+    import host.drives.client
 
-    monkeypatch.setattr(host.client, "_RETRY_S", 1.0)
+    monkeypatch.setattr(host.drives.client, "_RETRY_S", 1.0)
     clean, full0 = _lockstep_record(vcan0, 0.03, tx_retry_s=0.05)
     slow, full = _lockstep_record(crawling, 0.03, tx_retry_s=0.05)
     assert full0 == 0
@@ -344,9 +344,3 @@ def test_lockstep_over_a_saturated_queue_rides_out_enobufs(
     np.testing.assert_array_equal(slow.q, clean.q)  # type: ignore[attr-defined]
     np.testing.assert_array_equal(slow.tau, clean.tau)  # type: ignore[attr-defined]
     print(f"throttled lockstep: {full} frames met a full queue, none dropped")
-
-
-def test_the_two_socketcan_helpers_are_one_file() -> None:
-    """host and drive_emulator never import each other, so each has a copy."""
-    a = (ROOT / "host" / "_socketcan.py").read_bytes()
-    assert a == (ROOT / "drive_emulator" / "_socketcan.py").read_bytes()

@@ -13,11 +13,11 @@ import numpy as np
 import pytest
 from bench_helpers import wait_for_truth
 
+from host.arm.trajectories import load_trajectory
 from host.config import HostConfig
 from host.controllers import make_controller
-from host.runner import RunSettings
-from host.session import BusChoice, run_session
-from host.trajectories import load_trajectory
+from host.run.loop import RunSettings
+from host.run.session import BusChoice, run_session
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -25,7 +25,7 @@ ROOT = Path(__file__).resolve().parents[1]
 def test_the_cli_starts_without_scipy_or_matplotlib() -> None:
     # ~1 s of imports that only the results need: loaded while the emulator starts.
     code = (
-        "import json, sys; import host.cli; "
+        "import json, sys; import host.cli.main; "
         "print(json.dumps(sorted({m.split('.')[0] for m in sys.modules} & "
         "{'scipy', 'matplotlib', 'dask', 'drive_emulator'})))"
     )
@@ -78,7 +78,7 @@ def _program(*args: str, timeout: float) -> subprocess.CompletedProcess[str]:
 
 @pytest.mark.crossprocess
 def test_the_program_leaves_at_once_with_every_result_whole(tmp_path: Path) -> None:
-    # ``canarm`` (host.program:entry, then host.cli:entry) skips the interpreter's teardown
+    # ``canarm`` (host.program:entry, then host.cli.main:entry) skips the interpreter's teardown
     # after play: everything must already be on disk, complete, and the exit code kept.
     (tmp_path / "bus.asc").write_text("an older run's log, of another format\n")
     res = _program("play", "--duration", "0.3", "--out", str(tmp_path), timeout=120)
@@ -133,7 +133,7 @@ _INTERRUPTED_IMPORT = """
 import os, signal, sys
 class _Hook:
     def find_spec(self, name, path, target=None):
-        if name == "host.cli":
+        if name == "host.cli.main":
             os.kill(os.getpid(), signal.SIGINT)
         return None
 sys.meta_path.insert(0, _Hook())
@@ -159,8 +159,8 @@ def test_an_interrupt_while_the_program_loads_ends_it_without_a_traceback() -> N
 _IGNORED = """
 import signal
 signal.signal(signal.SIGINT, signal.SIG_IGN)  # as a non-interactive shell starts a job with &
-import host.cli
-host.cli.entry = lambda: print(signal.getsignal(signal.SIGINT) is signal.SIG_IGN)
+import host.cli.main
+host.cli.main.entry = lambda: print(signal.getsignal(signal.SIGINT) is signal.SIG_IGN)
 from host.program import entry
 entry()
 """

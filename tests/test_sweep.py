@@ -18,8 +18,8 @@ import pytest
 from click.testing import CliRunner
 
 from drive_emulator import load_scenario
-from host.cli import main
-from host.sweep_spec import (
+from host.cli.main import main
+from host.studies.sweep_spec import (
     SweepSpecError,
     check_runs,
     expand,
@@ -32,7 +32,7 @@ from host.sweep_spec import (
 ROOT = Path(__file__).resolve().parents[1]
 TINY = ROOT / "docs" / "sweeps" / "tiny.toml"
 EXAMPLE = ROOT / "docs" / "sweeps" / "example.toml"
-CANARM = [sys.executable, "-c", "from host.cli import main; main()"]
+CANARM = [sys.executable, "-c", "from host.cli.main import main; main()"]
 
 
 def _spec(**tables: Any) -> Any:

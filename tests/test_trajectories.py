@@ -1,4 +1,4 @@
-"""Unit tests of host/trajectories.py: built-in references and CSV playback.
+"""Unit tests of host/arm/trajectories.py: built-in references and CSV playback.
 
 Finite differences: central differences with h = 1e-5 s. For a C∞ reference the error is
 h²/6·|f‴| + eps·|f|/h; here |q‴| ≲ 20 rad/s³ and |q| ≲ 3 rad, so the error is below 1e-9
@@ -14,9 +14,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from host.arm_model import ROD, ArmParams
-from host.errors import ConfigError, TrajectoryError
-from host.trajectories import (
+from host.arm.model import ROD, ArmParams
+from host.arm.trajectories import (
     BUILTIN_TRAJECTORIES,
     DEFAULT_TRAJECTORY,
     CartesianTrajectory,
@@ -30,6 +29,7 @@ from host.trajectories import (
     describe,
     load_trajectory,
 )
+from host.errors import ConfigError, TrajectoryError
 
 H = 1e-5
 FD_TOL = 1e-7

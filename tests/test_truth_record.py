@@ -17,8 +17,8 @@ import numpy as np
 from dbc import Codec, Frame, SimAxisTruth, SimStep, SimStepFlag, is_sim_id
 from drive_emulator import EmulatorCore, load_scenario
 from drive_emulator.runner import TruthRecord
-from host.runner import RunRecord
-from host.truth import fill_truth, read_truth_record
+from host.run.loop import RunRecord
+from host.run.truth import fill_truth, read_truth_record
 from tests.bench_helpers import bench, play
 
 

@@ -1,5 +1,5 @@
-"""_udpbus.BenchUdpBus (host/ and drive_emulator/ carry the same file): python-can's
-udp_multicast bus whose own frames the kernel drops.
+"""dbc.transport's BenchUdpBus (python-can interface ``canarm_udp``): python-can's
+udp_multicast bus whose own frames the kernel drops, on its own group only.
 
 Real sockets on a random interface-local (ff11::) group and port: nothing leaves the
 machine; every test sends a handful of datagrams and waits at most a fraction of a second.
@@ -12,7 +12,6 @@ import socket
 import sys
 import time
 from collections.abc import Iterator
-from pathlib import Path
 
 import can
 import pytest
@@ -20,18 +19,15 @@ from can.interfaces.udp_multicast.utils import pack_message
 from hypothesis import given
 from hypothesis import strategies as st
 
-from host._udpbus import (
-    BenchMessage,
+from dbc.transport.datagram import ClassicPacker, attach_filter, echo_filter_program
+from dbc.transport.message import BenchMessage, echoes_own_frames
+from dbc.transport.udp import (
     BenchUdpBus,
-    ClassicPacker,
-    attach_filter,
-    echo_filter_program,
-    echoes_own_frames,
     lockstep_spin_s,
     no_spin_in_this_process_tree,
     spin_fits,
 )
-from host.spawn import fresh_local_bus
+from host.drives.spawn import fresh_local_bus
 
 linux_only = pytest.mark.skipif(
     not sys.platform.startswith("linux"), reason="SO_ATTACH_FILTER is Linux's"
@@ -305,14 +301,6 @@ def test_the_direct_receive_path_gives_python_cans_messages(group_port: tuple[st
     finally:
         for bus in (sender, ours, theirs):
             bus.shutdown()
-
-
-def test_the_two_udp_helpers_are_one_file() -> None:
-    """host and drive_emulator never import each other: each carries the same file."""
-    root = Path(__file__).resolve().parents[1]
-    assert (root / "host" / "_udpbus.py").read_bytes() == (
-        root / "drive_emulator" / "_udpbus.py"
-    ).read_bytes()
 
 
 @linux_only

@@ -51,7 +51,7 @@ needs_af_can = pytest.mark.skipif(
 )
 
 ROOT = Path(__file__).resolve().parents[1]
-CANARM = [sys.executable, "-c", "from host.cli import main; main()"]
+CANARM = [sys.executable, "-c", "from host.cli.main import main; main()"]
 LOCKSTEP_CH = os.environ.get("CANARM_VCAN", "vcan0")
 REALTIME_CH = os.environ.get("CANARM_VCAN_RT", LOCKSTEP_CH)
 SLOW = 600.0  # seconds: a deadline for anything that includes starting Python in the VM
@@ -74,7 +74,7 @@ def _udp_bus() -> list[str]:
 def _open_heartbeats(bus: list[str]) -> can.BusABC:
     """A third party on the bus given as CLI options, hearing only nodes 0 and 1's heartbeats
     (kernel-filtered on socketcan, so it costs the bench nothing)."""
-    from host.bus import open_bus
+    from host.drives.bus import open_bus
 
     opts = dict(zip(bus[::2], bus[1::2], strict=True))
     port = opts.get("--port")
@@ -136,7 +136,7 @@ class _Host:
 
     def __init__(self, out: Path, *args: str) -> None:
         self.out = out
-        code = "import sys\nfrom host.cli import main\nsys.stdin.readline()\nmain()"
+        code = "import sys\nfrom host.cli.main import main\nsys.stdin.readline()\nmain()"
         self.proc = subprocess.Popen(
             [sys.executable, "-c", code, "play", "--out", str(out), "--quiet", *args],
             stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
@@ -350,8 +350,8 @@ def _cyclic_heartbeats(bus_log: Path) -> None:
 # however late it runs: it never stops by itself, so only its death disarms the drives.
 _HOLDING_HOST = """
 import sys, time, numpy as np
-from host.bus import open_bus
-from host.client import ArmClient
+from host.drives.bus import open_bus
+from host.drives.client import ArmClient
 from host.config import HostConfig
 iface, channel, port = sys.argv[1], sys.argv[2], sys.argv[3]
 client = ArmClient(open_bus(iface, channel, port=int(port) if port else None), HostConfig().joints)

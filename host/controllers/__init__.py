@@ -1,6 +1,6 @@
 """Controller registry: every controller by name, each with its named gain presets.
 
->>> from host.arm_model import ROD
+>>> from host.arm.model import ROD
 >>> ctl = make_controller("ctpd", "default", ROD.scaled(0.9))
 
 To add a controller, write its module (a frozen config dataclass, a ``PRESETS`` dict of
@@ -15,7 +15,7 @@ from dataclasses import dataclass
 from types import MappingProxyType
 from typing import Any, TypeVar
 
-from host.arm_model import ArmParams
+from host.arm.model import ArmParams
 from host.controllers import at2fsmc, computed_torque, fpid, nns_smc, smc
 from host.controllers.base import Controller, JointState, Reference
 from host.controllers.overrides import apply_overrides

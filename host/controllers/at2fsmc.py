@@ -28,11 +28,16 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from ..arm_model import ArmParams, FloatArray
-from ..errors import ConfigError
-from ..it2fls import IT2FLS, InputPartition, blurred_triangle_sets, paper_rule_base
-from .base import JointState, Reference
-from .sliding import acceleration_law, torque_level_law
+from host.arm.model import ArmParams, FloatArray
+from host.controllers.base import JointState, Reference
+from host.controllers.fuzzy.system import (
+    IT2FLS,
+    InputPartition,
+    blurred_triangle_sets,
+    paper_rule_base,
+)
+from host.controllers.sliding import acceleration_law, torque_level_law
+from host.errors import ConfigError
 
 __all__ = ["AT2FSMCConfig", "AT2FSMC", "PRESETS"]
 

@@ -13,7 +13,7 @@ from typing import Protocol
 
 import numpy as np
 
-from host.arm_model import FloatArray
+from host.arm.model import FloatArray
 
 __all__ = ["JointState", "Reference", "Controller"]
 

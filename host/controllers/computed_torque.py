@@ -2,7 +2,7 @@
 
     τ = M̂(q)·(q̈_d − K_d·ė − K_p·e − K_i·∫e dt) + Ĉ(q, q̇)·q̇ + ĝ(q),   e = q − q_d,
 
-with M̂, Ĉ, ĝ from the host's :class:`~host.arm_model.ArmParams` (which may be deliberately
+with M̂, Ĉ, ĝ from the host's :class:`~host.arm.model.ArmParams` (which may be deliberately
 wrong, e.g. ``ROD.scaled(0.9)``). With an exact model and continuous time the error obeys
 ë + K_d·ė + K_p·e + K_i·∫e = 0 on each joint, stable iff K_d·K_p > K_i (Routh).
 
@@ -18,7 +18,7 @@ from typing import ClassVar
 
 import numpy as np
 
-from host.arm_model import ArmParams, FloatArray
+from host.arm.model import ArmParams, FloatArray
 from host.controllers.base import JointState, Reference
 from host.errors import ConfigError
 

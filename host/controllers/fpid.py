@@ -34,7 +34,7 @@ from typing import ClassVar, Literal
 
 import numpy as np
 
-from host.arm_model import ArmParams, FloatArray
+from host.arm.model import ArmParams, FloatArray
 from host.controllers.base import JointState, Reference
 from host.controllers.fractional import (
     DEFAULT_MEMORY_SAMPLES,

@@ -33,7 +33,7 @@ from typing import Protocol
 import numpy as np
 import numpy.typing as npt
 
-from host.arm_model import FloatArray
+from host.arm.model import FloatArray
 from host.errors import ConfigError
 
 __all__ = [

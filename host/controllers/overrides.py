@@ -11,7 +11,7 @@ import dataclasses
 from collections.abc import Mapping
 from typing import Any, TypeVar
 
-from ..errors import ConfigError
+from host.errors import ConfigError
 
 __all__ = ["apply_overrides", "parse_assignments"]
 

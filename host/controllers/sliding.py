@@ -25,7 +25,7 @@ import math
 import numpy as np
 import numpy.typing as npt
 
-from host.arm_model import ArmParams, FloatArray
+from host.arm.model import ArmParams, FloatArray
 from host.controllers.base import JointState, Reference
 from host.errors import ConfigError
 

@@ -32,7 +32,7 @@ from typing import ClassVar
 import numpy as np
 import numpy.typing as npt
 
-from host.arm_model import ArmParams, FloatArray
+from host.arm.model import ArmParams, FloatArray
 from host.controllers.base import JointState, Reference
 from host.controllers.sliding import acceleration_law, as_array, gain_pair, sat, sliding_variable
 

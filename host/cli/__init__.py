@@ -1,0 +1,1 @@
+"""The ``canarm`` command line (click and rich live only here)."""

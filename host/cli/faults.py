@@ -1,0 +1,77 @@
+"""``canarm faults``: the fault campaign run, reported, and its exit code."""
+
+from __future__ import annotations
+
+import os
+import platform
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+import click
+
+from host.errors import CanarmError
+from host.run.rtsched import use_fifo
+from host.studies.campaign import (
+    STATUSES,
+    CampaignRun,
+    execute,
+    run_campaign,
+    write_report,
+)
+from host.studies.compare import BatchInterrupted, RunLines
+
+__all__ = ["faults_command"]
+
+
+def faults_command(
+    out: Path,
+    quick: bool,
+    workers: int | None,
+    rt_priority: int | None = None,
+    *,
+    runs: Sequence[CampaignRun] | None = None,
+    run: Callable[[CampaignRun, Path, int | None], dict[str, Any]] = execute,
+) -> int:
+    """``canarm faults``: run (what ``out`` does not hold yet), report, and the exit code (0,
+    1 if any run crashed, 130 if interrupted: faults.csv and report.md then hold the runs
+    that finished)."""
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        (out / ".canarm-write-test").write_text("")
+        (out / ".canarm-write-test").unlink()
+    except OSError as exc:
+        raise CanarmError(f"cannot write to output directory {out}: {exc}") from None
+    machine = f"{platform.machine()} ({os.cpu_count()} cores), Python {platform.python_version()}"
+    lines = RunLines("faults", out)
+    try:
+        if rt_priority is not None:
+            use_fifo(rt_priority)  # fails here, in one line, if it cannot be had
+            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+        rows = run_campaign(
+            out, quick, workers, lines.line, runs, rt_priority, run=run, on_start=lines.start
+        )
+    except BatchInterrupted as exc:
+        report = write_report(out, exc.rows, quick, machine, interrupted_of=exc.total)
+        click.echo(
+            f"canarm: fault campaign interrupted: {len(exc.rows)} of {exc.total} runs "
+            f"finished, in {out / 'faults.csv'} and {report}; the same command again runs "
+            "only the others",
+            err=True,
+        )
+        return 130
+    except KeyboardInterrupt:
+        click.echo("canarm: fault campaign interrupted before any run", err=True)
+        return 130
+    report = write_report(out, rows, quick, machine)
+    crashed = [r["run_id"] for r in rows if r["status"] == "crashed"]
+    counts = {s: sum(r["status"] == s for r in rows) for s in STATUSES}
+    click.echo(
+        f"canarm: {len(rows)} fault runs: "
+        + ", ".join(f"{n} {s}" for s, n in counts.items() if n)
+        + f"; report in {report}"
+    )
+    if crashed:
+        click.echo(f"canarm: crashed: {', '.join(crashed)}", err=True)
+        return 1
+    return 0

@@ -1,0 +1,1 @@
+"""The drives as the host sees them: CANSimple frames in and out, the bus, the emulator program."""

@@ -1,0 +1,387 @@
+"""The fixed-period control loop, in lockstep or real time, recording every cycle.
+
+Per cycle k (t_k = k / rate): read the joint state from the latest encoder frames, ask the
+controller for joint torques against the reference at t_k, record, send the torques, and
+then either step the simulation one period (lockstep) or wait for the next deadline
+(real time). The whole reference is sampled once before the loop.
+
+A run stops early (and is marked partial) when a drive leaves closed loop or reports an
+error, when the controller's output is not finite, on a bus failure, or on Ctrl-C; what was
+recorded up to then is kept.
+
+Missing feedback (docs/faults.md): a cycle in which an axis's encoder estimate did not
+arrive (no new frame since the previous cycle) runs on that axis's last estimate
+extrapolated with its last velocity, q = q_last + dq_last * (cycles held * period), and is
+counted in ``RunRecord.held``. After more than ``feedback_hold_s`` of consecutive held
+cycles on any axis the run stops (a safe stop: the session then puts every axis in IDLE).
+The same rule in both modes: in lockstep a step whose answer carries no estimate for an
+axis is held; in real time a cycle that finds no new one. An estimate that cannot be true
+(``max_feedback_speed_rad_s``: a corrupted payload) is held the same way. With
+``max_following_error_rad`` the run also stops when a measured joint angle is further
+than that from the reference (a drive's following-error window).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from dbc import CodecError
+from dbc.transport.gcpause import CollectorPause
+from host.arm.trajectories import ReferenceSamples
+from host.controllers.base import Controller, JointState, Reference
+from host.drives.client import ArmClient
+from host.errors import CanarmError
+
+__all__ = ["RunSettings", "RunRecord", "run_loop"]
+
+
+@dataclass(frozen=True, slots=True)
+class RunSettings:
+    rate_hz: float = 1000.0
+    duration_s: float = 10.0
+    mode: str = "lockstep"
+    feedback_timeout_s: float | None = None
+    """Stop when the drives are silent this long (wall time). Default: 3 heartbeat periods
+    (0.3 s) in real time; 1 s for a lockstep step, which normally answers in ~1 ms."""
+    feedback_hold_s: float = 0.1
+    """Run on extrapolated estimates for at most this long of missing encoder feedback, then
+    stop (docs/faults.md: one heartbeat period, the drives' own watchdog timeout; at most
+    ~5.5 mrad of extrapolation error at the circle's 1.1 rad/s^2)."""
+    max_following_error_rad: float | None = None
+    """Stop when |q_ref - q_measured| of a joint exceeds this (None: no limit)."""
+    max_feedback_speed_rad_s: float = 100.0
+    """An estimate implying a joint speed beyond this (5x the default drives' 20 rad/s
+    velocity limit, which faults them) is not believed: held like a missing one."""
+
+    @property
+    def hold_cycles(self) -> int:
+        """The most consecutive cycles an axis may run on held feedback."""
+        return max(1, math.ceil(self.feedback_hold_s * self.rate_hz - 1e-9))
+
+    @property
+    def feedback_timeout(self) -> float:
+        if self.feedback_timeout_s is not None:
+            return self.feedback_timeout_s
+        return 1.0 if self.mode == "lockstep" else 0.3
+
+    @property
+    def period_s(self) -> float:
+        return 1.0 / self.rate_hz
+
+    @property
+    def period_us(self) -> int:
+        return round(1e6 / self.rate_hz)
+
+    @property
+    def cycles(self) -> int:
+        return int(round(self.duration_s * self.rate_hz))
+
+
+@dataclass(slots=True)
+class RunRecord:
+    """Everything recorded, one row per control cycle (rows beyond ``cycles`` unused)."""
+
+    t: np.ndarray
+    q_ref: np.ndarray
+    dq_ref: np.ndarray
+    q: np.ndarray
+    dq: np.ndarray
+    q_meas: np.ndarray
+    dq_meas: np.ndarray
+    tau: np.ndarray
+    held: np.ndarray
+    """(N, 2) consecutive cycles each axis had run on held feedback at each cycle (0: fresh)."""
+    cycles: int = 0
+    partial: bool = False
+    stop_reason: str = ""
+    stop_kind: str = ""
+    """Why a partial run stopped: feedback, drive-fault, following-error, controller, bus,
+    interrupted ("" for a complete run)."""
+    implausible_estimates: int = 0
+    """Encoder estimates not believed (see ``RunSettings.max_feedback_speed_rad_s``)."""
+    wall_time_s: float = 0.0
+    deadline_misses: int = 0
+    period_jitter_us: list[float] = field(default_factory=list)
+    step_time_us: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    diagnostics: dict[str, np.ndarray] = field(default_factory=dict)
+    """Per-cycle internal signals of the controller (its ``diagnostics()``), if recorded."""
+    emulator: dict[str, Any] | None = None
+    """The emulator's own summary (its counts, faults injected, disarms), when the session
+    started it and it wrote one."""
+    cpu_wakeup_latency: str = ""
+    """The session's PM QoS CPU latency request: held, or why not (rtsched.py)."""
+
+    def stop(self, kind: str, reason: str) -> None:
+        self.partial = True
+        self.stop_kind = kind
+        self.stop_reason = reason
+
+    @classmethod
+    def empty(cls, n: int) -> RunRecord:
+        z = lambda: np.full((n, 2), np.nan)  # noqa: E731
+        return cls(
+            t=np.zeros(n),
+            q_ref=z(),
+            dq_ref=z(),
+            q=z(),
+            dq=z(),
+            q_meas=z(),
+            dq_meas=z(),
+            tau=z(),
+            held=np.zeros((n, 2), dtype=np.int32),
+            step_time_us=np.zeros(n),
+        )
+
+    def trimmed(self) -> RunRecord:
+        n = self.cycles
+        return RunRecord(
+            t=self.t[:n],
+            q_ref=self.q_ref[:n],
+            dq_ref=self.dq_ref[:n],
+            q=self.q[:n],
+            dq=self.dq[:n],
+            q_meas=self.q_meas[:n],
+            dq_meas=self.dq_meas[:n],
+            tau=self.tau[:n],
+            held=self.held[:n],
+            cycles=n,
+            partial=self.partial,
+            stop_reason=self.stop_reason,
+            stop_kind=self.stop_kind,
+            implausible_estimates=self.implausible_estimates,
+            wall_time_s=self.wall_time_s,
+            deadline_misses=self.deadline_misses,
+            period_jitter_us=self.period_jitter_us,
+            step_time_us=self.step_time_us[:n],
+            diagnostics={k: v[:n] for k, v in self.diagnostics.items()},
+            emulator=self.emulator,
+            cpu_wakeup_latency=self.cpu_wakeup_latency,
+        )
+
+
+def run_loop(
+    client: ArmClient,
+    controller: Controller,
+    ref: ReferenceSamples,
+    settings: RunSettings,
+    sim: bool = True,
+    progress: Callable[[int], None] | None = None,
+    record_diagnostics: bool = False,
+    truth_on_bus: bool = True,
+) -> RunRecord:
+    """Run the control loop over the whole reference; never raises for run-time failures.
+
+    Failures that end a run (drive fault, bus failure, non-finite output, Ctrl-C) are
+    reported through ``partial`` and ``stop_reason`` of the returned record.
+
+    With ``truth_on_bus`` off (lockstep), the steps ask the emulator to keep their truth
+    frames off the bus; the record's true state is NaN wherever none came over the bus,
+    for the caller to fill from the emulator's truth record (``host.run.truth``).
+    """
+    n = len(ref.t)
+    rec = RunRecord.empty(n)
+    controller.reset()
+    diag = getattr(controller, "diagnostics", None) if record_diagnostics else None
+    layer = hasattr(controller, "in_boundary_layer") and record_diagnostics
+    dt = settings.period_s
+    dt_us = settings.period_us
+    lockstep = settings.mode == "lockstep"
+    q_meas = np.zeros(2)
+    dq_meas = np.zeros(2)
+    q_true = np.zeros(2)
+    dq_true = np.zeros(2)
+    perf = time.perf_counter
+    last_start = None
+    jitter: list[float] = []
+    hold = _Hold(client, settings)
+    following = settings.max_following_error_rad
+    pause = CollectorPause()
+    pause.start()
+    start = time.monotonic()
+    next_deadline = start
+    try:
+        for k in range(n):
+            if not lockstep:
+                next_deadline = start + k * dt
+                _sleep_until(client, next_deadline)
+                now = time.monotonic()
+                late = now - next_deadline
+                if late > dt:
+                    rec.deadline_misses += 1
+                if last_start is not None:
+                    jitter.append((now - last_start - dt) * 1e6)
+                last_start = now
+                while client.poll(0.0) is not None:
+                    pass
+                silent = client.stale_feedback(settings.feedback_timeout)
+                if silent is not None:
+                    rec.stop("feedback", f"{silent} at t = {ref.t[k]:.3f} s")
+                    break
+            client.measured(q_meas, dq_meas)
+            lost = hold.update(q_meas, dq_meas, rec.held[k])
+            if lost is not None:
+                rec.stop("feedback", f"{lost} at t = {ref.t[k]:.3f} s: safe stop")
+                break
+            if following is not None:
+                err = np.abs(ref.q[k] - q_meas)
+                if err.max() > following:
+                    j = int(np.argmax(err))
+                    rec.stop(
+                        "following-error",
+                        f"following error of joint {j + 1} {err[j]:.6g} rad, over its limit of "
+                        f"{following:g} rad, at t = {ref.t[k]:.3f} s",
+                    )
+                    break
+            if sim:
+                client.truth(q_true, dq_true, fresh_only=not truth_on_bus)
+            else:
+                q_true[:], dq_true[:] = q_meas, dq_meas
+            reference = Reference(ref.q[k], ref.dq[k], ref.ddq[k])
+            t0 = perf()
+            raw = controller.step(reference, JointState(q_meas, dq_meas), dt)
+            rec.step_time_us[k] = (perf() - t0) * 1e6  # the controller's step alone
+            tau = client.clip_torques(raw)
+            rec.t[k] = ref.t[k]
+            rec.q_ref[k] = ref.q[k]
+            rec.dq_ref[k] = ref.dq[k]
+            rec.q[k] = q_true
+            rec.dq[k] = dq_true
+            rec.q_meas[k] = q_meas
+            rec.dq_meas[k] = dq_meas
+            rec.tau[k] = tau
+            if diag is not None:
+                for key, value in diag().items():
+                    if key not in rec.diagnostics:
+                        rec.diagnostics[key] = np.full((n, *np.shape(value)), np.nan)
+                    rec.diagnostics[key][k] = value
+            if layer:
+                if "in_boundary_layer" not in rec.diagnostics:
+                    rec.diagnostics["in_boundary_layer"] = np.zeros((n, 2))
+                rec.diagnostics["in_boundary_layer"][k] = controller.in_boundary_layer  # type: ignore[attr-defined]
+            rec.cycles = k + 1
+            if not (math.isfinite(float(tau[0])) and math.isfinite(float(tau[1]))):
+                rec.stop("controller", f"controller output not finite at t = {ref.t[k]:.3f} s")
+                break
+            try:
+                client.send_torques(tau)
+            except CodecError as exc:  # e.g. 1e40 N·m from a corrupted estimate: no frame
+                rec.stop(
+                    "controller", f"controller output cannot be sent at t = {ref.t[k]:.3f} s: {exc}"
+                )
+                break
+            if lockstep:
+                client.sim_step(
+                    k + 1, dt_us, timeout=settings.feedback_timeout, truth_on_bus=truth_on_bus
+                )
+            fault = client.check_armed()
+            if fault is not None:
+                rec.stop("drive-fault", f"drive fault at t = {ref.t[k]:.3f} s: {fault}")
+                break
+            if progress is not None:
+                progress(k + 1)
+            # The collector's turn (_gcpause.py): between steps in lockstep; in real time
+            # only with over half a period to spare before the next deadline.
+            now = time.monotonic()
+            if pause.due(now) and (lockstep or start + (k + 1) * dt - now > 0.5 * dt):
+                pause.collect()
+    except CanarmError as exc:
+        rec.stop("bus", str(exc))
+    except KeyboardInterrupt:
+        rec.stop("interrupted", "interrupted")
+    finally:
+        pause.stop()
+    rec.implausible_estimates = hold.implausible
+    rec.wall_time_s = time.monotonic() - start
+    rec.period_jitter_us = jitter
+    return rec.trimmed()
+
+
+class _Hold:
+    """Missing feedback: which axes run on held (extrapolated) estimates, and for how long.
+
+    Lockstep counts cycles: a step whose answer had no new estimate for an axis is a held
+    cycle, exactly, in every run. Real time measures the estimate's age on the monotonic
+    clock instead (a host that wakes late and catches up runs several cycles on the frames
+    it just drained, which are fresh): an axis is held while no new estimate came and the
+    newest is older than two control periods (the drive's cyclic frames are not in phase
+    with the host's cycle), and the run stops once it is older than the hold.
+
+    An estimate that cannot be believed (not finite, a speed beyond
+    ``max_feedback_speed_rad_s``, or a position that far from the last believed one in the
+    time between them: a corrupted payload) counts as no estimate: held, and counted.
+    """
+
+    def __init__(self, client: ArmClient, settings: RunSettings) -> None:
+        self._axes = client.axes
+        self._limit = settings.hold_cycles
+        self._dt = settings.period_s
+        self._lockstep = settings.mode == "lockstep"
+        self._hold_s = settings.feedback_hold_s
+        self._v_max = settings.max_feedback_speed_rad_s
+        # The reset's estimates count as fresh for the first cycle.
+        self._seen = [a.encoder_frames - (1 if a.encoder_frames else 0) for a in client.axes]
+        self._held = [0] * len(client.axes)
+        self._q = [math.nan] * len(client.axes)
+        self._dq = [0.0] * len(client.axes)
+        self._t = [0.0] * len(client.axes)
+        self.implausible = 0
+
+    def _believable(self, i: int, q: float, dq: float, span_s: float) -> bool:
+        v_max = self._v_max
+        if not abs(dq) <= v_max:  # False for NaN
+            return False
+        last = self._q[i]
+        return last != last or abs(q - last) <= v_max * span_s  # nothing believed yet: any
+
+    def update(self, q: np.ndarray, dq: np.ndarray, held_out: np.ndarray) -> str | None:
+        """Replace ``q``/``dq`` of each axis without a new believable estimate by the last
+        believed one extrapolated; record the hold (in cycles) in ``held_out``; say why to
+        stop once an axis has been held too long."""
+        now = time.monotonic()
+        for i, axis in enumerate(self._axes):
+            frames = axis.encoder_frames
+            fresh = frames != self._seen[i]
+            self._seen[i] = frames
+            if fresh:
+                span = (self._held[i] + 1) * self._dt if self._lockstep else now - self._t[i]
+                if self._believable(i, float(q[i]), float(dq[i]), max(span, self._dt)):
+                    self._q[i], self._dq[i], self._t[i] = float(q[i]), float(dq[i]), now
+                    self._held[i] = 0
+                    continue
+                self.implausible += 1
+            if self._lockstep:
+                self._held[i] += 1
+                age = self._held[i] * self._dt
+                too_long = self._held[i] > self._limit
+            else:
+                age = now - self._t[i]
+                if age <= 2.0 * self._dt:  # a frame may fall just after a cycle
+                    q[i], dq[i] = self._q[i], self._dq[i]
+                    continue
+                too_long = age > self._hold_s
+            held_out[i] = max(1, round(age / self._dt))
+            if too_long:
+                return (
+                    f"no feedback from node {axis.node_id} for {age:.3f} s "
+                    f"(held at most {self._hold_s:g} s)"
+                )
+            q[i] = self._q[i] + self._dq[i] * age
+            dq[i] = self._dq[i]
+        return None
+
+
+def _sleep_until(client: ArmClient, deadline: float) -> None:
+    """Wait for a deadline, handling frames meanwhile; the only place the host sleeps."""
+    while True:
+        left = deadline - time.monotonic()
+        if left <= 0:
+            return
+        if left > 0.0004:
+            client.poll(left - 0.0002)
+        # the last fraction of a millisecond: spin, for a precise start

@@ -1,0 +1,123 @@
+"""``metrics.json``'s contents for one run."""
+
+from __future__ import annotations
+
+import platform
+from typing import Any
+
+import numpy as np
+
+from host.arm.model import ArmParams
+from host.drives.client import ClientStats
+from host.run.loop import RunRecord, RunSettings
+from host.run.metrics import compute_metrics
+
+__all__ = ["run_metrics"]
+
+
+def _percentile(values: Any, q: float) -> float | None:
+    arr = np.asarray(values, dtype=float)
+    return float(np.percentile(arr, q)) if arr.size else None
+
+
+def run_metrics(
+    rec: RunRecord,
+    arm: ArmParams,
+    *,
+    controller: str,
+    preset: str | None,
+    trajectory: str,
+    scenario: str,
+    mode: str,
+    settings: RunSettings,
+    stats: ClientStats,
+    model_error: float,
+    wall_total_s: float,
+    truth_source: str = "simulation",
+    seed: int = 0,
+) -> dict[str, Any]:
+    """The run's metrics: tracking of the TRUE arm state (not the encoder), cost, bus counts."""
+    m: dict[str, Any] = {
+        "controller": controller,
+        "preset": preset,
+        "trajectory": trajectory,
+        "scenario": scenario,
+        "mode": mode,
+        "seed": seed,
+        "model_error": model_error,
+        "duration_s": settings.duration_s,
+        "cycles": rec.cycles,
+        "cycles_planned": settings.cycles,
+        "control_period_s": settings.period_s,
+        "partial": rec.partial,
+        "stop_reason": rec.stop_reason,
+        "error_source": truth_source,
+    }
+    sim_time = rec.cycles * settings.period_s
+    if rec.cycles >= 2 and np.isfinite(rec.q).all():
+        full = compute_metrics(rec.t, rec.q_ref, rec.q, rec.tau, arm)
+        m.update(
+            rms_joint_error_rad=full.rms_joint_error_norm_rad,
+            max_joint_error_rad=full.max_joint_error_norm_rad,
+            rms_joint_error_per_joint_rad=[
+                full.rms_joint_error_j1_rad,
+                full.rms_joint_error_j2_rad,
+            ],
+            max_joint_error_per_joint_rad=[
+                full.max_joint_error_j1_rad,
+                full.max_joint_error_j2_rad,
+            ],
+            rms_cartesian_error_m=full.rms_cartesian_error_m,
+            max_cartesian_error_m=full.max_cartesian_error_m,
+            torque_total_variation_nm=full.torque_total_variation_nm,
+            torque_total_variation_per_joint_nm=[
+                full.torque_total_variation_j1_nm,
+                full.torque_total_variation_j2_nm,
+            ],
+            torque_tv_rate_nm_s=full.torque_tv_rate_nm_s,
+            rms_torque_per_joint_nm=[full.rms_torque_j1_nm, full.rms_torque_j2_nm],
+            peak_torque_per_joint_nm=[full.peak_torque_j1_nm, full.peak_torque_j2_nm],
+        )
+    else:
+        for key in (
+            "rms_joint_error_rad",
+            "max_joint_error_rad",
+            "rms_cartesian_error_m",
+            "max_cartesian_error_m",
+            "torque_total_variation_nm",
+        ):
+            m[key] = None
+    s = stats
+    m.update(
+        wall_time_s=rec.wall_time_s,
+        wall_time_total_s=wall_total_s,
+        real_time_factor=(sim_time / rec.wall_time_s) if rec.wall_time_s > 0 else None,
+        frames_sent=s.frames_sent,
+        frames_received=s.frames_received,
+        echoes_dropped=s.echoes_dropped,
+        foreign_host_frames=s.foreign_host_frames,
+        malformed_frames=s.malformed_frames,
+        step_retries=s.step_retries,
+        deadline_misses=rec.deadline_misses,
+        cpu_wakeup_latency=rec.cpu_wakeup_latency,
+        period_jitter_us_p50=_percentile(np.abs(rec.period_jitter_us), 50),
+        period_jitter_us_p99=_percentile(np.abs(rec.period_jitter_us), 99),
+        stop_kind=rec.stop_kind,
+        feedback_hold_s=settings.feedback_hold_s,
+        held_cycles=int(np.count_nonzero(rec.held.max(axis=1))) if rec.cycles else 0,
+        max_held_cycles=int(rec.held.max()) if rec.cycles else 0,
+        implausible_estimates=rec.implausible_estimates,
+        controller_step_us_median=_percentile(rec.step_time_us, 50),
+        controller_step_us_p99=_percentile(rec.step_time_us, 99),
+        machine=f"{platform.machine()}, {platform.python_implementation()} "
+        f"{platform.python_version()}",
+    )
+    emu = rec.emulator
+    if emu is not None:
+        counts = emu.get("fault_counts", {})
+        m.update(
+            faults=emu.get("faults", {}),
+            faults_injected={k: v for k, v in counts.items() if v},
+            emulator={k: emu.get(k) for k in ("reason", "compiled", "stats", "disarms")},
+        )
+    return m

@@ -1,0 +1,1 @@
+"""Batch studies through the bench (compare, faults, sweep, bench, replay)."""

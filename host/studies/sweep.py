@@ -1,0 +1,346 @@
+"""``canarm sweep``: grids and Monte Carlo over scenario and controller parameters, on Dask.
+
+Every run is a full bench session (host.studies.compare.run_through_bench: an emulator process on a
+private ff11:: udp_multicast group and port of its own, lockstep), executed as one task on
+a Dask cluster: by default a LocalCluster of worker processes on this machine (one per
+core, one thread each, bound to 127.0.0.1, no dashboard); with ``scheduler`` an existing
+cluster, whose workers may be other machines (docs/sweeps.md).
+
+Resumable: the client writes each finished run's row to ``OUT/runs/<key>.json`` (atomically:
+a temporary file, fsync, rename) the moment its task completes, and skips on the next
+invocation every run whose row is there, so an interrupted sweep (Ctrl-C, SIGTERM, even
+SIGKILL) loses only the runs that were still going. Runs that could not start (status
+``error``) are tried again. ``sweep.csv`` (and ``sweep.parquet`` where pyarrow is
+importable) and the plots are assembled from the run files, in spec order.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import logging
+import os
+import platform
+import signal
+import tempfile
+import threading
+import time
+import uuid
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from host.config import HostConfig
+from host.errors import CanarmError
+from host.run.loop import RunSettings
+from host.run.output import write_atomic
+from host.run.rtsched import throughput_worker
+from host.studies.compare import record_metrics, run_through_bench, write_csv
+from host.studies.sweep_spec import (
+    METRIC_COLUMNS,
+    SweepRun,
+    SweepSpec,
+    check_runs,
+    expand,
+    gain_overrides,
+    resolve_path,
+    varied_columns,
+    world_toml,
+)
+
+__all__ = ["RunTask", "SweepResult", "execute_task", "run_sweep", "finished_rows", "plan"]
+
+RUNS_DIR = "runs"
+
+
+@dataclass(frozen=True, slots=True)
+class RunTask:
+    """What a worker needs for one run: the parameters, the world, the resolved trajectory."""
+
+    key: str
+    params: Mapping[str, Any]
+    scenario_text: str
+    trajectory: str
+
+
+@dataclass(slots=True)
+class SweepResult:
+    runs: list[SweepRun]
+    rows: list[dict[str, Any]]
+    """One row per finished run, in spec order (runs still missing are left out)."""
+    skipped: int
+    """Runs already finished by an earlier invocation."""
+    ran: int
+    errors: int
+    interrupted: bool
+    wall_s: float
+    run_phase_s: float
+    """From the cluster being ready to the last result (throughput without start-up)."""
+    csv_path: Path
+    parquet_path: Path | None
+    plots: list[Path]
+
+
+def execute_task(task: RunTask) -> dict[str, Any]:
+    """One run through the bench, in a Dask worker; never raises for a run that fails."""
+    p = task.params
+    started = time.monotonic()
+    # Throughput, not latency: the other workers' runs need the CPU (rtsched.py).
+    throughput_worker()
+    with tempfile.TemporaryDirectory(prefix=f"canarm-sweep-{task.key}-") as tmp:
+        work = Path(tmp)
+        scenario = work / "scenario.toml"
+        scenario.write_text(task.scenario_text, encoding="utf-8")
+        try:
+            result = run_through_bench(
+                p["controller"],
+                p["preset"],
+                gain_overrides(p),
+                p["model_error"],
+                task.trajectory,
+                RunSettings(rate_hz=p["rate_hz"], duration_s=p["duration_s"]),
+                str(scenario),
+                work,
+                (p["initial_error_rad"][0], p["initial_error_rad"][1]),
+                seed=p["seed"],
+            )
+        except CanarmError as exc:
+            row: dict[str, Any] = {
+                "status": "error",
+                "stop_reason": str(exc),
+                "wall_time_s": round(time.monotonic() - started, 3),
+            }
+        else:
+            window = (p["window_s"][0], p["window_s"][1])
+            arm = HostConfig().arm
+            row = record_metrics(result.record, arm, result.wall_total_s, window)
+            row["step_retries"] = result.stats.step_retries
+    row["worker_host"] = platform.node()
+    return row
+
+
+# --- results on disk ---------------------------------------------------------------------
+
+
+def _json_safe(value: Any) -> Any:
+    if isinstance(value, float) and value != value:
+        return None  # NaN: JSON has none; an empty cell in the CSV
+    return value
+
+
+def _store(out: Path, run: SweepRun, row: Mapping[str, Any]) -> dict[str, Any]:
+    record = {"key": run.key, **run.params, **{k: _json_safe(v) for k, v in row.items()}}
+    write_atomic(out / RUNS_DIR / f"{run.key}.json", json.dumps(record, indent=1) + "\n")
+    return record
+
+
+def finished_rows(out: Path, runs: Sequence[SweepRun]) -> dict[str, dict[str, Any]]:
+    """The stored row of every run of ``runs`` that finished (status other than ``error``)."""
+    done: dict[str, dict[str, Any]] = {}
+    for run in runs:
+        path = out / RUNS_DIR / f"{run.key}.json"
+        try:
+            row = json.loads(path.read_text(encoding="utf-8"))
+        except (OSError, ValueError):
+            continue  # missing (or unreadable): the run is run again
+        if isinstance(row, dict) and row.get("key") == run.key and row.get("status") != "error":
+            done[run.key] = row
+    return done
+
+
+def plan(spec: SweepSpec, out: Path, check: bool = True) -> tuple[list[SweepRun], list[SweepRun]]:
+    """All runs of the spec and those not finished yet in ``out``; the spec is checked first."""
+    runs = expand(spec)
+    done = finished_rows(out, runs)
+    pending = [r for r in runs if r.key not in done]
+    if check:
+        check_runs(spec, pending or runs, world=bool(pending))
+    return runs, pending
+
+
+# --- the cluster ---------------------------------------------------------------------------
+
+
+@contextlib.contextmanager
+def dask_client(workers: int | None, scheduler: str | None) -> Iterator[Any]:
+    """A distributed Client: on ``scheduler``, or on a fresh local cluster of processes."""
+    from dask.distributed import Client, LocalCluster
+
+    if scheduler:
+        try:
+            client = Client(scheduler, timeout=20)
+        except (OSError, TimeoutError, ValueError) as exc:
+            raise CanarmError(f"cannot reach the Dask scheduler at {scheduler}: {exc}") from None
+        try:
+            yield client
+        finally:
+            client.close()
+        return
+    # The workers start with SIGINT ignored (inherited; Python then installs no handler of
+    # its own), so a terminal's Ctrl-C reaches only this process, which then stops them in
+    # order instead of each dying with a traceback.
+    main_thread = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN) if main_thread else None
+    try:
+        cluster = LocalCluster(
+            n_workers=workers or os.cpu_count() or 1,
+            threads_per_worker=1,
+            processes=True,
+            host="127.0.0.1",  # scheduler, workers and nannies listen on loopback only
+            scheduler_port=0,
+            dashboard_address=None,
+            silence_logs=logging.ERROR,
+        )
+    finally:
+        if main_thread:
+            signal.signal(signal.SIGINT, previous)
+    try:
+        client = Client(cluster)
+        try:
+            yield client
+        finally:
+            client.close()
+    finally:
+        cluster.close()
+
+
+def _execute(
+    out: Path,
+    spec: SweepSpec,
+    pending: Sequence[SweepRun],
+    client: Any,
+    on_row: Callable[[SweepRun, dict[str, Any]], None],
+) -> None:
+    from dask.distributed import as_completed
+
+    token = uuid.uuid4().hex[:8]
+    by_key = {}
+    futures = []
+    for run in pending:
+        task = RunTask(
+            run.key,
+            run.params,
+            world_toml(run.params, spec.folder),
+            resolve_path(run.params["trajectory"], spec.folder, ".csv"),
+        )
+        (out / "scenarios" / f"{run.key}.toml").write_text(task.scenario_text, encoding="utf-8")
+        future = client.submit(execute_task, task, key=f"canarm-{run.key}-{token}", pure=False)
+        by_key[future.key] = run
+        futures.append(future)
+    try:
+        for future in as_completed(futures):
+            run = by_key[future.key]
+            try:
+                row = future.result()
+            except Exception as exc:  # a worker died or the task itself broke: an error row
+                row = {"status": "error", "stop_reason": f"{type(exc).__name__}: {exc}"}
+            on_row(run, _store(out, run, row))
+            future.release()
+    finally:
+        client.cancel([f for f in futures if not f.done()])
+
+
+def columns(spec: SweepSpec, runs: Sequence[SweepRun]) -> list[str]:
+    return [
+        "key",
+        "status",
+        *varied_columns(spec, runs),
+        *METRIC_COLUMNS,
+        "worker_host",
+        "stop_reason",
+    ]
+
+
+def _write_parquet(path: Path, rows: Sequence[Mapping[str, Any]], cols: Sequence[str]) -> bool:
+    try:
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+    except ImportError:
+        return False
+    arrays = {}
+    for col in cols:
+        values = [row.get(col) for row in rows]
+        try:
+            arrays[col] = pa.array(values)
+        except (pa.ArrowInvalid, pa.ArrowTypeError):  # mixed types: keep them as text
+            arrays[col] = pa.array([None if v is None else json.dumps(v) for v in values])
+    pq.write_table(pa.table(arrays), path)
+    return True
+
+
+def assemble(
+    out: Path, spec: SweepSpec, runs: Sequence[SweepRun]
+) -> tuple[list[dict[str, Any]], Path | None, list[Path]]:
+    """sweep.csv (+ sweep.parquet) and the plots from the stored rows of ``runs``."""
+    from host.studies.sweep_plots import plot_summary
+
+    stored: list[dict[str, Any]] = []
+    for run in runs:
+        path = out / RUNS_DIR / f"{run.key}.json"
+        try:
+            stored.append(json.loads(path.read_text(encoding="utf-8")))
+        except (OSError, ValueError):
+            continue
+    cols = columns(spec, runs)
+    flat = [
+        {k: (json.dumps(v) if isinstance(v, list) else v) for k, v in r.items()} for r in stored
+    ]
+    write_csv(out / "sweep.csv", flat, cols)
+    parquet = out / "sweep.parquet"
+    wrote = _write_parquet(parquet, stored, cols)
+    plots = plot_summary(out / "plots", spec, stored)
+    return stored, parquet if wrote else None, plots
+
+
+def run_sweep(
+    spec: SweepSpec,
+    out: Path,
+    workers: int | None = None,
+    scheduler: str | None = None,
+    progress: Callable[[int, int, SweepRun, dict[str, Any]], None] | None = None,
+    on_start: Callable[[int, int], None] | None = None,
+) -> SweepResult:
+    """Run every run of ``spec`` not yet finished in ``out``, then assemble the results.
+    A KeyboardInterrupt stops it: what finished is kept and assembled, ``interrupted`` set."""
+    started = time.monotonic()
+    runs, pending = plan(spec, out)  # a bad spec stops here, before anything is written
+    (out / RUNS_DIR).mkdir(parents=True, exist_ok=True)
+    (out / "scenarios").mkdir(exist_ok=True)
+    if on_start is not None:
+        on_start(len(runs), len(runs) - len(pending))
+    ran = errors = 0
+    interrupted = False
+
+    def on_row(run: SweepRun, row: dict[str, Any]) -> None:
+        nonlocal ran, errors
+        ran += 1
+        errors += row.get("status") == "error"
+        if progress is not None:
+            progress(len(runs) - len(pending) + ran, len(runs), run, row)
+
+    run_phase_s = 0.0
+    if pending:
+        try:
+            with dask_client(workers, scheduler) as client:
+                ready = time.monotonic()
+                try:
+                    _execute(out, spec, pending, client, on_row)
+                finally:
+                    run_phase_s = time.monotonic() - ready
+        except KeyboardInterrupt:
+            interrupted = True
+    rows, parquet, plots = assemble(out, spec, runs)
+    return SweepResult(
+        runs=runs,
+        rows=rows,
+        skipped=len(runs) - len(pending),
+        ran=ran,
+        errors=errors,
+        interrupted=interrupted,
+        wall_s=time.monotonic() - started,
+        run_phase_s=run_phase_s,
+        csv_path=out / "sweep.csv",
+        parquet_path=parquet,
+        plots=plots,
+    )

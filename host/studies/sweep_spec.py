@@ -1,0 +1,659 @@
+"""Sweep specs: which runs ``canarm sweep SPEC.toml`` makes, each with a stable key.
+
+A spec is a TOML file of four tables (see docs/sweeps.md for a worked example)::
+
+    [sweep]   name = "...", samples = N (seeds 1..N, a grid axis), random_seed = 1,
+              metrics = ["rms_cartesian_error_m", ...]   (the ones plotted)
+    [fixed]   parameter = value                 (the same for every run)
+    [grid]    parameter = [value, value, ...]   (every combination, in the order given)
+    [random]  parameter = { uniform = [lo, hi] } | { loguniform = [lo, hi] }
+                        | { integers = [lo, hi] } | { choice = [a, b, ...] }
+
+A run's parameters (anything not given takes its default, :data:`PARAMS`):
+
+- the host: ``controller``, ``preset``, ``gain.NAME`` (a gain override, as ``--set``),
+  ``model_error``, ``trajectory``, ``duration_s``, ``rate_hz``, ``initial_error_rad``,
+  ``window_s`` (where the windowed metrics are taken; default the last 2 s);
+- the emulator's world, written per run as a scenario file on top of ``scenario``:
+  ``case`` (0: the scenario's own disturbances; 1, 2: the paper's cases) and ``amplitude``
+  (N·m or N, or a1/a2/a3), ``payload_kg``, ``viscous_friction_nm_s_per_rad`` and
+  ``coulomb_friction_nm`` (one number for both links, or [link1, link2]), ``fault.NAME``
+  (drop, drop_in, duplicate, reorder, corrupt, short_dlc), ``scenario.TABLE.KEY`` (any other
+  scenario key, e.g. ``scenario.physics.substep_hz``), and ``seed`` (the emulator's).
+
+Monte Carlo draws are a function of ``(random_seed, seed, parameter name)`` only, so the
+same seed sees the same draws at every grid point (worlds compared like for like), and a
+spec that grows keeps the runs it had. Each run's key is a hash of its resolved parameters:
+the same run in another spec, or after an interruption, has the same key.
+
+Bad input is a :class:`SweepSpecError` naming the key; :func:`check_runs` also builds every
+distinct controller and trajectory, and has the emulator (as a program) read the worlds that
+carry values only it can judge, before anything runs.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import itertools
+import json
+import math
+import os
+import subprocess
+import sys
+import tempfile
+import tomllib
+import zlib
+from collections.abc import Mapping, Sequence
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from host.arm.trajectories import load_trajectory
+from host.config import HostConfig
+from host.controllers import CONTROLLERS, make_controller
+from host.errors import CanarmError
+from host.studies.compare import AMPLITUDES, RESULT_COLUMNS, scenario_toml
+
+__all__ = [
+    "SweepSpecError",
+    "Param",
+    "PARAMS",
+    "METRIC_COLUMNS",
+    "SweepSpec",
+    "SweepRun",
+    "load_spec",
+    "parse_spec",
+    "expand",
+    "run_key",
+    "check_runs",
+    "gain_overrides",
+    "world_toml",
+    "worlds_to_check",
+    "emulator_check",
+    "resolve_path",
+    "varied_columns",
+    "check_value",
+]
+
+KEY_VERSION = 1
+"""Part of every run key: bump it when what a parameter means changes."""
+
+
+class SweepSpecError(CanarmError):
+    """A sweep spec is malformed: an unknown key, a value of the wrong type, an empty grid."""
+
+
+@dataclass(frozen=True, slots=True)
+class Param:
+    """One run parameter: its kind (str, int, float, pair, float-or-pair, amplitude), default
+    (None: the base scenario's value) and allowed range."""
+
+    kind: str
+    default: Any
+    doc: str
+    lo: float = -math.inf
+    hi: float = math.inf
+    choices: tuple[Any, ...] = ()
+
+
+PARAMS: Mapping[str, Param] = {
+    "controller": Param("str", "ctpd", "controller name (canarm controllers)"),
+    "preset": Param("str", "", "gain preset (default: the controller's first)"),
+    "trajectory": Param("str", "circle", "built-in trajectory or CSV path"),
+    "duration_s": Param("float", 10.0, "run length, s", 0.01, 3600.0),
+    "rate_hz": Param("float", 1000.0, "control rate, Hz", 100.0, 2000.0),
+    "initial_error_rad": Param("pair", [0.0, 0.0], "initial joint offset, rad"),
+    "window_s": Param("pair", None, "metric window [t0, t1], s (default: the last 2 s)"),
+    "model_error": Param("float", 0.0, "host model masses scaled by 1 - this", 0.0, 0.9),
+    "scenario": Param("str", "default", "the world the run's scenario builds on"),
+    "case": Param("int", 0, "disturbance case (0: the scenario's own)", choices=(0, 1, 2)),
+    "amplitude": Param("amplitude", "a2", "disturbance amplitude (N.m, N, or a1/a2/a3)", 0.0),
+    "payload_kg": Param("float", None, "tip payload the emulator's arm carries, kg", 0.0),
+    "viscous_friction_nm_s_per_rad": Param("float_or_pair", None, "per link", 0.0),
+    "coulomb_friction_nm": Param("float_or_pair", None, "per link", 0.0),
+    "seed": Param("int", 0, "emulator seed (0: the scenario's)", 0, 2**32 - 1),
+}
+"""Named run parameters; ``gain.*``, ``fault.*`` and ``scenario.*`` are open families."""
+
+PREFIXES = ("gain.", "fault.", "scenario.")
+WORLD_PARAMS = ("payload_kg", "viscous_friction_nm_s_per_rad", "coulomb_friction_nm")
+
+_CELL_COLUMNS = ("controller", "preset", "case", "amplitude", "amplitude_value", "model_error")
+METRIC_COLUMNS = (
+    *(c for c in RESULT_COLUMNS if c not in (*_CELL_COLUMNS, "status", "stop_reason", "run_id")),
+    "step_retries",
+)
+"""Numeric result columns of a run (from host.studies.compare.record_metrics, plus retries)."""
+
+DEFAULT_METRICS = ("rms_cartesian_error_m", "max_cartesian_error_full_m")
+DISTRIBUTIONS = ("uniform", "loguniform", "integers", "choice")
+SWEEP_KEYS = ("name", "samples", "random_seed", "metrics")
+MAX_RUNS = 100_000
+"""The most runs one spec may make. At the ~0.35 runs/s of one worker of a 2-core machine
+(docs/sweeps.md) 100,000 runs are ~3 days of a 2-worker cluster; every run's parameters and
+results are held in memory while the sweep is planned and assembled."""
+
+
+@dataclass(frozen=True, slots=True)
+class SweepSpec:
+    name: str
+    source: str
+    folder: Path
+    """Relative scenario and trajectory paths are read from here (the spec's folder)."""
+    fixed: Mapping[str, Any]
+    grid: tuple[tuple[str, tuple[Any, ...]], ...]
+    random: tuple[tuple[str, str, tuple[Any, ...]], ...]
+    random_seed: int = 1
+    metrics: tuple[str, ...] = DEFAULT_METRICS
+
+    @property
+    def varied(self) -> tuple[str, ...]:
+        """The parameters that change from run to run: grid axes, then random ones."""
+        return tuple(n for n, _ in self.grid) + tuple(n for n, _, _ in self.random)
+
+
+@dataclass(frozen=True, slots=True)
+class SweepRun:
+    """One run: its key, its index in the spec and every resolved parameter."""
+
+    index: int
+    key: str
+    params: Mapping[str, Any] = field(hash=False)
+
+
+# --- values --------------------------------------------------------------------------------
+
+
+def _is_number(value: object) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool)
+
+
+def _bound(v: float) -> str:
+    """A range's end as written (2**32 - 1 in full, not 4.29497e+09)."""
+    return str(int(v)) if math.isfinite(v) and float(v).is_integer() else f"{v:g}"
+
+
+def _number(name: str, value: Any, where: str, p: Param | None = None) -> float:
+    if not _is_number(value) or math.isnan(value):
+        raise SweepSpecError(f"{where}: {name} must be a number, got {value!r}")
+    if p is not None and not p.lo <= value <= p.hi:
+        lo, hi = _bound(p.lo), _bound(p.hi)
+        raise SweepSpecError(f"{where}: {name} = {value!r} is outside [{lo}, {hi}]")
+    return float(value)
+
+
+def _check_param(name: str, where: str) -> None:
+    if name in PARAMS:
+        return
+    for prefix in PREFIXES:
+        if name.startswith(prefix) and len(name) > len(prefix):
+            if prefix == "scenario." and name.count(".") < 2:
+                raise SweepSpecError(
+                    f"{where}: {name}: a scenario key needs its table, e.g. "
+                    "scenario.physics.substep_hz (the seed is the parameter 'seed')"
+                )
+            return
+    raise SweepSpecError(
+        f"{where}: unknown parameter {name!r} (known: {', '.join(PARAMS)}, "
+        "gain.NAME, fault.NAME, scenario.TABLE.KEY)"
+    )
+
+
+def check_value(name: str, value: Any, where: str) -> Any:
+    """``value`` for parameter ``name``, normalised (floats as floats, pairs as lists)."""
+    p = PARAMS.get(name)
+    if name.startswith("fault."):  # the emulator's [faults] table checks names and ranges
+        if _is_number(value):
+            return _number(name, value, where)
+        if isinstance(value, str) or (
+            isinstance(value, list) and value and all(isinstance(v, str) for v in value)
+        ):
+            return value
+        raise SweepSpecError(
+            f"{where}: {name} must be a number, a string or a list of strings, got {value!r}"
+        )
+    if name.startswith("gain."):
+        ok = isinstance(value, str | bool) or _is_number(value)
+        ok = ok or (isinstance(value, list) and bool(value) and all(map(_is_number, value)))
+        if not ok:
+            raise SweepSpecError(
+                f"{where}: {name} must be a number, string, true/false or a "
+                f"list of numbers, got {value!r}"
+            )
+        return value  # as written: an integer gain must stay one for its config field
+    if name.startswith("scenario."):
+        scalar = (str, bool, int, float)
+        if not isinstance(value, scalar) and not (
+            isinstance(value, list) and all(isinstance(v, scalar) for v in value)
+        ):
+            raise SweepSpecError(f"{where}: {name} must be a value or a list, got {value!r}")
+        return value
+    assert p is not None
+    if p.kind == "str":
+        if not isinstance(value, str) or not value.strip():
+            raise SweepSpecError(f"{where}: {name} must be a non-empty string, got {value!r}")
+        return value
+    if p.kind == "int":
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise SweepSpecError(f"{where}: {name} must be an integer, got {value!r}")
+        if p.choices and value not in p.choices:
+            known = ", ".join(map(str, p.choices))
+            raise SweepSpecError(f"{where}: {name} must be one of {known}, got {value!r}")
+        _number(name, value, where, p)
+        return value
+    if p.kind == "float":
+        return _number(name, value, where, p)
+    if p.kind == "amplitude":
+        if isinstance(value, str):
+            if value not in AMPLITUDES:
+                raise SweepSpecError(
+                    f"{where}: {name} {value!r} is not one of {', '.join(AMPLITUDES)}"
+                )
+            return value
+        return _number(name, value, where, p)
+    pair_ok = isinstance(value, list) and len(value) == 2 and all(_is_number(v) for v in value)
+    if p.kind == "float_or_pair" and _is_number(value):
+        return _number(name, value, where, p)
+    if not pair_ok:
+        raise SweepSpecError(f"{where}: {name} must be a pair of numbers, got {value!r}")
+    return [_number(name, v, where, p) for v in value]
+
+
+# --- the spec file -------------------------------------------------------------------------
+
+
+def load_spec(path: Path) -> SweepSpec:
+    """Read and check a spec file; SweepSpecError (one line, naming the key) if it is bad."""
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError) as exc:
+        raise SweepSpecError(f"cannot read sweep spec {path}: {exc}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise SweepSpecError(f"{path}: not valid TOML: {exc}") from None
+    return parse_spec(data, str(path), path.resolve().parent)
+
+
+def _table(data: Mapping[str, Any], key: str, source: str) -> Mapping[str, Any]:
+    value = data.get(key, {})
+    if not isinstance(value, Mapping):
+        raise SweepSpecError(f"{source}: [{key}] must be a table")
+    return value
+
+
+def parse_spec(
+    data: Mapping[str, Any], source: str = "spec", folder: Path | None = None
+) -> SweepSpec:
+    for key in data:
+        if key not in ("sweep", "fixed", "grid", "random"):
+            raise SweepSpecError(
+                f"{source}: unknown key {key!r} (allowed tables: sweep, fixed, grid, random)"
+            )
+    head = _table(data, "sweep", source)
+    for key in head:
+        if key not in SWEEP_KEYS:
+            raise SweepSpecError(
+                f"{source}: sweep.{key}: unknown key (allowed: {', '.join(SWEEP_KEYS)})"
+            )
+    name = head.get("name", Path(source).stem)
+    if not isinstance(name, str):
+        raise SweepSpecError(f"{source}: sweep.name must be a string, got {name!r}")
+    random_seed = head.get("random_seed", 1)
+    if isinstance(random_seed, bool) or not isinstance(random_seed, int) or random_seed < 0:
+        raise SweepSpecError(f"{source}: sweep.random_seed must be an integer >= 0")
+    metrics = head.get("metrics", list(DEFAULT_METRICS))
+    if not isinstance(metrics, list) or not metrics:
+        raise SweepSpecError(f"{source}: sweep.metrics must be a non-empty list of names")
+    for m in metrics:
+        if m not in METRIC_COLUMNS:
+            raise SweepSpecError(
+                f"{source}: sweep.metrics: unknown metric {m!r} (known: "
+                f"{', '.join(METRIC_COLUMNS)})"
+            )
+
+    fixed: dict[str, Any] = {}
+    for key, value in _table(data, "fixed", source).items():
+        _check_param(key, f"{source}: fixed.{key}")
+        fixed[key] = check_value(key, value, f"{source}: fixed.{key}")
+
+    grid: list[tuple[str, tuple[Any, ...]]] = []
+    for key, values in _table(data, "grid", source).items():
+        where = f"{source}: grid.{key}"
+        _check_param(key, where)
+        if key in fixed:
+            raise SweepSpecError(f"{where}: {key} is given in both [fixed] and [grid]")
+        if not isinstance(values, list):
+            raise SweepSpecError(f"{where}: a grid axis must be a list of values, got {values!r}")
+        if not values:
+            raise SweepSpecError(f"{where}: empty grid axis (give at least one value)")
+        checked = tuple(check_value(key, v, f"{where}[{i}]") for i, v in enumerate(values))
+        if len({json.dumps(v, sort_keys=True) for v in checked}) != len(checked):
+            raise SweepSpecError(f"{where}: a value is listed twice")
+        grid.append((key, checked))
+
+    samples = head.get("samples")
+    if samples is not None:
+        if isinstance(samples, bool) or not isinstance(samples, int) or samples < 1:
+            raise SweepSpecError(
+                f"{source}: sweep.samples must be an integer >= 1, got {samples!r}"
+            )
+        if "seed" in fixed or any(k == "seed" for k, _ in grid):
+            raise SweepSpecError(
+                f"{source}: sweep.samples makes the seeds 1..{samples}: drop the 'seed' parameter"
+            )
+        if samples > MAX_RUNS:  # before making the seeds: 1e8 of them would take minutes
+            raise SweepSpecError(
+                f"{source}: sweep.samples = {samples:,}: at most {MAX_RUNS:,} runs in one sweep "
+                "(split it into several specs)"
+            )
+        grid.append(("seed", tuple(range(1, samples + 1))))
+
+    random: list[tuple[str, str, tuple[Any, ...]]] = []
+    for key, dist in _table(data, "random", source).items():
+        where = f"{source}: random.{key}"
+        _check_param(key, where)
+        if key in fixed or any(k == key for k, _ in grid):
+            raise SweepSpecError(f"{where}: {key} is also given in [fixed] or [grid]")
+        if key == "seed":
+            raise SweepSpecError(f"{where}: seeds are not drawn: use sweep.samples or grid.seed")
+        random.append((key, *_distribution(key, dist, where)))
+    if random and "seed" not in fixed and not any(k == "seed" for k, _ in grid):
+        raise SweepSpecError(
+            f"{source}: [random] draws one value per seed: give sweep.samples = N (or grid.seed)"
+        )
+    total = math.prod(len(values) for _, values in grid)
+    if total > MAX_RUNS:
+        raise SweepSpecError(
+            f"{source}: the spec makes {total:,} runs; at most {MAX_RUNS:,} in one sweep "
+            "(split it into several specs)"
+        )
+    return SweepSpec(
+        name=name,
+        source=source,
+        folder=folder or Path.cwd(),
+        fixed=fixed,
+        grid=tuple(grid),
+        random=tuple(random),
+        random_seed=random_seed,
+        metrics=tuple(metrics),
+    )
+
+
+def _distribution(name: str, dist: Any, where: str) -> tuple[str, tuple[Any, ...]]:
+    if not isinstance(dist, Mapping) or len(dist) != 1:
+        raise SweepSpecError(
+            f"{where}: give one distribution, e.g. {{ uniform = [0.0, 1.0] }} "
+            f"({', '.join(DISTRIBUTIONS)})"
+        )
+    ((kind, args),) = dist.items()
+    if kind not in DISTRIBUTIONS:
+        raise SweepSpecError(
+            f"{where}: unknown distribution {kind!r} (known: {', '.join(DISTRIBUTIONS)})"
+        )
+    if not isinstance(args, list) or not args:
+        raise SweepSpecError(f"{where}.{kind}: expected a list of values")
+    if kind == "choice":
+        return kind, tuple(check_value(name, v, f"{where}.choice[{i}]") for i, v in enumerate(args))
+    if len(args) != 2 or not all(_is_number(a) for a in args) or not args[0] <= args[1]:
+        raise SweepSpecError(f"{where}.{kind}: expected [low, high] with low <= high")
+    p = PARAMS.get(name)
+    if p is not None and p.kind not in ("float", "int", "amplitude", "float_or_pair"):
+        raise SweepSpecError(f"{where}: {name} is not a number: use choice = [...]")
+    if kind == "integers" and not all(isinstance(a, int) for a in args):
+        raise SweepSpecError(f"{where}.integers: expected two integers")
+    if kind == "loguniform" and args[0] <= 0:
+        raise SweepSpecError(f"{where}.loguniform: low must be > 0")
+    for a in args:  # both ends must be values the parameter accepts
+        check_value(name, int(a) if kind == "integers" else float(a), f"{where}.{kind}")
+    return kind, (args[0], args[1])
+
+
+# --- runs ------------------------------------------------------------------------------------
+
+
+def _draw(spec: SweepSpec, name: str, kind: str, args: tuple[Any, ...], seed: int) -> Any:
+    rng = np.random.default_rng([spec.random_seed, seed, zlib.crc32(name.encode())])
+    if kind == "choice":
+        return args[int(rng.integers(len(args)))]
+    if kind == "integers":
+        return int(rng.integers(args[0], args[1], endpoint=True))
+    if kind == "loguniform":
+        value = math.exp(rng.uniform(math.log(args[0]), math.log(args[1])))
+    else:
+        value = rng.uniform(args[0], args[1])
+    return float(f"{value:.9g}")  # readable in the CSV; still a pure function of the seed
+
+
+def run_key(params: Mapping[str, Any]) -> str:
+    """A stable 16-hex-digit key for a run's resolved parameters."""
+    text = json.dumps({"_v": KEY_VERSION, **params}, sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def _resolve(params: dict[str, Any], where: str) -> dict[str, Any]:
+    for name, p in PARAMS.items():
+        params.setdefault(name, p.default)
+    entry = CONTROLLERS.get(params["controller"])
+    if entry is None:
+        raise SweepSpecError(
+            f"{where}: unknown controller {params['controller']!r}; known: {', '.join(CONTROLLERS)}"
+        )
+    if not params["preset"]:
+        params["preset"] = entry.default_preset
+    elif params["preset"] not in entry.presets:
+        raise SweepSpecError(
+            f"{where}: controller {entry.name} has no preset {params['preset']!r} "
+            f"(presets: {', '.join(entry.presets)})"
+        )
+    if params["case"] == 0:
+        params["amplitude"] = None  # no disturbance of ours: no amplitude either
+    elif isinstance(params["amplitude"], str):
+        params["amplitude"] = AMPLITUDES[params["amplitude"]]
+    duration = params["duration_s"]
+    if params["window_s"] is None:
+        params["window_s"] = [max(0.0, duration - 2.0), duration]
+    t0, t1 = params["window_s"]
+    if not t0 < t1:
+        raise SweepSpecError(
+            f"{where}: window_s {params['window_s']}: its start must come before its end"
+        )
+    if not 0.0 <= t0 < t1 <= duration + 1e-9:
+        raise SweepSpecError(
+            f"{where}: window_s {params['window_s']} is not inside [0, {duration}]"
+        )
+    return params
+
+
+def expand(spec: SweepSpec) -> list[SweepRun]:
+    """Every run of the spec, in order (grid axes vary last-fastest), with its key."""
+    runs: list[SweepRun] = []
+    seen: dict[str, int] = {}
+    names = [n for n, _ in spec.grid]
+    for i, point in enumerate(itertools.product(*(v for _, v in spec.grid))):
+        params = {**spec.fixed, **dict(zip(names, point, strict=True))}
+        seed = int(params.get("seed", 0))
+        for name, kind, args in spec.random:
+            params[name] = _draw(spec, name, kind, args, seed)
+        params = _resolve(params, f"{spec.source}: run {i}")
+        key = run_key(params)
+        if key in seen:
+            raise SweepSpecError(
+                f"{spec.source}: runs {seen[key]} and {i} are the same run "
+                "(a parameter that does not apply, e.g. amplitude with case 0?)"
+            )
+        seen[key] = i
+        runs.append(SweepRun(i, key, params))
+    return runs
+
+
+def gain_overrides(params: Mapping[str, Any]) -> dict[str, str]:
+    """The run's ``gain.*`` parameters as ``--set`` style overrides."""
+    out: dict[str, str] = {}
+    for name, value in params.items():
+        if name.startswith("gain."):
+            if isinstance(value, bool):
+                text = "true" if value else "false"
+            elif isinstance(value, list):
+                text = ",".join(str(v) for v in value)
+            elif isinstance(value, float):
+                text = repr(value)
+            else:
+                text = str(value)
+            out[name.removeprefix("gain.")] = text
+    return out
+
+
+def resolve_path(value: str, folder: Path, suffix: str) -> str:
+    """A scenario or trajectory given as a path (has a '/' or the suffix) is read relative to
+    the spec's folder; a bare name is a built-in and passes unchanged."""
+    if "/" in value or os.sep in value or value.endswith(suffix):
+        return str((folder / value).resolve())
+    return value
+
+
+def _toml_value(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, list):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    if isinstance(value, float) and math.isinf(value):
+        return "inf" if value > 0 else "-inf"
+    if isinstance(value, str):
+        return json.dumps(value)  # a JSON string is a TOML basic string
+    return repr(value)
+
+
+def world_toml(params: Mapping[str, Any], folder: Path) -> str:
+    """The run's scenario file: the base scenario, the disturbance case, then its tables."""
+    base = resolve_path(params["scenario"], folder, ".toml")
+    amplitude = params["amplitude"] if params["case"] else 0.0
+    text = scenario_toml(params["case"], amplitude, base)
+    tables: dict[str, dict[str, Any]] = {}
+
+    def put(table: str, key: str, value: Any, name: str) -> None:
+        slot = tables.setdefault(table, {})
+        if key in slot:
+            raise SweepSpecError(
+                f"{name}: scenario key {table}.{key} is already set by {slot[key][1]}"
+            )
+        slot[key] = (value, name)
+
+    if params.get("payload_kg") is not None:
+        put("arm", "payload_kg", params["payload_kg"], "payload_kg")
+    for name in WORLD_PARAMS[1:]:
+        value = params.get(name)
+        if value is not None:
+            pair = value if isinstance(value, list) else [value, value]
+            for link, v in zip(("arm.link1", "arm.link2"), pair, strict=True):
+                put(link, name, v, name)
+    for name in sorted(params):
+        if name.startswith("fault."):
+            put("faults", name.removeprefix("fault."), params[name], name)
+        elif name.startswith("scenario."):
+            table, _, key = name.removeprefix("scenario.").rpartition(".")
+            put(table, key, params[name], name)
+    lines = [text.rstrip("\n")]
+    for table, items in tables.items():
+        lines.append(f"[{table}]")
+        lines += [f"{key} = {_toml_value(v)}" for key, (v, _) in items.items()]
+    return "\n".join(lines) + "\n"
+
+
+def _emulator_checks(name: str) -> bool:
+    """Values only the emulator can judge (the named world parameters are checked here)."""
+    return name == "scenario" or name.startswith(("fault.", "scenario."))
+
+
+def worlds_to_check(spec: SweepSpec, runs: Sequence[SweepRun]) -> list[tuple[str, dict[str, Any]]]:
+    """Few worlds that between them hold every value only the emulator can judge: the first
+    run, each later run that brings such a value (from [fixed] or the grid) no earlier pick
+    had, and the first run with each end of a drawn one's range (or each of its choices)."""
+    drawn = {n: (kind, args) for n, kind, args in spec.random if _emulator_checks(n)}
+    seen: set[str] = set()
+    picks: list[tuple[str, dict[str, Any]]] = []
+    for run in runs:
+        pairs = {
+            json.dumps([k, v])
+            for k, v in run.params.items()
+            if _emulator_checks(k) and k not in drawn
+        }
+        if not picks or not pairs <= seen:
+            seen |= pairs
+            picks.append((f"run {run.index}", dict(run.params)))
+    first = dict(runs[0].params)
+    for name, (kind, args) in drawn.items():
+        for value in args if kind == "choice" else (args[0], args[-1]):
+            picks.append((f"{name} = {value!r}", {**first, name: value}))
+    return picks
+
+
+def emulator_check(scenario_text: str) -> str | None:
+    """Ask the emulator (as a program, on an in-process virtual bus) whether it accepts a
+    scenario; its one-line complaint if it does not, None if it does."""
+    with tempfile.TemporaryDirectory(prefix="canarm-sweep-check-") as tmp:
+        path = Path(tmp) / "scenario.toml"
+        path.write_text(scenario_text, encoding="utf-8")
+        args = ["--scenario", str(path), "--interface", "virtual", "--channel", "sweep-check"]
+        proc = subprocess.run(
+            [sys.executable, "-m", "drive_emulator", *args, "--idle-timeout", "0", "--once"],
+            stdin=subprocess.DEVNULL,
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
+    if proc.returncode != 2:  # 2 is click's usage error: the emulator refused the scenario
+        return None
+    prefix = "canarm-drive: error: "  # the emulator's one-line errors (drive_emulator.cli)
+    lines = [ln for ln in proc.stderr.splitlines() if ln.startswith(prefix)]
+    return (lines[-1].removeprefix(prefix) if lines else proc.stderr.strip()).replace(
+        str(path), "scenario"
+    )
+
+
+def check_runs(spec: SweepSpec, runs: Sequence[SweepRun], world: bool = True) -> None:
+    """Build every distinct controller and trajectory and (``world``) have the emulator read
+    the worlds of :func:`worlds_to_check`, so a bad spec fails before anything runs."""
+    if not runs:
+        raise SweepSpecError(f"{spec.source}: the spec makes no runs")
+    host = HostConfig()
+    checked: set[str] = set()
+    for run in runs:
+        p = run.params
+        gains = gain_overrides(p)
+        combo = json.dumps([p["controller"], p["preset"], gains])
+        if combo not in checked:
+            checked.add(combo)
+            try:
+                make_controller(p["controller"], p["preset"], host.arm, gains)
+            except CanarmError as exc:
+                raise SweepSpecError(f"{spec.source}: run {run.index}: {exc}") from None
+        traj = resolve_path(p["trajectory"], spec.folder, ".csv")
+        if "traj:" + traj not in checked:
+            checked.add("traj:" + traj)
+            try:
+                load_trajectory(traj, host.arm)
+            except CanarmError as exc:
+                raise SweepSpecError(f"{spec.source}: trajectory: {exc}") from None
+    if not world:
+        return
+    picks = worlds_to_check(spec, runs)
+    with ThreadPoolExecutor(max_workers=min(4, os.cpu_count() or 1)) as pool:
+        texts = [world_toml(params, spec.folder) for _, params in picks]
+        for (what, _), complaint in zip(picks, pool.map(emulator_check, texts), strict=True):
+            if complaint is not None:
+                raise SweepSpecError(
+                    f"{spec.source}: the emulator refuses the scenario of {what}: {complaint}"
+                )
+
+
+def varied_columns(spec: SweepSpec, runs: Sequence[SweepRun]) -> list[str]:
+    """Parameter columns for sweep.csv: the varied ones first, then the others that any run
+    sets (a world parameter left to the base scenario everywhere has no column)."""
+    names: list[str] = list(spec.varied)
+    for run in runs:
+        for name, value in run.params.items():
+            if name not in names and value is not None:
+                names.append(name)
+    return names
