@@ -40,7 +40,7 @@ def _drive(*args: str, cwd: Path = ROOT) -> subprocess.CompletedProcess[str]:
         [sys.executable, "-m", "drive_emulator", *args],
         capture_output=True,
         text=True,
-        timeout=20,  # a NaN idle timeout used to run for ever
+        timeout=20,  # a NaN idle timeout would otherwise run for ever
         cwd=cwd,
         stdin=subprocess.DEVNULL,
     )

@@ -1153,9 +1153,9 @@ def test_regression_set_limits_never_lifts_the_torque_cap() -> None:
 
 
 def test_regression_frames_for_other_nodes_are_not_host_liveness() -> None:
-    """Found by review of the fuzz oracle: handle() counted every RemoteRequest (and
-    Sim_Axis_Init) in host_frames before finding the node was not ours, so an RTR for node 5
-    kept our emulator's host-loss disarm from firing, unlike a command for node 5."""
+    """Frames for another node are not the host's liveness: an RTR or Sim_Axis_Init for
+    node 5 must not count in host_frames, or it would keep our emulator's host-loss disarm
+    from firing, as a command for node 5 does not."""
     core = EmulatorCore(SCENARIOS["default"], CODEC, TimeMode.LOCKSTEP)
     assert core.handle(Frame(_std(5, ids.CMD_HEARTBEAT), b"", False, True, 8)) == []
     init = Frame(_sim(5, ids.SIM_KIND_AXIS_INIT), struct.pack("<ff", 0.5, 0.0), True)

@@ -78,16 +78,14 @@ def check_udp_group(channel: object) -> int:
 
 _yield = getattr(os, "sched_yield", lambda: None)
 """Each poll of the active wait yields the core first: where the peer shares it (another
-job holds the other one), the peer runs instead of waiting for the spin to end. (Backing
-off for a second after a poll that came >100 us late was tried too: it fired on the quiet
-machine as well, and halved the lockstep RTF, 3.24 against 1.84.)"""
+job holds the other one), the peer runs instead of waiting for the spin to end."""
 
 _ACTIVE_S = 0.002
 """Wait actively only while frames are flowing: one was received within this long."""
 
 LOCKSTEP_SPIN_S = 500e-6
 """How long a lockstep party waits actively for the next frame before it sleeps (see
-``lockstep_spin_s``). A lockstep cycle's waits are one side's compute time, ~0.05-0.3 ms."""
+``lockstep_spin_s``): about the longest one side computes in a lockstep cycle."""
 
 
 def lockstep_spin_s() -> float:
