@@ -8,8 +8,10 @@ fraction of a second.
 
 from __future__ import annotations
 
+import signal
 import subprocess
 import sys
+import threading
 from importlib import metadata
 
 import can
@@ -119,3 +121,33 @@ def test_the_emulator_names_its_group_and_port() -> None:
     )  # fmt: skip
     banner = out.stderr.splitlines()[0] if out.stderr else out.stdout.splitlines()[0]
     assert f"on canarm_udp group {local.group} port {local.port}" in banner, out
+
+
+@pytest.mark.crossprocess
+def test_python_cans_logger_hears_the_bench_bus() -> None:
+    """``python -m can.logger -i canarm_udp`` (python-can's own tool, in its own process)
+    opens the bench bus and prints every frame a bench bus sends."""
+    local = fresh_local_bus()
+    logger = subprocess.Popen(
+        [sys.executable, "-u", "-m", "can.logger", "-i", "canarm_udp", "-c", local.group,
+         "--bus-kwargs", f"port={local.port}"],
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+    )  # fmt: skip
+    guard = threading.Timer(60.0, logger.kill)  # a logger that never prints ends the test
+    guard.start()
+    try:
+        assert logger.stdout is not None
+        first = logger.stdout.readline()  # printed once its bus is open
+        assert f"canarm_udp group {local.group} port {local.port}" in first, first
+        logger.stdout.readline()  # its start time
+        with can.Bus(interface="canarm_udp", channel=local.group, port=local.port) as tx:
+            for i in range(5):
+                tx.send(_frame(i))
+        heard = [logger.stdout.readline().split() for _ in range(5)]
+    finally:
+        guard.cancel()
+        logger.send_signal(signal.SIGINT)
+        logger.wait(timeout=30)
+    assert [(int(w[w.index("ID:") + 1], 16), w[w.index("DL:") + 2]) for w in heard] == [
+        (0x20 + i, f"{i:02x}") for i in range(5)
+    ]

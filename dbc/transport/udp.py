@@ -167,6 +167,7 @@ class BenchUdpBus(UdpMulticastBus):
         super().__init__(channel=str(channel), port=int(port), **kwargs)
         self.group = str(channel)
         self.port = int(port)
+        self.channel_info = f"canarm_udp group {self.group} port {self.port}"
         self.sender_tag = secrets.token_hex(TAG_LEN // 2)
         self._packer = ClassicPacker(self.sender_tag)
         self.kernel_echo_filter = False
