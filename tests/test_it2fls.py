@@ -13,7 +13,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as hs
 
-from host.controllers.fuzzy.system import (
+from host.controllers.fuzzy import (
     IT2FLS,
     PAPER_LABEL_VALUES,
     PAPER_LABELS,
@@ -360,7 +360,7 @@ def test_spec_ekm_counterexample() -> None:
 
 def test_ekm_starts_where_matlab_rounds() -> None:
     # N = 6: round(6 / 2.4) = round(2.5) is 3 in MATLAB (EKM's source) but 2 in Python.
-    from host.controllers.fuzzy.system import _round_half_up
+    from host.controllers.fuzzy.reducers import _round_half_up
 
     assert _round_half_up(6 / 2.4) == 3 and round(6 / 2.4) == 2
     assert _round_half_up(25 / 2.4) == 10 and _round_half_up(25 / 1.7) == 15
@@ -1060,3 +1060,11 @@ def test_compiled_and_numpy_paths_match_pyit2fls_on_vertices_and_beyond(
         theirs = np.array([f.evaluate({"s": s, "sd": sd})["g"] for s, sd in x])
         for fls in (fast, ref, paper_fls(reducer)):
             np.testing.assert_allclose(fls.evaluate(x, q).y, theirs, rtol=0, atol=1e-9)
+
+
+def test_fuzzy_system_module_keeps_the_names_callers_import() -> None:
+    import host.controllers.fuzzy as fuzzy
+    from host.controllers.fuzzy import system
+
+    for name in fuzzy.__all__:
+        assert getattr(system, name) is getattr(fuzzy, name)

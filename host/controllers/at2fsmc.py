@@ -30,7 +30,7 @@ import numpy.typing as npt
 
 from host.arm.model import ArmParams, FloatArray
 from host.controllers.base import JointState, Reference
-from host.controllers.fuzzy.system import (
+from host.controllers.fuzzy import (
     IT2FLS,
     InputPartition,
     blurred_triangle_sets,

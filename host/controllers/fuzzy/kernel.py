@@ -2,56 +2,12 @@
 
 ``IT2FLS.evaluate`` runs these kernels for the reducers ``"eiasc"`` and ``"exhaustive"`` with
 crisp consequents; everything else (KM, EKM, Nie-Tan, interval consequents, side bases,
-degenerate rows) stays on the numpy path, which remains the reference the tests check these
-kernels against. Imported lazily by ``fuzzy.system`` (importing numba costs ~0.3 s), so a
-process that builds no compiled ``IT2FLS`` never loads numba.
-
-What the kernels compute
-------------------------
-Exactly the numpy path's arithmetic, operation for operation: the same membership formula
-(``(x - off) / width``, min of the two edges, clip, height), the same product t-norm order,
-the same stable consequent order (ascending ``(q_j, j)`` for y_l; its reverse, consequents
-negated, for y_r), the same EIASC stop test ``y(L) <= y_{L+1}`` and exhaustive ``argmin``,
-and every sum ``num(L)``, ``den(L)`` accumulated in the order of the numpy path's matrix
-product over the sorted ``[f_lo | f_hi]`` (lower tail first, then upper head). So results
-are bitwise equal wherever that matrix product sums in index order (OpenBLAS's kernels do;
-another BLAS differs by rounding only), which keeps switch-point ties (frequent at
-saturated inputs with the paper's equal consequents) decided the same way.
-
-Why it is fast
---------------
-- Sparsity, exactly: a membership is computed only where ``x`` lies in the closed support
-  ``[a, d]`` of its MF (outside it the numpy path's value is exactly 0), and the type
-  reduction runs on the active rules only (``f_lo > 0`` or ``f_hi > 0``: at most 9 of the
-  paper's 25, since at most 3 upper sets per input fire). A rule that does not fire weighs
-  zero in every switch point, so ``y(L)`` is constant between two active rules: the switch
-  points collapse into blocks ``c = 0..m`` (the number of active rules on their upper
-  firing), and EIASC's first stop over ``L`` is its first stop over ``c`` against the next
-  active rule's consequent. Where the first (last) rule of the full order is active, block
-  0 (block m) is empty, as in the numpy path's ``L = 1..N-1``.
-- One call for all rows (both joints), no Python-level work per rule, no allocation (the
-  scratch space lives at the end of the tables); outputs are written into arrays the
-  caller owns. What a call still costs is mostly crossing into numba (~50 ns per array
-  argument) and allocating the outputs in ``IT2FLS.evaluate``.
-
-The kernels hold the GIL (no ``nogil``): a system's scratch space is then never used by two
-threads at once, and a call of a few hundred nanoseconds gains nothing from releasing it.
-
-Status codes (return value): 0 = done; 1 = the batch needs the numpy path (a non-finite
-input or consequent, nothing firing, or a lower-firing sum of zero: the cases it handles
-row by row, or rejects with ``ValueError``); 2 = shapes do not match (the numpy path raises
-the error). Outputs are unspecified unless the status is 0.
-
-Tables (built once per system by :func:`tables`)
-------------------------------------------------
-``tab`` float, flat: 9 numbers per MF in the system's stack order, its rising edge ``(off,
-width, step)``, falling edge ``(off, width, step)``, ``height``, support ``a``, ``d`` (as
-``fuzzy.system._MFCoeffs``; steps are +-inf where an MF has none); then the scratch space
-(I*2*S + 5R). ``itab`` int: ``[I, S, R, has_step, mode]``, then ``idx`` (I, 2, S) with
-``idx[i, 0, s]`` / ``idx[i, 1, s]`` the MF of input i's lower / upper set s (-1 past the
-input's last set; S is the most sets of any input), then per rule and input the offset of
-its lower membership in the membership scratch (``i*2*S + antecedent``; the upper one is S
-further), then R ints of scratch. ``mode`` 0 = EIASC, 1 = exhaustive.
+degenerate rows) stays on the numpy path, the reference the tests check these kernels
+against. They compute the numpy path's arithmetic operation for operation (same membership
+formula, t-norm order, stable consequent order, stop test, and every sum in the order of the
+numpy path's matrix product), so results are bitwise equal where that product sums in index
+order (OpenBLAS does). Imported lazily by ``fuzzy.system``, so a process that builds no
+compiled ``IT2FLS`` never loads numba.
 """
 
 from __future__ import annotations
@@ -64,7 +20,8 @@ import numpy.typing as npt
 from numba import njit
 
 if TYPE_CHECKING:
-    from host.controllers.fuzzy.system import IT2FLS, InputPartition, TrapezoidMF
+    from host.controllers.fuzzy.sets import InputPartition, TrapezoidMF
+    from host.controllers.fuzzy.system import IT2FLS
 
 __all__ = ["MODES", "evaluate_adapt", "evaluate_rows", "tables", "warm_up"]
 
@@ -75,7 +32,17 @@ _HEAD: Final = 5  # itab's header: I, S, R, has_step, mode
 
 
 def tables(fls: IT2FLS) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.intp]]:
-    """``(tab, itab)`` of ``fls`` (see the module docstring); ``fls.reducer`` in ``MODES``."""
+    """``(tab, itab)`` of ``fls``, built once per system; ``fls.reducer`` in ``MODES``.
+
+    ``tab`` float, flat: 9 numbers per MF in the system's stack order, its rising edge ``(off,
+    width, step)``, falling edge ``(off, width, step)``, ``height``, support ``a``, ``d`` (as
+    ``fuzzy.sets._MFCoeffs``; steps are +-inf where an MF has none); then the scratch space
+    (I*2*S + 5R). ``itab`` int: ``[I, S, R, has_step, mode]``, then ``idx`` (I, 2, S) with
+    ``idx[i, 0, s]`` / ``idx[i, 1, s]`` the MF of input i's lower / upper set s (-1 past the
+    input's last set; S is the most sets of any input), then per rule and input the offset of
+    its lower membership in the membership scratch (``i*2*S + antecedent``; the upper one is S
+    further), then R ints of scratch. ``mode`` 0 = EIASC, 1 = exhaustive.
+    """
     c = fls._coeffs
     k = c.off.shape[1]
     tab = np.empty((k, _TAB_COLS))
@@ -126,8 +93,23 @@ def _qv(q, b, j):
 @njit(cache=True, error_model="numpy")
 def evaluate_rows(x, q, tab, itab, ys, basis):
     """``x`` (B, I), ``q`` (R,) shared or (B, R) -> ``ys`` (3, B) = rows ``y``, ``y_l``,
-    ``y_r``, and ``basis`` (B, R) in the original rule order, written in place; returns the
-    status code."""
+    ``y_r``, and ``basis`` (B, R) in the original rule order, written in place.
+
+    Returns the status: 0 = done; 1 = the batch needs the numpy path (a non-finite input or
+    consequent, nothing firing, or a lower-firing sum of zero: the cases it handles row by
+    row, or rejects with ``ValueError``); 2 = shapes do not match (the numpy path raises the
+    error). Outputs are unspecified unless the status is 0.
+
+    Exact sparsity: a membership is computed only where ``x`` lies in the closed support
+    ``[a, d]`` of its MF (outside it the numpy path's value is exactly 0), and the type
+    reduction runs on the active rules only (``f_lo > 0`` or ``f_hi > 0``). A rule that does
+    not fire weighs zero in every switch point, so ``y(L)`` is constant between two active
+    rules: the switch points collapse into blocks ``c = 0..m`` (the number of active rules on
+    their upper firing), and EIASC's first stop over ``L`` is its first stop over ``c``
+    against the next active rule's consequent. Where the first (last) rule of the full order
+    is active, block 0 (block m) is empty, as in the numpy path's ``L = 1..N-1``. The kernel
+    holds the GIL, so a system's scratch space is never used by two threads at once.
+    """
     n_b = x.shape[0]
     n_in = itab[0]
     n_s = itab[1]
