@@ -1,4 +1,4 @@
-"""Unit tests of host/arm/trajectories.py: built-in references and CSV playback.
+"""Unit tests of host/arm/trajectories/: built-in references and CSV playback.
 
 Finite differences: central differences with h = 1e-5 s. For a C∞ reference the error is
 h²/6·|f‴| + eps·|f|/h; here |q‴| ≲ 20 rad/s³ and |q| ≲ 3 rad, so the error is below 1e-9

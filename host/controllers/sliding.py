@@ -15,7 +15,7 @@ Two laws close the loop around s (u_r is the robust/switching term of each contr
   model), so here K_v is in N·m·s/rad and u_r in N·m.
 
 Speed: these run every control cycle, so they unpack the (2,) arrays once into floats and use
-the model's float fast path (a couple of µs each); they never allocate more than the result.
+the model's float fast path; they never allocate more than the result.
 """
 
 from __future__ import annotations

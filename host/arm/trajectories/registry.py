@@ -1,0 +1,79 @@
+"""The built-in trajectories by name, their descriptions, and ``load_trajectory``
+(a built-in by name or a CSV file by path).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+
+from host.arm.model import ArmParams
+from host.arm.trajectories.cartesian import (
+    CartesianTrajectory,
+    CirclePath,
+    Figure8Path,
+    WeldSeamPath,
+)
+from host.arm.trajectories.joint import JointSineTrajectory
+from host.arm.trajectories.playback import load_csv_trajectory
+from host.arm.trajectories.samples import Trajectory
+from host.errors import TrajectoryError
+
+__all__ = [
+    "BUILTIN_TRAJECTORIES",
+    "DEFAULT_TRAJECTORY",
+    "TrajectoryFactory",
+    "describe",
+    "load_trajectory",
+]
+
+
+TrajectoryFactory = Callable[[ArmParams, int], Trajectory]
+
+BUILTIN_TRAJECTORIES: dict[str, TrajectoryFactory] = {
+    "circle": lambda arm, elbow: CartesianTrajectory(CirclePath(), arm, elbow),
+    "figure8": lambda arm, elbow: CartesianTrajectory(Figure8Path(), arm, elbow),
+    "joint-sine": lambda arm, elbow: JointSineTrajectory(arm),
+    "weld": lambda arm, elbow: CartesianTrajectory(WeldSeamPath(), arm, elbow),
+}
+DEFAULT_TRAJECTORY = "circle"
+
+_DESCRIPTIONS: dict[str, str] = {
+    "circle": "Cartesian circle, centre (1.2, 0.3) m, radius 0.3 m, period 4 s, "
+    "counter-clockwise from angle 0 (the spec's default)",
+    "figure8": "Cartesian figure-eight (lemniscate of Gerono), centre (1.2, 0.3) m, "
+    "0.6 m x 0.3 m, period 8 s",
+    "joint-sine": "joint space, q = (0.2, 1.4) + (0.5, 0.4)·sin(2π·(0.25, 0.5)·t) rad, period 4 s",
+    "weld": "Cartesian rounded-rectangle weld seam, centre (1.2, 0.3) m, 0.6 m x 0.4 m, "
+    "0.25 m/s, quintic-blended corners (0.4 s), period 8 s",
+}
+
+
+def describe() -> str:
+    """Human-readable list of the built-in trajectories and the CSV format."""
+    width = max(len(n) for n in BUILTIN_TRAJECTORIES)
+    lines = ["Built-in trajectories:"]
+    for name in BUILTIN_TRAJECTORIES:
+        mark = " (default)" if name == DEFAULT_TRAJECTORY else ""
+        lines.append(f"  {name:<{width}}  {_DESCRIPTIONS[name]}{mark}")
+    lines += [
+        "",
+        "Or a CSV file path: a header 't,q1,q2' (s, rad) or 't,x,y' (s, m), then at least two",
+        "rows with increasing time; '#' lines are comments. Waypoints are joined by a C2",
+        "cubic spline with zero velocity at both ends; the last point is held afterwards.",
+    ]
+    return "\n".join(lines)
+
+
+def load_trajectory(spec: str, arm: ArmParams, elbow: int = 1) -> Trajectory:
+    """A built-in trajectory by name, or a CSV file by path (see :func:`load_csv_trajectory`)."""
+    factory = BUILTIN_TRAJECTORIES.get(spec)
+    if factory is not None:
+        return factory(arm, elbow)
+    path = Path(spec)
+    if path.suffix.lower() == ".csv" or path.exists() or "/" in spec or "\\" in spec:
+        return load_csv_trajectory(path, arm, elbow)
+    known = ", ".join(BUILTIN_TRAJECTORIES)
+    raise TrajectoryError(
+        f"unknown trajectory {spec!r}; built-ins are {known}, or give a path to a .csv file"
+    )
