@@ -1,32 +1,10 @@
 """The emulator's brain, sans-IO: frames in, frames out, time only as a step length.
 
 :class:`EmulatorCore` owns the firmware of every axis, the pymunk arm and the scenario's
-disturbances. The I/O runner (``runner.py``) hands it every received frame through
-:meth:`EmulatorCore.handle` and, in real-time mode, calls :meth:`EmulatorCore.advance`
-with the wall-clock time that passed; both return the frames to send. Nothing here reads a
-clock, opens a socket or sleeps, so a test can drive a whole run frame by frame.
-
-Lockstep protocol (simulation frames on extended IDs, see ``dbc/canarm.dbc``):
-
-* ``Sim_AxisN_Init`` frames stage an initial joint state; ``Sim_Reset`` applies it (fresh
-  physics, firmware estimators re-primed at the new position, time back to 0) and answers
-  with the encoder and truth frames of the new state followed by ``Sim_Reset_Ack``.
-* ``Sim_Step(k, dt, n)`` advances time by ``dt`` if ``k`` is the next step and at least
-  ``n`` commands for our axes arrived since the previous step; then it publishes each
-  axis's encoder estimates and true joint state, any heartbeats due in simulated time, and
-  ``Sim_Step_Done(k, OK, frames)``. A repeated ``k`` republishes the cached frames (the host
-  lost some); too few commands gives ``MISSING_COMMANDS`` and no step (the host resends);
-  any other ``k`` gives ``OUT_OF_SEQUENCE``. So a lost or reordered datagram costs a retry,
-  never a silently different run.
-
-Compiled substeps: by default each period's physics+firmware substeps run in one compiled
-call (``drive_emulator.fast_substeps``, numba), bitwise equal to the Python loop of
-:meth:`EmulatorCore._run`, which stays the reference and takes every period (or the rest of
-one) that the kernel does not run: faults injected, tip forces, an axis raising an error, a
-brake changing, ... (see that module). ``EmulatorCore(..., compiled=False)``, or
-``CANARM_EMULATOR_COMPILED=0`` in the environment (for every core of the process, whatever
-``compiled`` says), forces the Python loop; without numba, or without pymunk's cffi
-binding, the core falls back to it silently. ``EmulatorCore.compiled`` says which it runs.
+disturbances, and answers the lockstep protocol. Nothing here reads a clock, opens a socket
+or sleeps (the I/O runner, ``runner.py``, does), so a test can drive a whole run frame by
+frame. It is one state machine (frames, steps, simulated time); the per-drive pieces are in
+``slots.py``, the counters and disarm records in ``records.py``.
 """
 
 from __future__ import annotations
@@ -35,31 +13,16 @@ import dataclasses
 import math
 import os
 from collections.abc import Callable
-from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from dbc import (
-    ClearErrors,
     Codec,
     EncoderEstimates,
-    Estop,
     Frame,
-    GetBusVoltageCurrent,
-    GetError,
-    GetIq,
-    GetTorques,
-    Heartbeat,
     RemoteRequest,
-    SetAxisState,
-    SetControllerMode,
-    SetInputPos,
-    SetInputTorque,
-    SetInputVel,
-    SetLimits,
     SimAxisInit,
-    SimAxisTruth,
     SimReset,
     SimResetAck,
     SimResetStatus,
@@ -70,11 +33,13 @@ from dbc import (
     ids,
 )
 from dbc.errors import CodecError
-from firmware_model import Axis, AxisError, AxisState, SensorInputs
+from firmware_model import Axis, AxisState, SensorInputs
 
 from .arm import ArmState, PymunkArm
-from .faults import AxisFaults, BusOffSchedule, DriveFaultPlan, FaultSpec, FeedbackDelay, new_counts
-from .scenario import DriveSpec, Scenario
+from .faults import BusOffSchedule, DriveFaultPlan, FaultSpec, FeedbackDelay, new_counts
+from .records import DisarmEvent, EmulatorStats, TimeMode
+from .scenario import Scenario
+from .slots import COMMANDS, AxisSlot, apply_command, telemetry_frame, truth_frame
 
 if TYPE_CHECKING:
     from .fast_substeps import Substeps
@@ -88,70 +53,32 @@ _MAX_INITIAL = 1e3
 """A Sim_Reset state beyond this (rad, rad/s) is refused: no arm is there."""
 
 
-_COMMANDS: dict[type, Callable[[Axis, Any], None]] = {
-    SetInputTorque: lambda axis, m: axis.set_input_torque(m.torque_nm),
-    SetAxisState: lambda axis, m: axis.request_state(m.requested_state),
-    SetControllerMode: lambda axis, m: axis.set_controller_mode(m.control_mode, m.input_mode),
-    SetInputVel: lambda axis, m: axis.set_input_vel(m.velocity_rad_s, m.torque_ff_nm),
-    SetInputPos: lambda axis, m: axis.set_input_pos(
-        m.position_rad, m.velocity_ff_rad_s, m.torque_ff_nm
-    ),
-    SetLimits: lambda axis, m: axis.set_limits(m.velocity_limit_rad_s, m.current_limit_a),
-    Estop: lambda axis, m: axis.estop(),
-    ClearErrors: lambda axis, m: axis.clear_errors(),
-}
-"""What a host commands a drive with, and how each applies (counted by a Sim_Step)."""
-
-
-class TimeMode:
-    LOCKSTEP = "lockstep"
-    REALTIME = "realtime"
-
-
-@dataclass(slots=True)
-class EmulatorStats:
-    frames_in: int = 0
-    frames_out: int = 0
-    foreign_frames: int = 0
-    malformed_frames: int = 0
-    steps: int = 0
-    step_retries: int = 0
-    missing_command_replies: int = 0
-    out_of_sequence: int = 0
-    encode_failures: int = 0
-
-
-@dataclass(frozen=True, slots=True)
-class DisarmEvent:
-    """An axis left closed-loop control: when (simulated time) and with which errors."""
-
-    node_id: int
-    time_us: int
-    errors: int
-
-    @property
-    def reason(self) -> str:
-        """The error names, or ``requested`` for a disarm without an error (IDLE asked for)."""
-        if not self.errors:
-            return "requested"
-        names = [e.name or hex(e.value) for e in AxisError if e.value and self.errors & e.value]
-        return "|".join(names) or hex(self.errors)
-
-
-class _AxisSlot:
-    """One drive: its spec, its firmware, its place in the arm and its injected faults."""
-
-    __slots__ = ("spec", "axis", "joint_index", "faults", "armed")
-
-    def __init__(self, spec: DriveSpec) -> None:
-        self.spec = spec
-        self.axis = Axis(spec.firmware)
-        self.joint_index = spec.joint - 1
-        self.faults: AxisFaults | None = None
-        self.armed = False
-
-
 class EmulatorCore:
+    """Frames in, frames out, for the drives of one scenario on one arm.
+
+    Lockstep protocol (simulation frames on extended IDs, see ``dbc/canarm.dbc``):
+
+    * ``Sim_AxisN_Init`` frames stage an initial joint state; ``Sim_Reset`` applies it (fresh
+      physics, firmware estimators re-primed at the new position, time back to 0) and answers
+      with the encoder and truth frames of the new state followed by ``Sim_Reset_Ack``.
+    * ``Sim_Step(k, dt, n)`` advances time by ``dt`` if ``k`` is the next step and at least
+      ``n`` commands for our axes arrived since the previous step; then it publishes each
+      axis's encoder estimates and true joint state, any heartbeats due in simulated time, and
+      ``Sim_Step_Done(k, OK, frames)``. A repeated ``k`` republishes the cached frames (the host
+      lost some); too few commands gives ``MISSING_COMMANDS`` and no step (the host resends);
+      any other ``k`` gives ``OUT_OF_SEQUENCE``. So a lost or reordered datagram costs a retry,
+      never a silently different run.
+
+    Compiled substeps: by default each period's physics+firmware substeps run in one compiled
+    call (``drive_emulator.fast_substeps``, numba), bitwise equal to the Python loop of
+    :meth:`EmulatorCore._run`, which stays the reference and takes every period (or the rest of
+    one) that the kernel does not run: faults injected, tip forces, an axis raising an error, a
+    brake changing, ... (see that module). ``EmulatorCore(..., compiled=False)``, or
+    ``CANARM_EMULATOR_COMPILED=0`` in the environment (for every core of the process, whatever
+    ``compiled`` says), forces the Python loop; without numba, or without pymunk's cffi
+    binding, the core falls back to it silently. ``EmulatorCore.compiled`` says which it runs.
+    """
+
     def __init__(
         self,
         scenario: Scenario,
@@ -168,7 +95,7 @@ class EmulatorCore:
         self.mode = mode
         self.seed = scenario.seed if seed is None else seed
         self.stats = EmulatorStats()
-        self._slots = {d.node_id: _AxisSlot(d) for d in scenario.drives}
+        self._slots = {d.node_id: AxisSlot(d) for d in scenario.drives}
         self._slot_list = list(self._slots.values())
         self._arm = PymunkArm(scenario.arm, scenario.solver_iterations)
         self._substep_hz = scenario.substep_hz
@@ -295,11 +222,11 @@ class EmulatorCore:
         if self._bus_off is not None and self._bus_off.active(self.time_us):
             # The drive does not hear it; the bench did (host liveness, the step's count).
             self.fault_counts["bus_off_frames"] += 1
-            if type(msg) in _COMMANDS:
+            if type(msg) in COMMANDS:
                 self.host_frames += 1
                 self._commands_since_step += 1
             return []
-        if self._apply_command(slot.axis, msg):
+        if apply_command(slot.axis, msg):
             self.host_frames += 1
             self._commands_since_step += 1
             self._note_disarms()
@@ -308,7 +235,7 @@ class EmulatorCore:
     def announce(self) -> list[Frame]:
         """Frames to send at power-on: one heartbeat per axis."""
         return self._count_out(
-            [f for s in self._slot_list if (f := self._telemetry(s, ids.CMD_HEARTBEAT))]
+            [f for s in self._slot_list if (f := telemetry_frame(self.codec, s, ids.CMD_HEARTBEAT))]
         )
 
     def disarm_all(self) -> None:
@@ -327,15 +254,6 @@ class EmulatorCore:
                     errors = int(slot.axis.status.active_errors)
                     self.disarms.append(DisarmEvent(slot.spec.node_id, self.time_us, errors))
 
-    @staticmethod
-    def _apply_command(axis: Axis, msg: object) -> bool:
-        """Apply a host command to an axis; True if ``msg`` was a command at all."""
-        apply = _COMMANDS.get(type(msg))
-        if apply is None:
-            return False
-        apply(axis, msg)
-        return True
-
     def _count_out(self, frames: list[Frame]) -> list[Frame]:
         self.stats.frames_out += len(frames)
         return frames
@@ -347,41 +265,8 @@ class EmulatorCore:
         if self._bus_off is not None and self._bus_off.active(self.time_us):
             self.fault_counts["bus_off_frames"] += 1
             return []
-        reply = self._telemetry(slot, msg.cmd_id)
+        reply = telemetry_frame(self.codec, slot, msg.cmd_id)
         return [] if reply is None else [reply]
-
-    def _telemetry(self, slot: _AxisSlot, cmd_id: int) -> Frame | None:
-        status = slot.axis.status
-        node = slot.spec.node_id
-        msg: object
-        if cmd_id == ids.CMD_HEARTBEAT:
-            msg = Heartbeat(
-                node_id=node,
-                axis_error=status.active_errors,
-                axis_state=status.axis_state,
-                procedure_result=status.procedure_result,
-                trajectory_done=status.trajectory_done,
-            )
-        elif cmd_id == ids.CMD_GET_ENCODER_ESTIMATES:
-            msg = EncoderEstimates(node, status.pos_estimate_rad, status.vel_estimate_rad_s)
-        elif cmd_id == ids.CMD_GET_ERROR:
-            msg = GetError(node, status.active_errors, status.disarm_reason)
-        elif cmd_id == ids.CMD_GET_IQ:
-            msg = GetIq(node, status.iq_setpoint_a, status.iq_measured_a)
-        elif cmd_id == ids.CMD_GET_TORQUES:
-            msg = GetTorques(node, status.torque_target_nm, status.torque_estimate_nm)
-        elif cmd_id == ids.CMD_GET_BUS_VOLTAGE_CURRENT:
-            msg = GetBusVoltageCurrent(node, status.bus_voltage_v, status.bus_current_a)
-        else:
-            return None
-        return self.codec.encode(msg)
-
-    def _truth(self, slot: _AxisSlot, state: ArmState) -> Frame:
-        if slot.joint_index == 0:
-            q, dq = state.q1_rad, state.dq1_rad_s
-        else:
-            q, dq = state.q2_rad, state.dq2_rad_s
-        return self.codec.encode(SimAxisTruth(slot.spec.node_id, q, dq))
 
     # --- simulation frames ----------------------------------------------------------------
 
@@ -487,7 +372,7 @@ class EmulatorCore:
             else:
                 self.fault_counts["feedback_dropout"] += 1
             if not truth_off_bus:
-                frames.append(self._truth(slot, state))
+                frames.append(truth_frame(self.codec, slot, state))
         if truth_off_bus:  # recorded once: a republished answer has none
             self._pending_truth = (self.time_us, state)
         return frames
@@ -505,7 +390,7 @@ class EmulatorCore:
             return
         time_us, state = pending
         try:
-            truth = [self._truth(slot, state) for slot in self._slot_list]
+            truth = [truth_frame(self.codec, slot, state) for slot in self._slot_list]
         except CodecError:  # a state beyond float32: counted, as in the step
             self.stats.encode_failures += 1
             return
@@ -516,7 +401,7 @@ class EmulatorCore:
         frames: list[Frame] = []
         if self.time_us >= self._next_hb_us:
             for slot in self._slot_list:
-                beat = self._telemetry(slot, ids.CMD_HEARTBEAT)
+                beat = telemetry_frame(self.codec, slot, ids.CMD_HEARTBEAT)
                 if beat is not None:
                     frames.append(beat)
             while self._next_hb_us <= self.time_us:

@@ -490,7 +490,7 @@ def run_substeps(
 
 
 class _SlotLike(Protocol):
-    """The part of ``core._AxisSlot`` used here."""
+    """The part of :class:`drive_emulator.slots.AxisSlot` used here."""
 
     @property
     def spec(self) -> DriveSpec: ...
