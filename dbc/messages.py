@@ -170,9 +170,9 @@ class Frame(NamedTuple):
     ``dlc`` is None for data frames (the length is ``len(data)``); remote (RTR) frames
     carry no data and give the requested length in ``dlc``.
 
-    A named tuple, not a frozen dataclass as the messages are: as immutable, but made in a
-    third of the time (~0.27 against ~0.75 us), and every cycle of a lockstep run makes
-    about fourteen of them on its critical path.
+    A named tuple, not a frozen dataclass as the messages are: as immutable, but cheaper to
+    make, and every cycle of a lockstep run makes about fourteen of them on its critical
+    path.
     """
 
     arbitration_id: int

@@ -1,3 +1,5 @@
+"""``python -m drive_emulator``: ``canarm-drive``, left without the interpreter's teardown."""
+
 import os
 import sys
 
@@ -13,9 +15,9 @@ except SystemExit as exc:
         code = 1
 else:
     code = 0
-# Everything is written and closed by now (the runner's records, the summary, the bus):
-# leave without the interpreter's teardown of numpy, pymunk and numba, which took 80 ms
-# (Python loop) to 230 ms (compiled kernel) of every run's end, the host waiting on it.
+# Everything is written and closed at this point (the runner's records, the summary, the
+# bus): leave without the interpreter's teardown of numpy, pymunk and numba, which would
+# add to every run's end while the host waits on it.
 sys.stdout.flush()
 sys.stderr.flush()
 os._exit(code)

@@ -221,7 +221,7 @@ class PymunkArm:
 
         Bit-identical to ``step`` followed by ``state()`` (tests/test_physics.py checks it);
         without the tip force it calls Chipmunk through pymunk's cffi binding directly,
-        skipping the ~3 us of Python property and bookkeeping wrappers per substep.
+        skipping pymunk's Python property and bookkeeping wrappers on every substep.
         """
         fast = self._fast
         if fast is None or tip_force_n is not None:

@@ -233,7 +233,7 @@ class _OneLineErrors(click.Command):
     default=False,
     show_default=True,
     help="Run physics+firmware in the compiled kernel (numba; bitwise the same results, "
-    "~20 us less per simulated ms, ~0.5 s of CPU to load: for long runs).",
+    "less CPU per simulated ms, but a load time at start: for long runs).",
 )
 def main(
     interface: str | None,
@@ -331,8 +331,8 @@ def main(
                     "emulator (or a drive) is on this bus; give this one its own --port or --nodes"
                 )
         # --compiled loads the kernel before the first frame is answered: loading it in a
-        # thread beside the running loop (tried) held the GIL and made a 10 s lockstep run
-        # slower (RTF 3.17 against 3.62 without it) and real-time periods late.
+        # thread beside the running loop would hold the GIL, slowing lockstep steps and
+        # making real-time periods late.
         core = EmulatorCore(world, Codec(), mode, seed, compiled=compiled)
         runner = EmulatorRunner(
             bus,

@@ -1,53 +1,15 @@
 """The emulator's compiled substeps: one numba call runs a control period's physics+firmware.
 
-:meth:`drive_emulator.core.EmulatorCore._run` advances one period (1 ms) in ``n`` substeps
-(8 at 8 kHz); per substep, every axis's :meth:`firmware_model.Axis.tick` then the arm's
-Chipmunk step. In Python that is ~40 us a period. :func:`run_substeps` runs the same
-substeps in one compiled call, calling Chipmunk itself (the functions pymunk's cffi binding
-exposes, by address), and is bitwise equal to the Python path, which stays the reference
-and the fallback (tests/test_fast_substeps.py runs both and compares every state with
-``==``).
+:func:`run_substeps` performs the float64 operations of every axis's
+:meth:`firmware_model.Axis.tick` and of ``PymunkArm.advance`` one for one, in their order,
+calling Chipmunk itself (the functions pymunk's cffi binding exposes, by address), so it is
+bitwise equal to the Python loop of ``EmulatorCore._run``, which stays the reference and the
+fallback (tests/test_fast_substeps.py runs both and compares every state with ``==``).
 
-Exactness: the kernel performs the tick's and ``PymunkArm.advance``'s float64 operations
-one for one, in their order (numba neither reassociates nor contracts to FMA without
-``fastmath``, which is not enabled). ``expm1`` (the current loop's alpha) is computed in
-Python with ``math.expm1``; the joint-torque disturbances' ``sin`` is libm's own ``sin``,
-the function ``math.sin`` calls, called by address.
-
-What it runs (the ordinary case) and what it leaves to Python. :meth:`Substeps.run`
-declines the whole period (0 substeps done) unless:
-
-* the arm has its direct Chipmunk binding and no drive fault plan is active (disturbances
-  are computed in the kernel: joint torques, and tip forces through Chipmunk's
-  ``cpBodyLocalToWorld`` / ``cpBodyApplyForceAtWorldPoint`` as ``PymunkArm.step`` calls
-  them; those pass ``cpVect`` by value, so a tip-force scenario is compiled on x86-64 only);
-* every axis has no start-up arming pending and an initialised estimator;
-* every joint's brake already is what the substep would set (released while armed, the
-  spec's torque while not), so the substep's ``set_brake`` is a no-op.
-
-Inside, the kernel stops *before* any substep in which a tick would take an exceptional
-branch: any error raised (encoder not finite, ``dt * kp >= 1``, watchdog expiry, velocity,
-position or current limit), and writes back the state of the substeps it did; the Python
-path then does that substep and the rest of the period. A tick's changes are kept in
-scratch until every axis's tick of the substep has passed, so a stop discards nothing the
-Python path would not redo identically. All control and input modes the tick knows are
-run (any other value is run as the tick runs it: setpoints hold).
-
-Encoder noise: the kernel takes the period's draws as an array, drawn by
-:meth:`Substeps.run` before the call in the Python path's order (substep, then axis), from
-the same generator; numpy's ``Generator.normal`` gives the same numbers for one draw of
-shape ``(n, k)`` as for ``n * k`` scalar draws (tested), and the Python path uses the
-already drawn values for any substep the kernel left.
-
-Keeping Chipmunk's objects alive: the raw cpSpace*/cpBody* addresses come from the arm's
-current ``_Fast`` binding (``PymunkArm.fast_handles``), which holds pymunk's own Python
-objects; :class:`Substeps` holds that binding for as long as it uses its addresses, so no
-raw handle outlives its wrapper.
-
-Imported only by ``EmulatorCore`` when it is built compiled (numba's import costs ~0.3 s):
-``EmulatorCore(..., compiled=False)`` or ``CANARM_EMULATOR_COMPILED=0`` in the environment
-never imports this module. The kernel is compiled once and cached on disk by numba
-(``cache=True``); :func:`warm_up` loads it at construction, not in the first period.
+Longer than the house's module size because it is one kernel: the tick and the arm step
+inlined into one compiled loop, together with the state layout it reads and writes, the
+Chipmunk call shims and :class:`Substeps`, which fills that layout; apart, the layout and
+the code that indexes it could drift. Only a compiled ``EmulatorCore`` imports it.
 """
 
 from __future__ import annotations
@@ -271,7 +233,21 @@ def run_substeps(
 
     Reads the joint angles from Chipmunk first. Stops before a substep in which any axis's
     tick would raise an error; ``ax`` and ``scal`` then hold the state after the substeps
-    that ran (``scal``'s q1, q2 too). See the module docstring.
+    that ran (``scal``'s q1, q2 too).
+
+    Exactness: the kernel performs the tick's and ``PymunkArm.advance``'s float64 operations
+    one for one, in their order (numba neither reassociates nor contracts to FMA without
+    ``fastmath``, which is not enabled). ``expm1`` (the current loop's alpha) is computed in
+    Python with ``math.expm1``; the joint-torque disturbances' ``sin`` is libm's own ``sin``,
+    the function ``math.sin`` calls, called by address.
+
+    Inside, the kernel stops *before* any substep in which a tick would take an exceptional
+    branch: any error raised (encoder not finite, ``dt * kp >= 1``, watchdog expiry, velocity,
+    position or current limit), and writes back the state of the substeps it did; the Python
+    path then does that substep and the rest of the period. A tick's changes are kept in
+    scratch until every axis's tick of the substep has passed, so a stop discards nothing the
+    Python path would not redo identically. All control and input modes the tick knows are
+    run (any other value is run as the tick runs it: setpoints hold).
     """
     ns = ax.shape[0]
     h = scal[_S_H]
@@ -503,7 +479,34 @@ class _SlotLike(Protocol):
 
 
 class Substeps:
-    """:func:`run_substeps` bound to one emulator's axes and arm (see the module docstring)."""
+    """:func:`run_substeps` bound to one emulator's axes and arm.
+
+    :meth:`Substeps.run` declines the whole period (0 substeps done) unless:
+
+    * the arm has its direct Chipmunk binding and no drive fault plan is active (disturbances
+      are computed in the kernel: joint torques, and tip forces through Chipmunk's
+      ``cpBodyLocalToWorld`` / ``cpBodyApplyForceAtWorldPoint`` as ``PymunkArm.step`` calls
+      them; those pass ``cpVect`` by value, so a tip-force scenario is compiled on x86-64 only);
+    * every axis has no start-up arming pending and an initialised estimator;
+    * every joint's brake already is what the substep would set (released while armed, the
+      spec's torque while not), so the substep's ``set_brake`` is a no-op.
+
+    Encoder noise: the kernel takes the period's draws as an array, drawn by
+    :meth:`Substeps.run` before the call in the Python path's order (substep, then axis), from
+    the same generator; numpy's ``Generator.normal`` gives the same numbers for one draw of
+    shape ``(n, k)`` as for ``n * k`` scalar draws (tested), and the Python path uses the
+    already drawn values for any substep the kernel left.
+
+    Keeping Chipmunk's objects alive: the raw cpSpace*/cpBody* addresses come from the arm's
+    current ``_Fast`` binding (``PymunkArm.fast_handles``), which holds pymunk's own Python
+    objects; :class:`Substeps` holds that binding for as long as it uses its addresses, so no
+    raw handle outlives its wrapper.
+
+    Imported only by ``EmulatorCore`` when it is built compiled: ``EmulatorCore(...,
+    compiled=False)`` or ``CANARM_EMULATOR_COMPILED=0`` in the environment never imports
+    this module. The kernel is compiled once and cached on disk by numba
+    (``cache=True``); :func:`warm_up` loads it at construction, not in the first period.
+    """
 
     def __init__(
         self, slots: Sequence[_SlotLike], arm: PymunkArm, disturbances: Sequence[Disturbance]

@@ -89,7 +89,7 @@ class RunnerConfig:
 
 _IDLE_WAIT_S = 0.01
 """The lockstep loop's longest wait for a frame: how late it may see a stop request (at the
-end of a run the host waits on it) against ~100 idle wake-ups a second (~0.3 % of a core)."""
+end of a run the host waits on it) against how often an idle loop wakes up."""
 
 
 class EmulatorRunner:

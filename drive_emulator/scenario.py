@@ -1,40 +1,12 @@
 """Scenarios: TOML files describing the emulator's world (arm, drives, disturbances, timing).
 
-A scenario is everything the *emulator* knows. The host's beliefs about the arm live in the
-host's own configuration and are never read from here: that separation is what lets a
-controller be tested against a plant it does not know exactly.
-
-Built-in scenarios ship as package data in ``drive_emulator/scenarios/`` and are selected by
-name (``ideal``, ``default``); anything else is read as a path. Loading is strict: an unknown
-key, a missing required key or a value of the wrong type is a :class:`ScenarioError` naming
-the offending key, so a typo never silently falls back to a default. Numbers must be finite
-(NaN and +-inf are refused) except in ``[drive.firmware]``, where AxisConfig gives some
-fields a meaning for inf (``current_bandwidth_rad_s = inf``: an ideal current loop).
-
-Schema (all keys optional unless marked)::
-
-    base = "default"            (optional: start from another scenario, see load_scenario)
-    name = "default"            description = "..."        seed = 1 (0..2**32-1)
-    [physics]   substep_hz = 8000 (5000..1000000: SUBSTEP_HZ_MAX), solver_iterations = 30
-                (1..1000), gravity_m_s2 = 9.81
-    [timing]    encoder_period_s = 0.001, heartbeat_period_s = 0.1
-    [arm]       payload_kg = 0.0
-    [arm.link1] / [arm.link2]   mass_kg, length_m, com_m, inertia_com_kgm2 (required),
-                viscous_friction_nm_s_per_rad, coulomb_friction_nm
-    [initial]   q_rad = [q1, q2], dq_rad_s = [dq1, dq2]
-    [[drive]]   node_id (required), joint (required, 1 or 2), gear_ratio, direction (+1/-1),
-                encoder_offset_rad, encoder_noise_counts_rms, brake_torque_nm (joint side,
-                engaged while the axis is not armed)
-    [drive.firmware]  any field of firmware_model.AxisConfig, by its name
-    [[disturbance]]   kind = "joint_torque" (joint = 1|2) or "tip_force" (axis = "x"|"y");
-                      amplitude, frequency_hz, phase_rad, offset
-    [faults]    seeded faults (see faults.py for each one's syntax and what it counts):
-                frame faults drop, drop_in, duplicate, reorder, corrupt, short_dlc (per-frame
-                rates); delay_s, jitter_s; bus_off ("START:DURATION", "RATE/s:DURATION", or a
-                list); a babbling node babble_hz, babble_id, babble_start_s,
-                babble_duration_s, babble_count; drive faults encoder_noise_counts,
-                stuck_encoder ("T[@NODE]"), encoder_dropout and feedback_dropout
-                ("T[:DURATION][@NODE]"), torque_limit ("T:NM[@NODE]"), payload ("T:KG")
+A scenario is everything the *emulator* knows; the host's beliefs about the arm live in the
+host's own configuration, so a controller can be tested against a plant it does not know
+exactly. Built-ins ship as package data in ``drive_emulator/scenarios/`` and are selected by
+name; anything else is read as a path. Loading is strict: an unknown key, a missing required
+key, a wrong type or a non-finite number (outside ``[drive.firmware]``, where AxisConfig gives
+inf a meaning) is a :class:`ScenarioError` naming the key, so a typo never falls back to a
+default. Every table and key, its default and its range: docs/scenarios.md.
 """
 
 from __future__ import annotations
@@ -139,15 +111,14 @@ SEED_MAX = 2**32 - 1
 
 SUBSTEP_HZ_MIN = 5000.0
 SUBSTEP_HZ_MAX = 1_000_000.0
-"""The physics substep rate's ceiling, 1 MHz: one substep costs ~1.5 us of CPU or more
-(Chipmunk plus the firmware, measured with the axes idle), so at 1 MHz one simulated
-millisecond already takes longer than a millisecond (real-time mode falls behind, lockstep
-runs slower than real time); far above it one step takes seconds to hours and the host gives
-up waiting for its feedback ("no complete feedback within 1 s")."""
+"""The physics substep rate's ceiling, 1 MHz: there one simulated millisecond already costs
+more than a millisecond of CPU (real-time mode falls behind, lockstep runs slower than real
+time); far above it one step takes so long that the host gives up waiting for its feedback
+("no complete feedback within 1 s")."""
 
 SOLVER_ITERATIONS_MAX = 1000
-"""Chipmunk's solver iterations per substep, at most: 1000 already costs ~11 times the 30 of
-the built-ins (~0.4 ms of CPU per simulated ms at 8 kHz), and Chipmunk holds it in a C int."""
+"""Chipmunk's solver iterations per substep, at most: a substep's cost grows with the count
+(1000 is far beyond the built-ins' 30), and Chipmunk holds it in a C int."""
 
 
 def builtin_scenario_names() -> tuple[str, ...]:

@@ -2,60 +2,12 @@
 
 Sans-IO and clock-free: time enters only as the ``dt`` of :meth:`Axis.step`; commands are
 method calls (one per decoded CAN frame) that change state between ticks. Nothing here reads a
-clock, sleeps, logs or raises on a bad bus value.
+clock, sleeps, logs or raises on a bad bus value. Behaviour and command policy: :class:`Axis`.
 
-Tick (``Axis.step``), in ODrive's order (``ODrive::control_loop_cb``: checks, then encoder,
-then controller, then the current loop):
-
-1. The encoder quantises the true shaft angle; the PLL updates the estimates.
-2. While armed: the watchdog counts ``dt``; any error raised disarms to ``IDLE`` at once.
-3. While armed: input mode -> setpoints -> position loop -> velocity loop -> torque, clamped
-   to ``torque_limit_nm`` -> ``Iq_setpoint = torque / Kt`` clamped to the current limit
-   (flagged and counted) -> first-order current loop -> ``motor torque = Kt * Iq``.
-   Iq beyond ``current_limit + current_limit_margin`` raises CURRENT_LIMIT_VIOLATION, and
-   ``|vel_estimate| > vel_limit_tolerance * vel_limit`` raises VELOCITY_LIMIT_VIOLATION
-   (ODrive's overspeed check).
-
-Command policy (what a bad value does). Each refused command leaves every setpoint, mode and
-limit exactly as it was, adds one to ``status.rejected_commands`` and does NOT feed the
-watchdog, so a host that sends only garbage is disarmed by the watchdog:
-
-* ``set_input_torque`` / any ``torque_ff_nm``: NaN, +-inf or ``|value| > absurd threshold``
-  (``AxisConfig.absurd_torque_threshold_nm``) is refused. In-range values above the limits
-  are accepted and clamped by the torque path, as on a real drive.
-* ``set_input_vel`` / ``set_input_pos``: a non-finite position, velocity or feed-forward is
-  refused (the whole frame: no field of a refused frame is applied).
-* ``set_limits``: a NaN or negative velocity limit (``+inf`` disables it, as in ODrive), or
-  a NaN, infinite or negative current limit, refuses the frame.
-* ``set_controller_mode``: a control or input mode the model does not emulate (VOLTAGE
-  control, MIX_CHANNELS, TRAP_TRAJ, MIRROR, TUNING, or no mode at all) keeps the old modes
-  and raises BAD_CONFIG: a drive with a configuration it cannot run must not run (ODrive
-  fails such a controller at its next update and disarms). BAD_CONFIG therefore disarms an
-  armed axis and blocks arming until ``clear_errors``.
-* ``request_state``: see :mod:`firmware_model.states`; a refused request drops to IDLE with
-  ``procedure_result = INVALID_STATE``.
-
-No stale commands: a disarm (a fault, Estop, or a request for IDLE) drops the torque and
-velocity inputs, so an axis re-armed after a fault stays quiet until the host commands it
-afresh, instead of firing the torque it was given before the fault. (ODrive keeps
-``input_torque`` across a disarm; a bench that finds what breaks before hardware does takes
-the safe side.) Inputs given while idle, before arming, are kept: that is how a host arms
-with a setpoint in place.
-
-Watchdog (``enable_watchdog``): fed by every accepted ``set_input_*``,
-``set_controller_mode``, ``set_limits``, ``request_state`` and ``clear_errors`` (and by
-:meth:`Axis.feed_watchdog`, for an emulator that wants ODrive's rule that *any* frame to the
-axis feeds it, RTR requests included). It counts only while armed: entering closed loop feeds
-it, and it trips on the first tick at which the time since the last feed reaches
-``watchdog_timeout_s`` (i.e. ``ceil(timeout / dt)`` ticks at a constant ``dt``, to within a
-relative 1e-9 that absorbs float summation). ODrive 0.5 evaluates it on every control tick in
-every state, which only differs in that an idle axis with a starved watchdog there shows
-WATCHDOG_TIMER_EXPIRED; here an idle axis shows no error. Recovery: ``clear_errors`` then
-``request_state(CLOSED_LOOP_CONTROL)``.
-
-Invalid ``dt`` (NaN, negative, infinite) counts as ``dt = 0``: the tick samples the encoder
-but advances nothing. A non-finite shaft angle or noise value is an encoder failure: the
-estimate is held and MISSING_ESTIMATE is raised.
+Longer than the house's module size because :class:`Axis` is one state machine: the tick,
+the commands, the status snapshot and the state export that the compiled substeps mirror
+(``_fast_*``) all read and write the same fields; apart, the export could drift from the
+tick it must match bit for bit.
 """
 
 from __future__ import annotations
@@ -157,7 +109,61 @@ def _finite(x: float) -> bool:
 
 
 class Axis:
-    """One axis of an ODrive-like drive. See the module docstring for behaviour and policy."""
+    """One axis of an ODrive-like drive.
+
+    Tick (``Axis.step``), in ODrive's order (``ODrive::control_loop_cb``: checks, then encoder,
+    then controller, then the current loop):
+
+    1. The encoder quantises the true shaft angle; the PLL updates the estimates.
+    2. While armed: the watchdog counts ``dt``; any error raised disarms to ``IDLE`` at once.
+    3. While armed: input mode -> setpoints -> position loop -> velocity loop -> torque, clamped
+       to ``torque_limit_nm`` -> ``Iq_setpoint = torque / Kt`` clamped to the current limit
+       (flagged and counted) -> first-order current loop -> ``motor torque = Kt * Iq``.
+       Iq beyond ``current_limit + current_limit_margin`` raises CURRENT_LIMIT_VIOLATION, and
+       ``|vel_estimate| > vel_limit_tolerance * vel_limit`` raises VELOCITY_LIMIT_VIOLATION
+       (ODrive's overspeed check).
+
+    Command policy (what a bad value does). Each refused command leaves every setpoint, mode and
+    limit exactly as it was, adds one to ``status.rejected_commands`` and does NOT feed the
+    watchdog, so a host that sends only garbage is disarmed by the watchdog:
+
+    * ``set_input_torque`` / any ``torque_ff_nm``: NaN, +-inf or ``|value| > absurd threshold``
+      (``AxisConfig.absurd_torque_threshold_nm``) is refused. In-range values above the limits
+      are accepted and clamped by the torque path, as on a real drive.
+    * ``set_input_vel`` / ``set_input_pos``: a non-finite position, velocity or feed-forward is
+      refused (the whole frame: no field of a refused frame is applied).
+    * ``set_limits``: a NaN or negative velocity limit (``+inf`` disables it, as in ODrive), or
+      a NaN, infinite or negative current limit, refuses the frame.
+    * ``set_controller_mode``: a control or input mode the model does not emulate (VOLTAGE
+      control, MIX_CHANNELS, TRAP_TRAJ, MIRROR, TUNING, or no mode at all) keeps the old modes
+      and raises BAD_CONFIG: a drive with a configuration it cannot run must not run (ODrive
+      fails such a controller at its next update and disarms). BAD_CONFIG therefore disarms an
+      armed axis and blocks arming until ``clear_errors``.
+    * ``request_state``: see :mod:`firmware_model.states`; a refused request drops to IDLE with
+      ``procedure_result = INVALID_STATE``.
+
+    No stale commands: a disarm (a fault, Estop, or a request for IDLE) drops the torque and
+    velocity inputs, so an axis re-armed after a fault stays quiet until the host commands it
+    afresh, instead of firing the torque it was given before the fault. (ODrive keeps
+    ``input_torque`` across a disarm; a bench that finds what breaks before hardware does takes
+    the safe side.) Inputs given while idle, before arming, are kept: that is how a host arms
+    with a setpoint in place.
+
+    Watchdog (``enable_watchdog``): fed by every accepted ``set_input_*``,
+    ``set_controller_mode``, ``set_limits``, ``request_state`` and ``clear_errors`` (and by
+    :meth:`Axis.feed_watchdog`, for an emulator that wants ODrive's rule that *any* frame to the
+    axis feeds it, RTR requests included). It counts only while armed: entering closed loop feeds
+    it, and it trips on the first tick at which the time since the last feed reaches
+    ``watchdog_timeout_s`` (i.e. ``ceil(timeout / dt)`` ticks at a constant ``dt``, to within a
+    relative 1e-9 that absorbs float summation). ODrive 0.5 evaluates it on every control tick in
+    every state, which only differs in that an idle axis with a starved watchdog there shows
+    WATCHDOG_TIMER_EXPIRED; here an idle axis shows no error. Recovery: ``clear_errors`` then
+    ``request_state(CLOSED_LOOP_CONTROL)``.
+
+    Invalid ``dt`` (NaN, negative, infinite) counts as ``dt = 0``: the tick samples the encoder
+    but advances nothing. A non-finite shaft angle or noise value is an encoder failure: the
+    estimate is held and MISSING_ESTIMATE is raised.
+    """
 
     def __init__(self, config: AxisConfig | None = None) -> None:
         cfg = config if config is not None else AxisConfig()

@@ -1,28 +1,5 @@
 """One axis's configuration: a frozen value object, SI units in every name.
 
-The defaults are ODrive's own defaults converted to SI (ODrive configures in turns; one turn is
-2*pi rad), except where noted. Sources: ODrive ``controller.hpp`` ``Config_t`` defaults
-(``pos_gain = 20 (turn/s)/turn``, ``vel_gain = 1/6 Nm/(turn/s)``, ``vel_integrator_gain =
-1/3 Nm/turn``, ``vel_limit = 2 turn/s``, ``vel_limit_tolerance = 1.2``, ``vel_ramp_rate =
-1 (turn/s)/s``, ``torque_ramp_rate = 0.01 Nm/s``, ``input_filter_bandwidth = 2 /s``,
-``control_mode = POSITION_CONTROL``, ``input_mode = PASSTHROUGH``), ``encoder.hpp``
-(``bandwidth = 1000 rad/s``), ``motor.hpp`` (``current_lim = 10 A``, ``current_lim_margin =
-8 A``, ``torque_lim = inf``, ``current_control_bandwidth = 1000 rad/s``), and the manual's
-``torque_constant = 8.27 / KV``.
-
-Our own choices, documented here because a real drive has no such default:
-
-* ``torque_constant_nm_per_a = 8.27 / 100``: a KV 100 motor. Scenarios set the real value.
-* ``encoder_cpr = 65536``: a 16-bit absolute encoder (no index search, no offset calibration:
-  the model is a pre-calibrated drive with an absolute encoder).
-* ``watchdog_timeout_s = 0.1`` (ODrive ships 0 with the watchdog disabled; a positive default
-  lets ``AxisConfig(enable_watchdog=True)`` mean something).
-* ``bus_voltage_v = 48``: the DC bus is ideal (no sag, no regen rise).
-* ``absurd_torque_nm = None`` means "derive it": ten times the configured effective torque
-  limit ``min(torque_limit_nm, Kt * current_limit_a)``, or 1e4 N*m if that is not a positive
-  finite number. A torque command (or torque feed-forward) whose magnitude exceeds it is
-  refused as garbage rather than clamped.
-
 Validation happens here, at construction (never mid-loop): a config that cannot run raises
 ``ValueError``.
 """
@@ -44,7 +21,31 @@ ABSURD_TORQUE_FALLBACK_NM = 1.0e4
 
 @dataclass(frozen=True, slots=True)
 class AxisConfig:
-    """Everything that is fixed about one axis until the next power-on."""
+    """Everything that is fixed about one axis until the next power-on.
+
+    The defaults are ODrive's own defaults converted to SI (ODrive configures in turns; one turn is
+    2*pi rad), except where noted. Sources: ODrive ``controller.hpp`` ``Config_t`` defaults
+    (``pos_gain = 20 (turn/s)/turn``, ``vel_gain = 1/6 Nm/(turn/s)``, ``vel_integrator_gain =
+    1/3 Nm/turn``, ``vel_limit = 2 turn/s``, ``vel_limit_tolerance = 1.2``, ``vel_ramp_rate =
+    1 (turn/s)/s``, ``torque_ramp_rate = 0.01 Nm/s``, ``input_filter_bandwidth = 2 /s``,
+    ``control_mode = POSITION_CONTROL``, ``input_mode = PASSTHROUGH``), ``encoder.hpp``
+    (``bandwidth = 1000 rad/s``), ``motor.hpp`` (``current_lim = 10 A``, ``current_lim_margin =
+    8 A``, ``torque_lim = inf``, ``current_control_bandwidth = 1000 rad/s``), and the manual's
+    ``torque_constant = 8.27 / KV``.
+
+    Our own choices, documented here because a real drive has no such default:
+
+    * ``torque_constant_nm_per_a = 8.27 / 100``: a KV 100 motor. Scenarios set the real value.
+    * ``encoder_cpr = 65536``: a 16-bit absolute encoder (no index search, no offset calibration:
+      the model is a pre-calibrated drive with an absolute encoder).
+    * ``watchdog_timeout_s = 0.1`` (ODrive ships 0 with the watchdog disabled; a positive default
+      lets ``AxisConfig(enable_watchdog=True)`` mean something).
+    * ``bus_voltage_v = 48``: the DC bus is ideal (no sag, no regen rise).
+    * ``absurd_torque_nm = None`` means "derive it": ten times the configured effective torque
+      limit ``min(torque_limit_nm, Kt * current_limit_a)``, or 1e4 N*m if that is not a positive
+      finite number. A torque command (or torque feed-forward) whose magnitude exceeds it is
+      refused as garbage rather than clamped.
+    """
 
     # motor and current loop
     torque_constant_nm_per_a: float = 8.27 / 100.0

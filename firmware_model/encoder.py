@@ -4,26 +4,6 @@ Quantisation: the encoder reports ``floor(angle * cpr / (2*pi) + noise_counts)``
 integer on the continuous multi-turn scale (the model tracks turns like ODrive's
 ``shadow_count``). The noise, in counts, is drawn by the caller (the emulator owns the seeded
 RNG), so this module stays pure and deterministic.
-
-Estimator: a second-order tracking loop (a PLL), exactly the update of ODrive's
-``Encoder::update()`` (``encoder.cpp``, firmware 0.5.x, the last open-source release), run in
-encoder counts like ODrive::
-
-    kp = 2 * bandwidth           ki = 0.25 * kp**2        (critically damped: (s + bw)**2)
-    pos_est += dt * vel_est                                (predict)
-    delta    = count - pos_est                             (phase detector)
-    pos_est += dt * kp * delta
-    vel_est += dt * ki * delta
-    if |vel_est| < 0.5 * dt * ki: vel_est = 0              ("align delta-sigma on zero")
-
-One deliberate difference: ODrive's phase detector compares the count with
-``floor(pos_est)``; we compare with ``pos_est`` itself. With the floor the loop has a one-count
-dead band (the estimate rests anywhere in ``[n, n + 1)``) and is not linear; without it the
-loop is exactly the linear system above, whose step response is known in closed form and is
-tested. At rest both report the count itself to within one count.
-
-ODrive also refuses gains with ``dt * kp >= 1`` (``ERROR_UNSTABLE_GAIN``): the forward-Euler
-loop is then unstable. :meth:`PllEstimator.is_stable` exposes that check.
 """
 
 from __future__ import annotations
@@ -45,7 +25,28 @@ def quantize_counts(shaft_angle_rad: float, cpr: int, noise_counts: float = 0.0)
 
 
 class PllEstimator:
-    """ODrive's encoder PLL, in counts. Pure: state changes only through :meth:`update`."""
+    """ODrive's encoder PLL, in counts. Pure: state changes only through :meth:`update`.
+
+    Estimator: a second-order tracking loop (a PLL), exactly the update of ODrive's
+    ``Encoder::update()`` (``encoder.cpp``, firmware 0.5.x, the last open-source release), run in
+    encoder counts like ODrive::
+
+        kp = 2 * bandwidth           ki = 0.25 * kp**2        (critically damped: (s + bw)**2)
+        pos_est += dt * vel_est                                (predict)
+        delta    = count - pos_est                             (phase detector)
+        pos_est += dt * kp * delta
+        vel_est += dt * ki * delta
+        if |vel_est| < 0.5 * dt * ki: vel_est = 0              ("align delta-sigma on zero")
+
+    One deliberate difference: ODrive's phase detector compares the count with
+    ``floor(pos_est)``; we compare with ``pos_est`` itself. With the floor the loop has a one-count
+    dead band (the estimate rests anywhere in ``[n, n + 1)``) and is not linear; without it the
+    loop is exactly the linear system above, whose step response is known in closed form and is
+    tested. At rest both report the count itself to within one count.
+
+    ODrive also refuses gains with ``dt * kp >= 1`` (``ERROR_UNSTABLE_GAIN``): the forward-Euler
+    loop is then unstable. :meth:`PllEstimator.is_stable` exposes that check.
+    """
 
     __slots__ = ("cpr", "bandwidth_rad_s", "kp", "ki", "pos_counts", "vel_counts", "initialized")
 

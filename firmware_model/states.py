@@ -4,33 +4,6 @@ The model emulates two states a host drives: ``IDLE`` (PWM off, torque exactly z
 ``CLOSED_LOOP_CONTROL``. Every ``(current state, requested state)`` pair maps to one
 :class:`Transition`; :func:`transition` answers for any requested integer, so a garbage
 ``Set_Axis_State`` value is a refusal, never an exception.
-
-How each outcome behaves (carried out by :class:`firmware_model.axis.Axis`):
-
-``STAY``
-    Nothing changes. ``UNDEFINED`` (0) is ODrive's "no request pending" marker, and a request
-    for the state the axis is already in restarts nothing.
-``TO_IDLE``
-    Always succeeds: disarm (torque zero), state ``IDLE``, ``procedure_result = SUCCESS``.
-``TO_CLOSED_LOOP``
-    Arm, if nothing forbids it. With an active error (or no encoder estimate yet, which raises
-    ``MISSING_ESTIMATE``) the axis stays ``IDLE`` with ``procedure_result = DISARMED`` and
-    ``disarm_reason`` = the blocking errors. On success ``procedure_result = BUSY`` (firmware
-    0.6.11 and later report a running closed loop as BUSY; ros_odrive PR #37), the watchdog is
-    fed (ODrive ``axis.cpp``: ``watchdog_feed()`` before ``run_closed_loop_control_loop()``),
-    the velocity integrator is zeroed and, in position control, the position setpoint is set
-    to the estimate "to avoid any transient on startup" (``start_closed_loop_control()``).
-``STARTUP``
-    ODrive runs the enabled ``startup_*`` steps, then idles. Our drive is pre-calibrated, so
-    the only step that exists is ``startup_closed_loop``: ``TO_CLOSED_LOOP`` if it is set,
-    else ``TO_IDLE``.
-``REFUSE``
-    A state the model does not emulate (every calibration, homing, lock-in spin, sensorless,
-    anticogging) or not an ``AxisState`` value at all. ODrive answers such a request by
-    dropping to idle (``axis.cpp``: ``invalid_state_label`` -> ``current_state_ = IDLE``); 0.6
-    reports it as ``procedure_result = INVALID_STATE`` (0.6 has no INVALID_STATE error bit).
-    So: disarm if armed, state ``IDLE``, ``procedure_result = INVALID_STATE``, no error bit,
-    and the request counts as a rejected command.
 """
 
 from __future__ import annotations
@@ -43,7 +16,35 @@ __all__ = ["Transition", "EMULATED_STATES", "TRANSITIONS", "transition"]
 
 
 class Transition(Enum):
-    """What a state request does; see the module docstring for each outcome's effects."""
+    """What a state request does.
+
+    How each outcome behaves (carried out by :class:`firmware_model.axis.Axis`):
+
+    ``STAY``
+        Nothing changes. ``UNDEFINED`` (0) is ODrive's "no request pending" marker, and a request
+        for the state the axis is already in restarts nothing.
+    ``TO_IDLE``
+        Always succeeds: disarm (torque zero), state ``IDLE``, ``procedure_result = SUCCESS``.
+    ``TO_CLOSED_LOOP``
+        Arm, if nothing forbids it. With an active error (or no encoder estimate yet, which raises
+        ``MISSING_ESTIMATE``) the axis stays ``IDLE`` with ``procedure_result = DISARMED`` and
+        ``disarm_reason`` = the blocking errors. On success ``procedure_result = BUSY`` (firmware
+        0.6.11 and later report a running closed loop as BUSY; ros_odrive PR #37), the watchdog is
+        fed (ODrive ``axis.cpp``: ``watchdog_feed()`` before ``run_closed_loop_control_loop()``),
+        the velocity integrator is zeroed and, in position control, the position setpoint is set
+        to the estimate "to avoid any transient on startup" (``start_closed_loop_control()``).
+    ``STARTUP``
+        ODrive runs the enabled ``startup_*`` steps, then idles. Our drive is pre-calibrated, so
+        the only step that exists is ``startup_closed_loop``: ``TO_CLOSED_LOOP`` if it is set,
+        else ``TO_IDLE``.
+    ``REFUSE``
+        A state the model does not emulate (every calibration, homing, lock-in spin, sensorless,
+        anticogging) or not an ``AxisState`` value at all. ODrive answers such a request by
+        dropping to idle (``axis.cpp``: ``invalid_state_label`` -> ``current_state_ = IDLE``); 0.6
+        reports it as ``procedure_result = INVALID_STATE`` (0.6 has no INVALID_STATE error bit).
+        So: disarm if armed, state ``IDLE``, ``procedure_result = INVALID_STATE``, no error bit,
+        and the request counts as a rejected command.
+    """
 
     STAY = "stay"
     TO_IDLE = "to_idle"

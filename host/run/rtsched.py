@@ -1,28 +1,18 @@
 """Real-time scheduling for a run: SCHED_FIFO, and a low CPU wake-up latency, as benches on
 real drives use.
 
-On a shared machine an ordinary (CFS) process waits behind every other runnable one: a 1 kHz
-loop then misses deadlines by milliseconds and, past the drives' watchdog timeout, trips them.
-Under SCHED_FIFO the control loop runs as soon as its sleep ends. Children inherit the policy,
-so an emulator canarm starts runs at the same priority. The loops sleep between cycles, and
-Linux throttles real-time tasks to 95 % of each second by default, so a run cannot lock up
-the machine.
+On a shared machine an ordinary (CFS) process waits behind every other runnable one, so a
+1 kHz loop misses deadlines and, past the drives' watchdog timeout, trips them; under
+SCHED_FIFO it runs as soon as its sleep ends. Children inherit the policy (an emulator canarm
+starts runs at the same priority); the loops sleep between cycles and Linux throttles
+real-time tasks to 95 % of each second, so a run cannot lock up the machine.
 
-The CPU wake-up latency (``CpuWakeupLatency``): an idle CPU sleeps in a C-state (in a VM:
-the vCPU halts and the hypervisor gets the core), and whatever wakes it first pays to come
-back: a timer's expiry, a frame's arrival, the other process the frame is for. Linux's PM QoS
-interface lets a program ask for a bound on that while it holds ``/dev/cpu_dma_latency``
-open (cyclictest does it by default; real-time stacks do it at start-up); the cpuidle
-governor then keeps idle CPUs in shallow states (here, haltpoll's polling state) and the
-request ends when the file is closed, by exit or crash alike. A run holds one for its
-duration: 0 us, or ``CANARM_CPU_WAKEUP_LATENCY_US``; ``off`` there makes no request.
-Measured on this project's VM (docs/performance.md): a multicast ``sendto`` to a process on
-the other CPU took 18-37 us without it and 6-7 us with it; the bare 1 kHz wait's p99 jitter
-fell from 133-203 us to 11 us; a 10 s real-time run's p99 period jitter from 230-410 us to
-8-127 us (A/B, 4 runs each, SCHED_FIFO 50). Deadline misses (stalls over a whole period:
-the hypervisor's, not the guest's idle states) and lockstep speed did not change measurably.
-The cost: idle CPUs poll instead of sleeping while a run lasts. Opening the file needs root (or
-write access to it); without, the run goes on and says so.
+An idle CPU sleeps in a C-state (in a VM the vCPU halts) and whatever wakes it pays to come
+back. ``CpuWakeupLatency`` holds a PM QoS request on ``/dev/cpu_dma_latency`` (as cyclictest
+does) for the run's duration: 0 us, or ``CANARM_CPU_WAKEUP_LATENCY_US``; ``off`` there makes
+none. Idle CPUs then poll instead of sleeping; the request ends when the file is closed, by
+exit or crash alike. Opening it needs root (or write access); without, the run goes on and
+says so. Its effect: docs/performance.md.
 """
 
 from __future__ import annotations
