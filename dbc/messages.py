@@ -47,8 +47,7 @@ __all__ = [
 ]
 
 
-# --- enumerations (ODrive 0.6; extra members beyond protocol.md are from the official
-# --- odrive-cansimple 0.6.10 DBC) ---------------------------------------------------
+# --- enumerations (ODrive 0.6, as in the official odrive-cansimple 0.6.10 DBC) ----------
 
 
 class AxisState(IntEnum):

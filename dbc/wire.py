@@ -1,35 +1,8 @@
 """Classic CAN frames on the wire: exact bit counts with bit stuffing, and bus load.
 
 A pure module (stdlib only; never python-can). :func:`frame_bits` builds the frame's actual
-bit sequence, as a transmitter would put it on the bus, and counts it:
-
-====================  ==========================  =========================================
-field                 standard (CAN 2.0A)          extended (CAN 2.0B)
-====================  ==========================  =========================================
-SOF                   1 (dominant)                 1
-arbitration           ID 11, RTR 1                 ID-A 11, SRR 1 (recessive), IDE 1
-                                                   (recessive), ID-B 18, RTR 1
-control               IDE 1 (dominant), r0 1,      r1 1, r0 1, DLC 4
-                      DLC 4
-data                  8 x data bytes (none in a remote frame), MSB first
-CRC sequence          15, CRC-15 (polynomial 0x4599, initial value 0) over SOF .. data
---------------------  -----------------------------------------------------------------------
-bit stuffing          from SOF through the last CRC bit: after five equal bits in a row
-                      (stuff bits included) the transmitter inserts one complementary bit
---------------------  -----------------------------------------------------------------------
-CRC delimiter         1            (not stuffed: fixed form)
-ACK slot, delimiter   2
-EOF                   7
-intermission (IFS)    3            COUNTED: the minimum gap before the next frame may start
-====================  ==========================  =========================================
-
-So an 8-byte standard data frame is 47 + 64 = 111 bits without any stuff bit (44 bits of
-frame overhead + 64 data bits + 3 IFS, the figure of ``protocol.md`` and Linux's
-``can/length.h``), and an 8-byte extended one 131. Stuffing adds at most
-``(g - 1) // 4`` bits, where ``g`` is the number of bits subject to stuffing (34 + 8n
-standard, 54 + 8n extended): 135 and 160 bits for 8 bytes (:func:`frame_bits_bounds`).
-Bits are written as ``0`` dominant, ``1`` recessive. Error frames, overload frames and
-suspend transmission (error-passive nodes) are not modelled.
+bit sequence, as a transmitter would put it on the bus, and counts it (each field's size:
+its docstring).
 
 Bus load: :func:`bus_load` (bits per second over the bitrate), :func:`schedule_load` (a list
 of frames sent in ``duration_s``) and :func:`max_control_rate_hz` (how many control cycles of
@@ -207,6 +180,34 @@ def frame_bits(
     ``dlc`` defaults to ``len(data)`` for a data frame and 0 for a remote frame (which
     carries no data; its DLC is the length asked for). Raises ValueError for a frame that
     cannot exist (id out of range, more than 8 bytes, a DLC that does not match the data).
+
+    ====================  ==========================  =========================================
+    field                 standard (CAN 2.0A)          extended (CAN 2.0B)
+    ====================  ==========================  =========================================
+    SOF                   1 (dominant)                 1
+    arbitration           ID 11, RTR 1                 ID-A 11, SRR 1 (recessive), IDE 1
+                                                       (recessive), ID-B 18, RTR 1
+    control               IDE 1 (dominant), r0 1,      r1 1, r0 1, DLC 4
+                          DLC 4
+    data                  8 x data bytes (none in a remote frame), MSB first
+    CRC sequence          15, CRC-15 (polynomial 0x4599, initial value 0) over SOF .. data
+    --------------------  -----------------------------------------------------------------------
+    bit stuffing          from SOF through the last CRC bit: after five equal bits in a row
+                          (stuff bits included) the transmitter inserts one complementary bit
+    --------------------  -----------------------------------------------------------------------
+    CRC delimiter         1            (not stuffed: fixed form)
+    ACK slot, delimiter   2
+    EOF                   7
+    intermission (IFS)    3            COUNTED: the minimum gap before the next frame may start
+    ====================  ==========================  =========================================
+
+    So an 8-byte standard data frame is 47 + 64 = 111 bits without any stuff bit (44 bits of
+    frame overhead + 64 data bits + 3 IFS, the figure of Linux's ``can/length.h``), and an
+    8-byte extended one 131. Stuffing adds at most ``(g - 1) // 4`` bits, where ``g`` is the
+    number of bits subject to stuffing (34 + 8n standard, 54 + 8n extended): 135 and 160 bits
+    for 8 bytes (:func:`frame_bits_bounds`). Bits are written as ``0`` dominant, ``1``
+    recessive. Error frames, overload frames and suspend transmission (error-passive nodes)
+    are not modelled.
     """
     region = stuffed_region(arbitration_id, data, is_extended, is_remote, dlc)
     return len(stuff(region)) + _TAIL_BITS + INTERFRAME_SPACE_BITS

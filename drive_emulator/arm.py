@@ -4,15 +4,6 @@ Geometry and conventions (the paper's Figure 1): joint 1 sits at the world origi
 link 1's angle from the horizontal, q2 is link 2's angle relative to link 1, both
 counter-clockwise positive; gravity points along -y.
 
-Each link is a pymunk body whose origin is its proximal joint, with its centre of gravity at
-``com_m`` along the link and its moment of inertia about that centre. A payload is a point
-mass at the tip of link 2, folded into link 2's body. Joints are pymunk ``PivotJoint``
-constraints; Coulomb friction is a pymunk ``SimpleMotor`` held at rate 0 whose impulse is
-capped at the friction torque (true stiction: the joint sticks while the applied torque is
-below the cap, the classic Chipmunk friction idiom); a holding brake raises the same cap
-while it is engaged. Viscous friction is a torque -b*dq applied each substep. A motor
-torque on joint 2 acts on link 2 and reacts on link 1.
-
 This module knows nothing about drives, CAN or time: it takes joint torques and external
 loads for one substep and integrates.
 """
@@ -90,7 +81,17 @@ class ArmState:
 
 
 class PymunkArm:
-    """A 2-link arm simulated by pymunk. ``step`` advances exactly one substep."""
+    """A 2-link arm simulated by pymunk. ``step`` advances exactly one substep.
+
+    Each link is a pymunk body whose origin is its proximal joint, with its centre of gravity at
+    ``com_m`` along the link and its moment of inertia about that centre. A payload is a point
+    mass at the tip of link 2, folded into link 2's body. Joints are pymunk ``PivotJoint``
+    constraints; Coulomb friction is a pymunk ``SimpleMotor`` held at rate 0 whose impulse is
+    capped at the friction torque (true stiction: the joint sticks while the applied torque is
+    below the cap, the classic Chipmunk friction idiom); a holding brake raises the same cap
+    while it is engaged. Viscous friction is a torque -b*dq applied each substep. A motor
+    torque on joint 2 acts on link 2 and reacts on link 1.
+    """
 
     def __init__(self, spec: ArmSpec, solver_iterations: int = 30) -> None:
         self.spec = spec

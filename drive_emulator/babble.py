@@ -7,10 +7,6 @@ rate of wall time, starting when the emulator's simulated time reaches ``babble_
 and is bounded twice: at most ``babble_count`` frames and ``babble_duration_s`` of wall
 time (both capped in :mod:`drive_emulator.faults`). This is I/O (a thread, a clock, sleep):
 the emulator's sans-IO core knows nothing of it.
-
-No interface that python-can offers between processes models arbitration, so a flood on
-0x000 costs the other nodes CPU time and receive-queue space here, not bus time as it
-would on a wire (where it would starve every frame of a higher identifier).
 """
 
 from __future__ import annotations
@@ -32,7 +28,12 @@ _BURST_S = 0.002
 
 
 class Babbler:
-    """``with Babbler(open_bus, spec, seed, sim_time_us):`` floods the bus for the block."""
+    """``with Babbler(open_bus, spec, seed, sim_time_us):`` floods the bus for the block.
+
+    No interface that python-can offers between processes models arbitration, so a flood on
+    0x000 costs the other nodes CPU time and receive-queue space here, not bus time as it
+    would on a wire (where it would starve every frame of a higher identifier).
+    """
 
     def __init__(
         self,

@@ -8,13 +8,6 @@ frame it receives, occupies the wire for its transmission time, one after the ot
 is released (sent, or handed to the firmware) only when its transmission would have ended.
 So a real-time schedule that does not fit the bitrate falls behind visibly (late feedback,
 emulator overruns), and a lockstep cycle takes at least the wire time of its frames.
-
-Only frames a real bus would carry are paced: the simulation's own frames (``Sim_*`` and the
-truth frames, extended ids in ``dbc.ids``' simulation range) are the simulator's side channel
-and pass at once, so the wire holds exactly the CANSimple traffic real drives would see.
-
-Arbitration is first come, first served (who reached the wire first), not by identifier:
-with one frame in flight per direction at a time, as in this protocol, that is the same.
 """
 
 from __future__ import annotations
@@ -48,7 +41,15 @@ class WireStats:
 
 
 class WirePacer:
-    """One CAN wire at ``bitrate`` bit/s, shared by every frame the emulator sends or hears."""
+    """One CAN wire at ``bitrate`` bit/s, shared by every frame the emulator sends or hears.
+
+    Only frames a real bus would carry are paced: the simulation's own frames (``Sim_*`` and the
+    truth frames, extended ids in ``dbc.ids``' simulation range) are the simulator's side channel
+    and pass at once, so the wire holds exactly the CANSimple traffic real drives would see.
+
+    Arbitration is first come, first served (who reached the wire first), not by identifier:
+    with one frame in flight per direction at a time, as in this protocol, that is the same.
+    """
 
     def __init__(
         self,
