@@ -1,7 +1,8 @@
-"""The DBC and its codec, checked against protocol.md with struct-packed expectations.
+"""The DBC and its codec, checked with struct-packed expectations.
 
-Expected bytes below are computed here with ``struct`` from the layouts in
-docs/protocol.md, never taken from cantools or from the codec. Float expectations are
+Expected bytes below are computed here with ``struct`` from the layouts of ODrive's
+CANSimple documentation and docs/architecture.md's simulation frames, never taken from
+cantools or from the codec. Float expectations are
 exact: a value given as a float32 (in ODrive units) survives the round trip bit for bit.
 """
 
@@ -69,7 +70,7 @@ from dbc import (
     sim_arbitration_id,
 )
 
-TAU = 2 * math.pi  # rad per motor revolution (protocol.md: positions in rev)
+TAU = 2 * math.pi  # rad per motor revolution (CANSimple: positions in rev)
 DBC_PATH = Path(dbc.__file__).with_name("canarm.dbc")
 NAN, INF = float("nan"), float("inf")
 
@@ -102,7 +103,7 @@ def is_extended(arbitration_id: int) -> bool:
     return arbitration_id > 0x7FF
 
 
-# --- protocol.md, transcribed ----------------------------------------------------------
+# --- CANSimple, transcribed -------------------------------------------------------------
 
 # cmd_id, DBC name, sent by the axis?
 CANSIMPLE = [
@@ -154,7 +155,7 @@ PROTOCOL_ERRORS = {
 }  # fmt: skip
 PROTOCOL_PROCEDURE_RESULT = {0: "SUCCESS", 1: "BUSY", 2: "CANCELLED", 3: "DISARMED"}
 
-# message, arbitration id, payload: all from protocol.md and the brief's sim layouts.
+# message, arbitration id, payload: all from CANSimple and the simulation frames' layouts.
 LAYOUT_CASES: list[tuple[Any, int, bytes]] = [
     (Heartbeat(1, 0x2000040, 8, 3, True), 0x021, struct.pack("<IBBBx", 0x2000040, 8, 3, 1)),
     (Heartbeat(0, 0, 1, 0, False), 0x001, struct.pack("<IBB", 0, 1, 0) + bytes(2)),
@@ -300,7 +301,7 @@ def test_axis_error_is_a_commented_bit_field() -> None:
     assert AxisError.ESTOP_REQUESTED | AxisError.WATCHDOG_TIMER_EXPIRED == 0x3000000
 
 
-# --- bytes against protocol.md ----------------------------------------------------------
+# --- bytes against CANSimple -------------------------------------------------------------
 
 
 @pytest.mark.parametrize(("msg", "frame_id", "data"), LAYOUT_CASES)

@@ -200,7 +200,7 @@ def test_every_frame_within_its_bounds(ident: int, ext: bool, data: bytes) -> No
 
 
 def test_bounds_known_figures() -> None:
-    assert frame_bits_bounds(8, False) == (111, 135)  # protocol.md, Linux can/length.h
+    assert frame_bits_bounds(8, False) == (111, 135)  # Linux can/length.h
     assert frame_bits_bounds(8, True) == (131, 160)
     assert frame_bits_bounds(0, False) == (47, 55)  # DLC 0 (Estop), RTR frames
     assert frame_bits_bounds(0, True) == (67, 80)

@@ -38,12 +38,10 @@ CPU_LATENCY_ENV = "CANARM_CPU_WAKEUP_LATENCY_US"
 def throughput_worker() -> None:
     """For a pool worker whose runs share the cores with other workers' runs (a sweep's, a
     comparison's, a campaign's lockstep stage; one worker per core by default): neither the
-    active wait for frames (_udpbus.py) nor the CPU wake-up latency request, in this process
-    and the emulators it starts, unless the user chose either in the environment. Both
-    trade CPU for latency, and there the other workers need the CPU. Measured on 2 cores
-    (``scripts/bench_sweep.py --runs 12 --duration 5``, alternating): with the request, 1
-    worker ran 0.42-0.49 runs/s against 0.27-0.28 without, but 2 workers 0.55-0.63 against
-    0.65-0.66: no gain where the cores are full, and a loss."""
+    active wait for frames (dbc/transport/udp.py) nor the CPU wake-up latency request, in
+    this process and the emulators it starts, unless the user chose either in the
+    environment. Both trade CPU for latency, and there the other workers need the CPU
+    (docs/performance.md, ``scripts/bench_sweep.py``)."""
     no_spin_in_this_process_tree()
     os.environ.setdefault(CPU_LATENCY_ENV, "off")
 
