@@ -307,7 +307,7 @@ def test_a_second_interrupt_while_closing_keeps_the_results(tmp_path: Path) -> N
 def test_the_interrupt_shield_defers_while_closing_and_abandons_writing_at_the_third(
     capsys: pytest.CaptureFixture[str],
 ) -> None:
-    from host.cli.main import _InterruptShield
+    from host.cli.interrupts import InterruptShield as _InterruptShield
 
     def interrupt() -> None:
         os.kill(os.getpid(), signal.SIGINT)  # the handler runs before the next bytecode

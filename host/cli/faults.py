@@ -1,27 +1,55 @@
-"""``canarm faults``: the fault campaign run, reported, and its exit code."""
+"""``canarm faults``: the fault campaign run, reported, and its exit code.
+
+The campaign (host.studies.campaign) is imported only when the command runs.
+"""
 
 from __future__ import annotations
 
 import os
 import platform
+import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import click
 
+from host.cli.options import CliError
+from host.cli.progress import BatchLines
 from host.errors import CanarmError
 from host.run.rtsched import use_fifo
-from host.studies.campaign import (
-    STATUSES,
-    CampaignRun,
-    execute,
-    run_campaign,
-    write_report,
-)
-from host.studies.compare import BatchInterrupted, RunLines
 
-__all__ = ["faults_command"]
+if TYPE_CHECKING:
+    from host.studies.campaign import CampaignRun
+
+__all__ = ["faults_cmd", "faults_command"]
+
+
+@click.command("faults")
+@click.option(
+    "--out",
+    type=click.Path(file_okay=False, path_type=Path),
+    default=Path("runs/faults"),
+    show_default=True,
+)
+@click.option("--quick", is_flag=True, help="A few short runs (CI).")
+@click.option(
+    "--workers", type=click.IntRange(1, 64), default=None, help="Parallel runs (default: cores)."
+)
+@click.option(
+    "--rt-priority",
+    type=click.IntRange(1, 99),
+    default=None,
+    help="SCHED_FIFO priority for the real-time runs (run one at a time in any case).",
+)
+def faults_cmd(out: Path, quick: bool, workers: int | None, rt_priority: int | None) -> None:
+    """Run a fault campaign through the bench (one run per fault type and level); write
+    faults.csv and report.md to OUT. Exit 1 if any run crashed."""
+    try:
+        code = faults_command(out, quick, workers, rt_priority)
+    except CanarmError as exc:
+        raise CliError(str(exc)) from None
+    sys.exit(code)
 
 
 def faults_command(
@@ -31,11 +59,14 @@ def faults_command(
     rt_priority: int | None = None,
     *,
     runs: Sequence[CampaignRun] | None = None,
-    run: Callable[[CampaignRun, Path, int | None], dict[str, Any]] = execute,
+    run: Callable[[CampaignRun, Path, int | None], dict[str, Any]] | None = None,
 ) -> int:
     """``canarm faults``: run (what ``out`` does not hold yet), report, and the exit code (0,
     1 if any run crashed, 130 if interrupted: faults.csv and report.md then hold the runs
-    that finished)."""
+    that finished). ``run`` executes one run (default: through the bench)."""
+    from host.studies.campaign import STATUSES, execute, run_campaign, write_report
+    from host.studies.compare import BatchInterrupted
+
     try:
         out.mkdir(parents=True, exist_ok=True)
         (out / ".canarm-write-test").write_text("")
@@ -43,13 +74,20 @@ def faults_command(
     except OSError as exc:
         raise CanarmError(f"cannot write to output directory {out}: {exc}") from None
     machine = f"{platform.machine()} ({os.cpu_count()} cores), Python {platform.python_version()}"
-    lines = RunLines("faults", out)
+    lines = BatchLines("faults", out)
     try:
         if rt_priority is not None:
             use_fifo(rt_priority)  # fails here, in one line, if it cannot be had
             os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
         rows = run_campaign(
-            out, quick, workers, lines.line, runs, rt_priority, run=run, on_start=lines.start
+            out,
+            quick,
+            workers,
+            lines.line,
+            runs,
+            rt_priority,
+            run=execute if run is None else run,
+            on_start=lines.start,
         )
     except BatchInterrupted as exc:
         report = write_report(out, exc.rows, quick, machine, interrupted_of=exc.total)

@@ -1,7 +1,6 @@
-"""The ``canarm sweep`` command's body: spec in, progress out, exit code back.
+"""``canarm sweep``: spec in, progress out, exit code back.
 
-Kept apart from host/cli/main.py so that click's command there is only its options; Dask is
-imported only when a sweep actually runs.
+The sweep (host.studies.sweep, Dask) is imported only when a sweep actually runs.
 """
 
 from __future__ import annotations
@@ -10,65 +9,80 @@ import contextlib
 import sys
 from collections.abc import Callable, Iterator
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import click
 
+from host.cli.options import CliError, sigterm_interrupts
+from host.cli.progress import bar, line, on_terminal
 from host.errors import CanarmError
-from host.studies.sweep import SweepResult, plan, run_sweep
-from host.studies.sweep_spec import SweepRun, load_spec
 
-__all__ = ["sweep_command"]
+if TYPE_CHECKING:
+    from host.studies.sweep import SweepResult
+    from host.studies.sweep_spec import SweepRun
+
+__all__ = ["sweep_cmd", "sweep_command"]
 
 EXIT_PARTIAL = 1
 EXIT_INTERRUPTED = 130
 
-Tick = Callable[[int, int, SweepRun, dict[str, Any]], None]
+Tick = Callable[[int, int, "SweepRun", dict[str, Any]], None]
+
+
+@click.command("sweep")
+@click.argument("spec", type=click.Path(exists=True, dir_okay=False, path_type=Path))
+@click.option(
+    "--out",
+    type=click.Path(file_okay=False, path_type=Path),
+    default=Path("runs/sweep"),
+    show_default=True,
+)
+@click.option(
+    "--workers", type=click.IntRange(1, 256), default=None, help="Local workers (default: cores)."
+)
+@click.option("--scheduler", default=None, help="An existing Dask scheduler, tcp://HOST:PORT.")
+@click.option("--dry-run", is_flag=True, help="Check the spec, count the runs; run nothing.")
+@click.option("--quiet", "-q", is_flag=True, help="No progress output.")
+def sweep_cmd(**options: Any) -> None:
+    """Run the grid / Monte Carlo sweep SPEC (TOML, docs/sweeps.md) on Dask; write sweep.csv
+    and plots to OUT. Runs already finished in OUT are skipped (resumable)."""
+    import host.studies.sweep  # noqa: F401  (loaded before SIGTERM is taken over)
+
+    with sigterm_interrupts():
+        try:
+            code = sweep_command(**options)
+        except CanarmError as exc:
+            raise CliError(str(exc)) from None
+    sys.exit(code)
 
 
 def _line(done: int, total: int, run: SweepRun, row: dict[str, Any]) -> None:
-    click.echo(
-        f"sweep: {done}/{total} {run.key} {row.get('status')} ({row.get('wall_time_s', 0):.1f} s)",
-        err=True,
-    )
+    line(f"sweep: {done}/{total} {run.key} {row.get('status')} ({row.get('wall_time_s', 0):.1f} s)")
 
 
 @contextlib.contextmanager
 def _progress(quiet: bool) -> Iterator[tuple[Tick | None, Callable[[int, int], None]]]:
-    """A rich bar on a terminal, a line per finished run when piped, nothing when quiet."""
+    """A bar on a terminal, a line per finished run when piped, nothing when quiet."""
     if quiet:
         yield None, lambda total, done: None
         return
-    if not sys.stderr.isatty():
-        yield (
-            _line,
-            lambda total, done: click.echo(f"sweep: {total} runs, {done} already done", err=True),
-        )
+    if not on_terminal():
+        yield _line, lambda total, done: line(f"sweep: {total} runs, {done} already done")
         return
-    from rich.progress import (
-        BarColumn,
-        MofNCompleteColumn,
-        Progress,
-        TextColumn,
-        TimeElapsedColumn,
-        TimeRemainingColumn,
-    )
-
-    with Progress(
-        TextColumn("[bold]sweep"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TimeElapsedColumn(),
-        TimeRemainingColumn(),
-        TextColumn("{task.description}"),
-    ) as bar:
-        task = bar.add_task("starting the cluster", total=None)
+    with bar(
+        "sweep",
+        None,
+        elapsed=True,
+        remaining=True,
+        described=True,
+        description="starting the cluster",
+    ) as shown:
 
         def start(total: int, done: int) -> None:
-            bar.update(task, total=total, completed=done, description=f"{done} already done")
+            shown.update(total=total, completed=done, description=f"{done} already done")
 
         def tick(done: int, total: int, run: SweepRun, row: dict[str, Any]) -> None:
-            bar.update(task, completed=done, description=f"{run.key}: {row.get('status')}")
+            shown.update(completed=done, description=f"{run.key}: {row.get('status')}")
 
         yield tick, start
 
@@ -108,6 +122,11 @@ def sweep_command(
     dry_run: bool,
     quiet: bool,
 ) -> int:
+    """Check, plan or run the sweep ``spec`` into ``out``; the exit code (0, 1 if any run
+    could not run, 130 if interrupted)."""
+    from host.studies.sweep import plan, run_sweep
+    from host.studies.sweep_spec import load_spec
+
     if scheduler and workers:
         raise CanarmError("--workers sizes the local cluster: the one at --scheduler has its own")
     sweep = load_spec(spec)

@@ -1,0 +1,51 @@
+"""``canarm bench``: this machine's performance figures, measured and tabled (reports only)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+
+from host.cli.options import CliError, FloatRange, prepare_out
+from host.errors import CanarmError
+from host.run.rtsched import use_fifo
+
+__all__ = ["bench_cmd"]
+
+
+@click.command("bench")
+@click.option(
+    "--out",
+    type=click.Path(file_okay=False, path_type=Path),
+    default=Path("runs/bench"),
+    show_default=True,
+)
+@click.option("--quick", is_flag=True, help="Shorter runs, fewer repetitions (CI).")
+@click.option(
+    "--duration",
+    type=FloatRange(0.5, 3600),
+    default=None,
+    help="Real-time run, s (60; 3 with --quick).",
+)
+@click.option(
+    "--rt-priority",
+    type=int,
+    default=None,
+    metavar="1-99",
+    help="Measure under SCHED_FIFO at this priority (emulators inherit it; needs root or "
+    "CAP_SYS_NICE).",
+)
+def bench_cmd(out: Path, quick: bool, duration: float | None, rt_priority: int | None) -> None:
+    """Measure controller steps, the fuzzy core against pyit2fls, lockstep and real-time
+    performance and bus load on this machine; write bench.json and print a table. Reports
+    only: nothing here passes or fails on speed."""
+    from host.studies.bench import format_table, run_bench
+
+    prepare_out(out)
+    if rt_priority is not None:
+        try:
+            use_fifo(rt_priority)
+        except CanarmError as exc:
+            raise CliError(str(exc)) from None
+    result = run_bench(out, quick, duration, progress=lambda k: click.echo(f"bench: {k}", err=True))
+    click.echo(format_table(result))

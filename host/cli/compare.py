@@ -1,0 +1,90 @@
+"""``canarm compare``: every controller through the bench's matrix of cases, then the report.
+
+The batch is resumable: runs an earlier invocation finished in OUT are not run again.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+from pathlib import Path
+from typing import Any
+
+import click
+
+from host.cli.options import EXIT_INTERRUPTED, EXIT_PARTIAL, CliError, prepare_out
+from host.cli.progress import BatchLines, bar, on_terminal
+from host.config import load_host_config
+from host.controllers import CONTROLLERS
+
+__all__ = ["compare_cmd"]
+
+
+@click.command("compare")
+@click.option(
+    "--out",
+    type=click.Path(file_okay=False, path_type=Path),
+    default=Path("runs/compare"),
+    show_default=True,
+)
+@click.option("--quick", is_flag=True, help="The headline cell only (every controller, tuned).")
+@click.option(
+    "--workers", type=click.IntRange(1, 64), default=None, help="Parallel runs (default: cores)."
+)
+@click.option(
+    "--controller", "controllers", multiple=True, help="Only these controllers (repeatable)."
+)
+def compare_cmd(out: Path, quick: bool, workers: int | None, controllers: tuple[str, ...]) -> None:
+    """Run every controller x preset x disturbance case x amplitude x model error through the
+    bench, then write results.csv, closed_curve.csv, report.md and figures to OUT."""
+    import platform
+
+    from host.studies.compare import BatchInterrupted, matrix, run_compare
+    from host.studies.report import write_report
+
+    unknown = [c for c in controllers if c not in CONTROLLERS]
+    if unknown:
+        raise CliError(f"unknown controller {unknown[0]!r}; known: {', '.join(CONTROLLERS)}")
+    prepare_out(out)
+    total = len(matrix(quick, controllers or None))
+    failures = 0
+    lines = BatchLines("compare", out)
+
+    def count(row: dict[str, Any]) -> None:
+        nonlocal failures
+        failures += row["status"] == "error"
+
+    def progress_line(done: int, total: int, row: dict[str, Any]) -> None:
+        count(row)  # not a terminal (CI, a pipe): a line per run, as faults and sweep do
+        lines.line(done, total, row)
+
+    try:
+        if on_terminal():
+            with bar("compare", total, elapsed=True, described=True) as shown:
+
+                def tick(done: int, total: int, row: dict[str, Any]) -> None:
+                    count(row)
+                    shown.update(completed=done, description=f"{row['run_id']}: {row['status']}")
+
+                rows = run_compare(
+                    out, quick, workers, controllers or None, tick, on_start=lines.start
+                )
+        else:
+            rows = run_compare(
+                out, quick, workers, controllers or None, progress_line, on_start=lines.start
+            )
+    except BatchInterrupted as exc:
+        click.echo(
+            f"canarm: compare interrupted: {len(exc.rows)} of {exc.total} runs finished, in "
+            f"{out / 'results.csv'}; the same command again runs only the rest",
+            err=True,
+        )
+        sys.exit(EXIT_INTERRUPTED)
+    except KeyboardInterrupt:  # before the runs were handed out
+        click.echo("canarm: compare interrupted before any run finished", err=True)
+        sys.exit(EXIT_INTERRUPTED)
+    machine = f"{platform.machine()} ({os.cpu_count()} cores), Python {platform.python_version()}"
+    report = write_report(out, rows, load_host_config(None).arm, quick, machine)
+    click.echo(f"canarm: {len(rows)} runs ({failures} could not start); report in {report}")
+    if failures:
+        sys.exit(EXIT_PARTIAL)

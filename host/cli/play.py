@@ -1,0 +1,395 @@
+"""``canarm play``: one trajectory through the bench, recorded.
+
+Interrupts are handled by the run's phase (host/cli/interrupts.py), so that a Ctrl-C or
+SIGTERM ends the run safely and keeps its results; once everything is written and closed
+the program leaves at once (``Finished``).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import sys
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import click
+import numpy as np
+
+from host.arm.trajectories import DEFAULT_TRAJECTORY
+from host.cli.interrupts import InterruptShield
+from host.cli.options import (
+    EXIT_INTERRUPTED,
+    EXIT_PARTIAL,
+    CliError,
+    Finished,
+    FloatRange,
+    prepare_out,
+    sigterm_interrupts,
+)
+from host.cli.progress import bar, on_terminal
+from host.cli.summary import print_summary
+from host.config import HostConfig, check_joint_limits, load_host_config
+from host.controllers.overrides import parse_assignments
+from host.errors import CanarmError
+from host.run.loop import RunSettings
+from host.run.output import plot_tracking, write_metrics, write_trace
+from host.run.plan import plan_run
+from host.run.rtsched import use_fifo
+from host.run.session import LOG_FORMATS, BusChoice, SessionResult, run_session
+from host.run.summary import run_metrics
+
+__all__ = ["PlayOptions", "play_cmd"]
+
+
+@click.command("play")
+@click.argument("trajectory", default=DEFAULT_TRAJECTORY, metavar="[TRAJECTORY]")
+@click.option("--controller", default="ctpd", show_default=True, help="Controller name.")
+@click.option("--preset", default=None, help="Gain preset (default: the controller's first).")
+@click.option(
+    "--scenario", default="default", show_default=True, help="Emulator scenario: name or TOML."
+)
+@click.option("--duration", type=FloatRange(0.01, 3600), default=10.0, show_default=True, help="s")
+@click.option("--rate", type=FloatRange(100, 2000), default=1000.0, show_default=True, help="Hz")
+@click.option(
+    "--mode", type=click.Choice(["lockstep", "realtime"]), default="lockstep", show_default=True
+)
+@click.option(
+    "--seed",
+    type=click.IntRange(0, 2**32 - 1),
+    default=0,
+    show_default=True,
+    help="Emulator seed (0: the scenario's).",
+)
+@click.option(
+    "--out",
+    type=click.Path(file_okay=False, path_type=Path),
+    default=Path("runs/latest"),
+    show_default=True,
+)
+@click.option("--interface", "-i", help="python-can interface (with --attach).")
+@click.option("--channel", "-c", help="python-can channel (with --attach).")
+@click.option("--bitrate", type=int, help="Bitrate, for interfaces that take one.")
+@click.option("--port", type=click.IntRange(1, 65535), help="udp_multicast port (with --attach).")
+@click.option("--attach", is_flag=True, help="Use drives already on the bus; start no emulator.")
+@click.option(
+    "--hardware",
+    is_flag=True,
+    help="Real drives: no simulation frames; start with an approach from where the arm is.",
+)
+@click.option(
+    "--approach",
+    type=FloatRange(0.1, 60),
+    default=3.0,
+    show_default=True,
+    help="Approach duration with --hardware, s.",
+)
+@click.option(
+    "--host-config", type=click.Path(dir_okay=False, path_type=Path), help="Host config TOML."
+)
+@click.option(
+    "--model-error",
+    type=FloatRange(0.0, 0.9),
+    default=0.0,
+    show_default=True,
+    help="Scale the host model's masses and inertias by (1 - this).",
+)
+@click.option(
+    "--initial-error",
+    type=(FloatRange(), FloatRange()),
+    default=(0.0, 0.0),
+    show_default=True,
+    help="Initial joint offset from the reference, rad (simulation only).",
+)
+@click.option(
+    "--elbow",
+    type=click.Choice(["up", "down"]),
+    default="up",
+    show_default=True,
+    help="IK branch: up means q2 >= 0.",
+)
+@click.option(
+    "--set",
+    "gains",
+    multiple=True,
+    metavar="NAME=VALUE",
+    help="Override a gain of the preset (repeatable), e.g. --set kd_per_s=40 (ctpd) or "
+    "--set kv_per_s=20,10 (at2fsmc, smc, nns-smc).",
+)
+@click.option(
+    "--feedback-timeout",
+    type=FloatRange(0.01, 60),
+    default=None,
+    help="Stop if the drives are silent this long, s (default 0.3 real time, 1 lockstep).",
+)
+@click.option(
+    "--fault",
+    default=None,
+    metavar="NAME=RATE,...",
+    help="Inject seeded faults at the emulator: drop, drop_in, duplicate, reorder, corrupt, "
+    "short_dlc, delay_s, jitter_s, bus_off, babble, encoder faults, ... (docs/faults.md).",
+)
+@click.option(
+    "--max-following-error",
+    type=FloatRange(0.001, 10.0),
+    default=None,
+    metavar="RAD",
+    help="Stop safely once a measured joint angle is this far from the reference, rad "
+    "(default: no limit; canarm faults uses 0.1).",
+)
+@click.option(
+    "--feedback-hold",
+    type=FloatRange(0.0, 10.0),
+    default=0.1,
+    show_default=True,
+    help="Real time: hold (extrapolate) missing feedback this long, s, then stop safely.",
+)
+@click.option(
+    "--log-format",
+    type=click.Choice(sorted(LOG_FORMATS)),
+    default="log",
+    show_default=True,
+    help="Bus log format: candump log, Vector ASC or BLF (python-can's writers).",
+)
+@click.option(
+    "--pace-bitrate",
+    type=click.IntRange(10_000, 1_000_000),
+    default=None,
+    metavar="BIT/S",
+    help="The emulator holds every frame for its wire time on a real bus of this bitrate.",
+)
+@click.option(
+    "--rt-priority",
+    type=int,
+    default=None,
+    metavar="1-99",
+    help="Real time: run host and emulator under SCHED_FIFO at this priority (needs root or "
+    "CAP_SYS_NICE).",
+)
+@click.option(
+    "--compiled-emulator/--python-emulator",
+    default=None,
+    help="The emulator canarm starts runs physics+firmware in its compiled kernel "
+    "(canarm-drive --compiled) or in Python: the same results, bit for bit. Default: "
+    "compiled in lockstep (~20 % faster; its ~0.5 s load overlaps canarm's own start-up), "
+    "Python in real time.",
+)
+@click.option("--quiet", "-q", is_flag=True, help="No progress bar or table.")
+def play_cmd(**options: Any) -> None:
+    """Play TRAJECTORY (a built-in name or a CSV file) through the bench and record the run.
+
+    By default a drive emulator is started on a fresh interface-local udp_multicast bus of
+    its own; --attach uses whatever answers on the bus given by python-can's settings.
+    """
+    with sigterm_interrupts():
+        try:
+            code = _play(PlayOptions(**options))
+        except CanarmError as exc:
+            raise CliError(str(exc)) from None
+    if code == EXIT_INTERRUPTED:
+        # Interrupted before the run, or the writing of its results abandoned: a log's tail may
+        # still sit in a file object, so the interpreter's own teardown ends this one.
+        sys.exit(code)
+    raise Finished(code)  # every result is written and closed, the emulator is gone
+
+
+@dataclass(frozen=True, slots=True)
+class PlayOptions:
+    """``canarm play``'s options, as click parsed them (one field per option)."""
+
+    trajectory: str
+    controller: str
+    preset: str | None
+    scenario: str
+    duration: float
+    rate: float
+    mode: str
+    seed: int
+    out: Path
+    interface: str | None
+    channel: str | None
+    bitrate: int | None
+    port: int | None
+    attach: bool
+    hardware: bool
+    approach: float
+    host_config: Path | None
+    model_error: float
+    initial_error: tuple[float, float]
+    elbow: str
+    gains: tuple[str, ...]
+    feedback_timeout: float | None
+    fault: str | None
+    feedback_hold: float
+    max_following_error: float | None
+    log_format: str
+    pace_bitrate: int | None
+    rt_priority: int | None
+    compiled_emulator: bool | None
+    quiet: bool
+
+
+def _play(o: PlayOptions) -> int:
+    if o.hardware and not o.attach:
+        raise CanarmError("--hardware talks to real drives: it needs --attach")
+    if o.hardware and o.mode != "realtime":
+        raise CanarmError("real drives run in real time: use --mode realtime with --hardware")
+    if o.fault and o.attach:
+        raise CanarmError("--fault is injected by the emulator canarm starts: drop --attach")
+    if o.pace_bitrate and o.attach:
+        raise CanarmError(
+            "--pace-bitrate paces the emulator canarm starts: drop --attach (or give "
+            "canarm-drive --pace-bitrate)"
+        )
+    if o.compiled_emulator is not None and o.attach:
+        flag = "--compiled-emulator" if o.compiled_emulator else "--python-emulator"
+        raise CanarmError(
+            f"{flag} is for the emulator canarm starts; an attached canarm-drive takes "
+            "--compiled itself"
+        )
+    if o.rt_priority is not None and o.mode != "realtime":
+        raise CanarmError("--rt-priority is for real-time runs: add --mode realtime")
+    if not o.attach and (o.interface or o.channel or o.bitrate or o.port):
+        raise CanarmError(
+            "--interface/--channel/--bitrate/--port pick an existing bus: add --attach"
+        )
+    config = load_host_config(o.host_config)
+    settings = RunSettings(
+        rate_hz=o.rate,
+        duration_s=o.duration,
+        mode=o.mode,
+        feedback_timeout_s=o.feedback_timeout,
+        feedback_hold_s=o.feedback_hold,
+        max_following_error_rad=o.max_following_error,
+    )
+    plan = plan_run(
+        config,
+        settings,
+        o.controller,
+        o.preset,
+        parse_assignments(o.gains),
+        o.trajectory,
+        o.model_error,
+        elbow=1 if o.elbow == "up" else -1,
+    )
+    ctrl, preset, traj, ref = plan.controller, plan.preset, plan.trajectory, plan.ref
+    check_joint_limits(config, ref.t, ref.q + np.asarray(o.initial_error))
+    ends = traj.duration_s
+    if ends is not None and ends < o.duration and not o.quiet:
+        click.echo(
+            f"canarm: note: {traj.name} ends at {ends:g} s; its last point is held for the rest "
+            f"of the {o.duration:g} s run",
+            err=True,
+        )
+    prepare_out(o.out)
+    if o.rt_priority is not None:
+        use_fifo(o.rt_priority)  # before the emulator starts: it inherits the policy
+    bus_choice = BusChoice(
+        attach=o.attach,
+        interface=o.interface,
+        channel=o.channel,
+        bitrate=o.bitrate,
+        port=o.port,
+        scenario=o.scenario,
+        seed=o.seed,
+        hardware=o.hardware,
+        approach_s=o.approach,
+        faults=o.fault,
+        pace_bitrate=o.pace_bitrate,
+        # Lockstep runs as fast as the emulator steps: its compiled kernel is the default
+        # there. In real time the emulator only has to keep up, which Python does.
+        compiled_emulator=(
+            not o.attach
+            and (o.compiled_emulator if o.compiled_emulator is not None else o.mode == "lockstep")
+        ),
+    )
+    with InterruptShield() as shield:
+        try:
+            with _progress(len(ref.t), o.quiet) as tick:
+                result = run_session(
+                    ctrl,
+                    ref,
+                    settings,
+                    config,
+                    bus_choice,
+                    o.out,
+                    o.initial_error,
+                    progress=tick,
+                    log_format=o.log_format,
+                    meanwhile=_load_result_modules,
+                    loop_ended=shield.closing,
+                )
+        except KeyboardInterrupt:  # only the first interrupt raises, and only before the loop
+            click.echo("canarm: interrupted before the run started; drives set to IDLE", err=True)
+            return EXIT_INTERRUPTED
+        shield.writing()
+        try:
+            return _write_results(o, result, ctrl.name, preset, traj.name, config)
+        except KeyboardInterrupt:
+            click.echo("canarm: writing the results abandoned; they may be incomplete", err=True)
+            return EXIT_INTERRUPTED
+
+
+def _write_results(
+    o: PlayOptions,
+    result: SessionResult,
+    controller: str,
+    preset: str,
+    trajectory: str,
+    config: HostConfig,
+) -> int:
+    rec = result.record
+    metrics = run_metrics(
+        rec,
+        config.arm,
+        controller=controller,
+        preset=preset,
+        trajectory=trajectory,
+        scenario=o.scenario if not o.attach else "attached",
+        mode=o.mode,
+        settings=result.settings,
+        stats=result.stats,
+        model_error=o.model_error,
+        wall_total_s=result.wall_total_s,
+        truth_source="encoder" if o.hardware else "simulation",
+        seed=o.seed,
+    )
+    write_trace(o.out / "trace.csv", rec)
+    write_metrics(o.out / "metrics.json", metrics)
+    title = f"{controller} ({preset}) on '{trajectory}', scenario '{metrics['scenario']}', {o.mode}"
+    plot_tracking(o.out / "tracking.png", rec, config.arm, title)
+    if not o.quiet:
+        print_summary(metrics, o.out, LOG_FORMATS[o.log_format])
+    if rec.partial:
+        click.echo(f"canarm: run stopped early ({rec.stop_reason}); results kept", err=True)
+        return EXIT_PARTIAL
+    return 0
+
+
+def _load_result_modules() -> None:
+    """Load what the results need (scipy.signal for the metrics, matplotlib for the figure)
+    while the emulator starts up, instead of after the run."""
+    import matplotlib
+    import scipy.signal  # noqa: F401
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot  # noqa: F401
+
+
+@contextlib.contextmanager
+def _progress(total: int, quiet: bool) -> Iterator[Callable[[int], None] | None]:
+    """A progress bar on a terminal; nothing when quiet or piped."""
+    if quiet or not on_terminal():
+        yield None
+        return
+    with bar(
+        "playing", total, unit="cycles", remaining=True, description="run", transient=True
+    ) as shown:
+        every = max(1, total // 200)
+
+        def tick(k: int) -> None:
+            if k % every == 0:
+                shown.update(completed=k)
+
+        yield tick
