@@ -37,7 +37,7 @@ from host.controllers.base import JointState, Reference
 from host.drives.client import ArmClient
 from host.run.loop import run_loop
 from host.run.truth import fill_truth
-from host.studies.bench import _playback, _rtf
+from host.studies.bench.common import playback, rtf
 
 
 class _EmulatorTurnBus(can.BusABC):
@@ -185,7 +185,7 @@ def measure_lean(duration_s: float) -> dict[str, Any]:
     heartbeats, truth, watchdogs or safe stops. ``feedback`` is every cycle's joint angles as
     the controller saw them, for comparison with the full run's (the same physics must give
     the same numbers)."""
-    ctrl, ref, settings, cfg = _playback(duration_s, "lockstep")
+    ctrl, ref, settings, cfg = playback(duration_s, "lockstep")
     n = settings.cycles
     ebus, vbus, core, hbus, client = _bring_up_one_thread(ref, cfg)
     try:
@@ -273,7 +273,7 @@ def measure(duration_s: float, out: Path, threaded: bool = False) -> dict[str, A
         f"RunRecord.wall_time_s; the truth frames are kept off the bus and merged after the run, "
         f"as run_session does"
     )
-    ctrl, ref, settings, cfg = _playback(duration_s, "lockstep")
+    ctrl, ref, settings, cfg = playback(duration_s, "lockstep")
     channel = f"canarm-bench-{uuid.uuid4().hex}"
     ebus = can.Bus(interface="virtual", channel=channel)
     try:
@@ -316,7 +316,7 @@ def measure(duration_s: float, out: Path, threaded: bool = False) -> dict[str, A
         ebus.shutdown()
         writer.stop()
     missing = fill_truth(rec, truth, [j.node_id for j in cfg.joints], settings.period_us)
-    row = _rtf(rec, settings)
+    row = rtf(rec, settings)
     row["cycles_without_truth"] = missing
     row["step_retries"] = client.stats.step_retries
     row["emulator_steps"] = core.stats.steps

@@ -84,7 +84,7 @@ def _host(duration: float, compiled: bool) -> None:
     from host.drives import spawn
     from host.drives.client import ArmClient
     from host.run.session import BusChoice, run_session
-    from host.studies.bench import _playback
+    from host.studies.bench.common import playback
 
     work = Path(tempfile.mkdtemp(prefix="canarm-timeline-"))
     os.environ[STAMPS_ENV] = str(work / "emulator.json")
@@ -111,7 +111,7 @@ def _host(duration: float, compiled: bool) -> None:
 
     ArmClient.measured = measured  # type: ignore[method-assign]
     ArmClient.sim_step = sim_step  # type: ignore[method-assign]
-    ctrl, ref, settings, cfg = _playback(duration, "lockstep")
+    ctrl, ref, settings, cfg = playback(duration, "lockstep")
     result = run_session(ctrl, ref, settings, cfg, BusChoice(compiled_emulator=compiled), work)
     rec = result.record
     emu = json.loads((work / "emulator.json").read_text())

@@ -23,7 +23,7 @@ import time
 from pathlib import Path
 
 from host.run.session import BusChoice, run_session
-from host.studies.bench import _playback
+from host.studies.bench.common import playback
 
 
 def _usage() -> tuple[float, float, float, float, float]:
@@ -33,7 +33,7 @@ def _usage() -> tuple[float, float, float, float, float]:
 
 
 def _run(duration_s: float, out: Path) -> tuple[int, tuple[float, ...]]:
-    ctrl, ref, settings, cfg = _playback(duration_s, "lockstep")
+    ctrl, ref, settings, cfg = playback(duration_s, "lockstep")
     out.mkdir(parents=True)
     before = _usage()
     result = run_session(ctrl, ref, settings, cfg, BusChoice(), out)

@@ -31,8 +31,9 @@ from typing import Any
 import numpy as np
 import pytest
 
-import host.studies.campaign
-import host.studies.compare
+import host.studies.campaign.execution
+import host.studies.compare.execution
+import host.studies.identity
 from host.cli.faults import faults_command
 from host.config import HostConfig, JointConfig
 from host.controllers import _REGISTRY
@@ -303,14 +304,14 @@ def _retuned(monkeypatch: pytest.MonkeyPatch, controller: str, preset: str, **ga
 
 def _edited_default(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
     """As if the emulator's built-in ``default`` scenario had been edited."""
-    builtin = host.studies.compare.builtin_scenarios_dir()
+    builtin = host.studies.identity.builtin_scenarios_dir()
     assert builtin is not None
     edited = tmp_path / "scenarios"
     shutil.copytree(builtin, edited)
     text = (edited / "default.toml").read_text()
     (edited / "default.toml").write_text(text.replace("substep_hz = 8000", "substep_hz = 16000"))
     assert (edited / "default.toml").read_text() != text
-    monkeypatch.setattr(host.studies.compare, "builtin_scenarios_dir", lambda: edited)
+    monkeypatch.setattr(host.studies.identity, "builtin_scenarios_dir", lambda: edited)
 
 
 FEW = [
@@ -340,18 +341,22 @@ def test_a_run_that_would_resolve_differently_under_the_same_spec_runs_again(
         rerun = FEW_IDS[:1]  # the ctpd run's gains are what they were
     elif change == "settings":
         monkeypatch.setattr(
-            host.studies.compare, "RunSettings", functools.partial(RunSettings, rate_hz=500.0)
+            host.studies.compare.execution,
+            "RunSettings",
+            functools.partial(RunSettings, rate_hz=500.0),
         )
     elif change == "initial error":
-        monkeypatch.setattr(host.studies.compare, "_initial_error", lambda spec: (0.1, -0.1))
+        monkeypatch.setattr(
+            host.studies.compare.execution, "_initial_error", lambda spec: (0.1, -0.1)
+        )
     elif change == "built-in base":
         _edited_default(monkeypatch, tmp_path)
     elif change == "host config":
         host_config = HostConfig(joints=(JointConfig(0, torque_limit_nm=50.0), JointConfig(1)))
-        monkeypatch.setattr(host.studies.compare, "HostConfig", lambda: host_config)
+        monkeypatch.setattr(host.studies.compare.execution, "HostConfig", lambda: host_config)
     else:
-        code = {**host.studies.compare.code_identity(), "source_sha256": "another tree"}
-        monkeypatch.setattr(host.studies.compare, "code_identity", lambda: code)
+        code = {**host.studies.identity.code_identity(), "source_sha256": "another tree"}
+        monkeypatch.setattr(host.studies.compare.execution, "code_identity", lambda: code)
     _compare(out, FEW)
     assert _executions(out) == Counter(FEW_IDS) + Counter(rerun)
     _compare(out, FEW)
@@ -565,7 +570,7 @@ def test_a_campaign_run_that_would_resolve_differently_runs_again(
         _retuned(monkeypatch, "ctpd", "default", kp_per_s2=500.0)
     else:
         monkeypatch.setattr(
-            host.studies.campaign,
+            host.studies.campaign.execution,
             "RunSettings",
             functools.partial(RunSettings, feedback_hold_s=0.2),
         )

@@ -24,7 +24,7 @@ from dbc import (
 from dbc.ids import CMD_HEARTBEAT
 from dbc.wire import frame_bits
 from host.controllers import CONTROLLERS
-from host.studies.bench import BENCH_FILE, _period_stats, bench_bus_load, format_table, run_bench
+from host.studies.bench import BENCH_FILE, bench_bus_load, format_table, period_stats, run_bench
 
 SECTIONS = (
     "controller_step_us",
@@ -143,7 +143,7 @@ def test_period_statistics_count_as_the_run_loop_does() -> None:
     starts = 100.0 + np.arange(10) * period
     starts[3] += 1.5e-3
     starts[6] += 0.9e-3
-    row = _period_stats(starts, 100.0, period)
+    row = period_stats(starts, 100.0, period)
     j = row["period_jitter_us"]
     assert j["n"] == 9 and j["max"] == pytest.approx(1500.0, abs=1e-3)
     assert j["p50"] == pytest.approx(0.0, abs=1e-3)

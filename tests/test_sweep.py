@@ -19,15 +19,9 @@ from click.testing import CliRunner
 
 from drive_emulator import load_scenario
 from host.cli.main import main
-from host.studies.sweep_spec import (
-    SweepSpecError,
-    check_runs,
-    expand,
-    gain_overrides,
-    load_spec,
-    parse_spec,
-    world_toml,
-)
+from host.studies.sweep_check import check_runs
+from host.studies.sweep_runs import expand, gain_overrides, world_toml
+from host.studies.sweep_spec import SweepSpecError, load_spec, parse_spec
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY = ROOT / "docs" / "sweeps" / "tiny.toml"

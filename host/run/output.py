@@ -1,4 +1,5 @@
-"""Run results on disk: ``trace.csv``, ``metrics.json`` and ``tracking.png``.
+"""Run results on disk: ``trace.csv``, ``metrics.json`` and ``tracking.png``, and the one
+JSON writer of every canarm file (metrics.json, bench.json, the studies' run records).
 
 ``trace.csv`` carries simulated time only, formatted deterministically, so two lockstep runs
 with the same scenario and seed give byte-identical files. Wall-clock figures go to
@@ -25,6 +26,9 @@ __all__ = [
     "TRACE_COLUMNS",
     "replace_atomically",
     "write_atomic",
+    "jsonable",
+    "to_json",
+    "write_json",
     "write_trace",
     "write_metrics",
     "plot_tracking",
@@ -80,20 +84,39 @@ def write_trace(path: Path, rec: RunRecord) -> None:
             fh.write(f"{row[0]:.6f}," + ",".join(f"{v:.17g}" for v in row[1:]) + "\n")
 
 
-def _jsonable(value: Any) -> Any:
+def jsonable(value: Any, *, keep_infinity: bool = False) -> Any:
+    """``value`` as JSON can hold it: NaN as None (JSON has no NaN; an empty CSV cell either
+    way), numpy scalars as Python ones, tuples as lists, mapping keys as strings. An infinity
+    is None too, unless ``keep_infinity``: then it stays, written ``Infinity`` as Python's
+    json writes it (a run record's spec holds HostConfig's ``torque_limit_nm = inf`` and must
+    read back equal)."""
     if isinstance(value, float) and not math.isfinite(value):
-        return None
-    if isinstance(value, np.floating | np.integer):
-        return _jsonable(value.item())
+        return value if keep_infinity and not math.isnan(value) else None
+    if isinstance(value, np.generic):
+        return jsonable(value.item(), keep_infinity=keep_infinity)
     if isinstance(value, Mapping):
-        return {k: _jsonable(v) for k, v in value.items()}
+        return {str(k): jsonable(v, keep_infinity=keep_infinity) for k, v in value.items()}
     if isinstance(value, list | tuple):
-        return [_jsonable(v) for v in value]
+        return [jsonable(v, keep_infinity=keep_infinity) for v in value]
     return value
 
 
+def to_json(value: Any, *, indent: int = 2, keep_infinity: bool = False) -> str:
+    """The one JSON text of canarm's files: :func:`jsonable` of ``value``, indented by
+    ``indent``, with a final newline."""
+    return json.dumps(jsonable(value, keep_infinity=keep_infinity), indent=indent) + "\n"
+
+
+def write_json(path: Path, value: Any, *, indent: int = 2, keep_infinity: bool = False) -> str:
+    """Write :func:`to_json` of ``value`` to ``path`` atomically; returns the text written."""
+    text = to_json(value, indent=indent, keep_infinity=keep_infinity)
+    write_atomic(path, text)
+    return text
+
+
 def write_metrics(path: Path, metrics: Mapping[str, Any]) -> None:
-    path.write_text(json.dumps(_jsonable(metrics), indent=2) + "\n", encoding="utf-8")
+    """A run's ``metrics.json`` (every non-finite figure as null)."""
+    write_json(path, metrics)
 
 
 def plot_tracking(path: Path, rec: RunRecord, arm: ArmParams, title: str) -> None:

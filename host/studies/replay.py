@@ -34,6 +34,7 @@ from dbc import (
     SimStepDone,
 )
 from dbc.ids import CMD_HEARTBEAT
+from dbc.transport.message import frame_from_message, message_from_frame
 from host.drives.bus import open_bus
 from host.drives.spawn import EmulatorProcess, fresh_local_bus
 from host.errors import CanarmError
@@ -53,12 +54,6 @@ class ReplayResult:
     @property
     def identical(self) -> bool:
         return self.first_divergence is None
-
-
-def _frame(msg: can.Message) -> Frame:
-    return Frame(
-        msg.arbitration_id, bytes(msg.data), msg.is_extended_id, msg.is_remote_frame, msg.dlc
-    )
 
 
 def _read(log: Path) -> list[can.Message]:
@@ -86,7 +81,7 @@ def _recorded_answers(
     asked: int | None = None
     for msg in messages:
         try:
-            decoded = codec.decode(_frame(msg))
+            decoded = codec.decode(frame_from_message(msg))
         except CodecError:
             decoded = None
         if not msg.is_rx:
@@ -145,16 +140,9 @@ def replay(log: Path, scenario: str, seed: int, out: Path, timeout_s: float = 2.
         try:
             _wait_for_emulator(bus, emulator)
             for msg in _own_frames(messages):
-                sent = can.Message(
-                    arbitration_id=msg.arbitration_id,
-                    data=msg.data,
-                    is_extended_id=msg.is_extended_id,
-                    is_remote_frame=msg.is_remote_frame,
-                    dlc=msg.dlc,
-                    check=False,
-                )
-                bus.send(sent)
-                decoded = codec.decode(_frame(msg))
+                frame = frame_from_message(msg)
+                bus.send(message_from_frame(frame))
+                decoded = codec.decode(frame)
                 if isinstance(decoded, RemoteRequest):
                     _await_reply(bus, msg.arbitration_id)  # as the recording host did
                     continue
@@ -226,7 +214,7 @@ def _collect(
                 raise CanarmError(f"the emulator exited: {emulator.log_tail()}")
             continue
         try:
-            decoded = codec.decode(_frame(msg))
+            decoded = codec.decode(frame_from_message(msg))
         except CodecError:
             decoded = None
         if _from_host(decoded) or (key[0] == "reset" and isinstance(decoded, Heartbeat)):

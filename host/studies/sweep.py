@@ -1,17 +1,12 @@
 """``canarm sweep``: grids and Monte Carlo over scenario and controller parameters, on Dask.
 
-Every run is a full bench session (host.studies.compare.run_through_bench: an emulator process on a
-private ff11:: udp_multicast group and port of its own, lockstep), executed as one task on
-a Dask cluster: by default a LocalCluster of worker processes on this machine (one per
-core, one thread each, bound to 127.0.0.1, no dashboard); with ``scheduler`` an existing
-cluster, whose workers may be other machines (docs/sweeps.md).
-
-Resumable: the client writes each finished run's row to ``OUT/runs/<key>.json`` (atomically:
-a temporary file, fsync, rename) the moment its task completes, and skips on the next
-invocation every run whose row is there, so an interrupted sweep (Ctrl-C, SIGTERM, even
-SIGKILL) loses only the runs that were still going. Runs that could not start (status
-``error``) are tried again. ``sweep.csv`` (and ``sweep.parquet`` where pyarrow is
-importable) and the plots are assembled from the run files, in spec order.
+Every run is a full bench session (host.studies.runner), one task on a Dask cluster: a local
+cluster of worker processes by default (one per core, one thread each, loopback only, no
+dashboard), or an existing one (``scheduler``, docs/sweeps.md). Resumable: each finished
+run's row goes to ``OUT/runs/<key>.json`` atomically the moment its task completes, and the
+next invocation skips every run whose row is there (``error`` rows run again), so an
+interruption loses only the runs still going. ``sweep.csv`` (and ``sweep.parquet`` where
+pyarrow is importable) and the plots are assembled from the run files, in spec order.
 """
 
 from __future__ import annotations
@@ -34,24 +29,21 @@ from typing import Any
 from host.config import HostConfig
 from host.errors import CanarmError
 from host.run.loop import RunSettings
-from host.run.output import write_atomic
+from host.run.output import jsonable, write_json
 from host.run.rtsched import throughput_worker
-from host.studies.compare import record_metrics, run_through_bench, write_csv
-from host.studies.sweep_spec import (
-    METRIC_COLUMNS,
-    SweepRun,
-    SweepSpec,
-    check_runs,
+from host.studies.runner import record_metrics, run_through_bench
+from host.studies.store import RUNS_DIR, write_csv
+from host.studies.sweep_check import check_runs
+from host.studies.sweep_runs import (
     expand,
     gain_overrides,
     resolve_path,
     varied_columns,
     world_toml,
 )
+from host.studies.sweep_spec import METRIC_COLUMNS, SweepRun, SweepSpec
 
 __all__ = ["RunTask", "SweepResult", "execute_task", "run_sweep", "finished_rows", "plan"]
-
-RUNS_DIR = "runs"
 
 
 @dataclass(frozen=True, slots=True)
@@ -123,15 +115,10 @@ def execute_task(task: RunTask) -> dict[str, Any]:
 # --- results on disk ---------------------------------------------------------------------
 
 
-def _json_safe(value: Any) -> Any:
-    if isinstance(value, float) and value != value:
-        return None  # NaN: JSON has none; an empty cell in the CSV
-    return value
-
-
 def _store(out: Path, run: SweepRun, row: Mapping[str, Any]) -> dict[str, Any]:
-    record = {"key": run.key, **run.params, **{k: _json_safe(v) for k, v in row.items()}}
-    write_atomic(out / RUNS_DIR / f"{run.key}.json", json.dumps(record, indent=1) + "\n")
+    """Record a finished run: its key, parameters and row (NaN as null: an empty CSV cell)."""
+    record: dict[str, Any] = jsonable({"key": run.key, **run.params, **row}, keep_infinity=True)
+    write_json(out / RUNS_DIR / f"{run.key}.json", record, indent=1, keep_infinity=True)
     return record
 
 

@@ -1,4 +1,4 @@
-"""Sweep specs: which runs ``canarm sweep SPEC.toml`` makes, each with a stable key.
+"""Sweep specs: the TOML file that says which runs ``canarm sweep SPEC.toml`` makes.
 
 A spec is a TOML file of four tables (see docs/sweeps.md for a worked example)::
 
@@ -21,65 +21,34 @@ A run's parameters (anything not given takes its default, :data:`PARAMS`):
   (drop, drop_in, duplicate, reorder, corrupt, short_dlc), ``scenario.TABLE.KEY`` (any other
   scenario key, e.g. ``scenario.physics.substep_hz``), and ``seed`` (the emulator's).
 
-Monte Carlo draws are a function of ``(random_seed, seed, parameter name)`` only, so the
-same seed sees the same draws at every grid point (worlds compared like for like), and a
-spec that grows keeps the runs it had. Each run's key is a hash of its resolved parameters:
-the same run in another spec, or after an interruption, has the same key.
-
-Bad input is a :class:`SweepSpecError` naming the key; :func:`check_runs` also builds every
-distinct controller and trajectory, and has the emulator (as a program) read the worlds that
-carry values only it can judge, before anything runs.
+Bad input is a :class:`SweepSpecError` naming the key. The runs a spec makes are
+:mod:`host.studies.sweep_runs`'; :mod:`host.studies.sweep_check` checks them before they run.
 """
 
 from __future__ import annotations
 
-import hashlib
-import itertools
 import json
 import math
-import os
-import subprocess
-import sys
-import tempfile
 import tomllib
-import zlib
-from collections.abc import Mapping, Sequence
-from concurrent.futures import ThreadPoolExecutor
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
-from host.arm.trajectories import load_trajectory
-from host.config import HostConfig
-from host.controllers import CONTROLLERS, make_controller
 from host.errors import CanarmError
-from host.studies.compare import AMPLITUDES, RESULT_COLUMNS, scenario_toml
+from host.studies.compare.matrix import AMPLITUDES, RESULT_COLUMNS
 
 __all__ = [
-    "SweepSpecError",
-    "Param",
-    "PARAMS",
     "METRIC_COLUMNS",
-    "SweepSpec",
+    "PARAMS",
+    "Param",
     "SweepRun",
+    "SweepSpec",
+    "SweepSpecError",
+    "check_value",
     "load_spec",
     "parse_spec",
-    "expand",
-    "run_key",
-    "check_runs",
-    "gain_overrides",
-    "world_toml",
-    "worlds_to_check",
-    "emulator_check",
-    "resolve_path",
-    "varied_columns",
-    "check_value",
 ]
-
-KEY_VERSION = 1
-"""Part of every run key: bump it when what a parameter means changes."""
 
 
 class SweepSpecError(CanarmError):
@@ -126,7 +95,7 @@ METRIC_COLUMNS = (
     *(c for c in RESULT_COLUMNS if c not in (*_CELL_COLUMNS, "status", "stop_reason", "run_id")),
     "step_retries",
 )
-"""Numeric result columns of a run (from host.studies.compare.record_metrics, plus retries)."""
+"""Numeric result columns of a run (from host.studies.runner.record_metrics, plus retries)."""
 
 DEFAULT_METRICS = ("rms_cartesian_error_m", "max_cartesian_error_full_m")
 DISTRIBUTIONS = ("uniform", "loguniform", "integers", "choice")
@@ -408,252 +377,3 @@ def _distribution(name: str, dist: Any, where: str) -> tuple[str, tuple[Any, ...
     for a in args:  # both ends must be values the parameter accepts
         check_value(name, int(a) if kind == "integers" else float(a), f"{where}.{kind}")
     return kind, (args[0], args[1])
-
-
-# --- runs ------------------------------------------------------------------------------------
-
-
-def _draw(spec: SweepSpec, name: str, kind: str, args: tuple[Any, ...], seed: int) -> Any:
-    rng = np.random.default_rng([spec.random_seed, seed, zlib.crc32(name.encode())])
-    if kind == "choice":
-        return args[int(rng.integers(len(args)))]
-    if kind == "integers":
-        return int(rng.integers(args[0], args[1], endpoint=True))
-    if kind == "loguniform":
-        value = math.exp(rng.uniform(math.log(args[0]), math.log(args[1])))
-    else:
-        value = rng.uniform(args[0], args[1])
-    return float(f"{value:.9g}")  # readable in the CSV; still a pure function of the seed
-
-
-def run_key(params: Mapping[str, Any]) -> str:
-    """A stable 16-hex-digit key for a run's resolved parameters."""
-    text = json.dumps({"_v": KEY_VERSION, **params}, sort_keys=True, separators=(",", ":"))
-    return hashlib.sha256(text.encode()).hexdigest()[:16]
-
-
-def _resolve(params: dict[str, Any], where: str) -> dict[str, Any]:
-    for name, p in PARAMS.items():
-        params.setdefault(name, p.default)
-    entry = CONTROLLERS.get(params["controller"])
-    if entry is None:
-        raise SweepSpecError(
-            f"{where}: unknown controller {params['controller']!r}; known: {', '.join(CONTROLLERS)}"
-        )
-    if not params["preset"]:
-        params["preset"] = entry.default_preset
-    elif params["preset"] not in entry.presets:
-        raise SweepSpecError(
-            f"{where}: controller {entry.name} has no preset {params['preset']!r} "
-            f"(presets: {', '.join(entry.presets)})"
-        )
-    if params["case"] == 0:
-        params["amplitude"] = None  # no disturbance of ours: no amplitude either
-    elif isinstance(params["amplitude"], str):
-        params["amplitude"] = AMPLITUDES[params["amplitude"]]
-    duration = params["duration_s"]
-    if params["window_s"] is None:
-        params["window_s"] = [max(0.0, duration - 2.0), duration]
-    t0, t1 = params["window_s"]
-    if not t0 < t1:
-        raise SweepSpecError(
-            f"{where}: window_s {params['window_s']}: its start must come before its end"
-        )
-    if not 0.0 <= t0 < t1 <= duration + 1e-9:
-        raise SweepSpecError(
-            f"{where}: window_s {params['window_s']} is not inside [0, {duration}]"
-        )
-    return params
-
-
-def expand(spec: SweepSpec) -> list[SweepRun]:
-    """Every run of the spec, in order (grid axes vary last-fastest), with its key."""
-    runs: list[SweepRun] = []
-    seen: dict[str, int] = {}
-    names = [n for n, _ in spec.grid]
-    for i, point in enumerate(itertools.product(*(v for _, v in spec.grid))):
-        params = {**spec.fixed, **dict(zip(names, point, strict=True))}
-        seed = int(params.get("seed", 0))
-        for name, kind, args in spec.random:
-            params[name] = _draw(spec, name, kind, args, seed)
-        params = _resolve(params, f"{spec.source}: run {i}")
-        key = run_key(params)
-        if key in seen:
-            raise SweepSpecError(
-                f"{spec.source}: runs {seen[key]} and {i} are the same run "
-                "(a parameter that does not apply, e.g. amplitude with case 0?)"
-            )
-        seen[key] = i
-        runs.append(SweepRun(i, key, params))
-    return runs
-
-
-def gain_overrides(params: Mapping[str, Any]) -> dict[str, str]:
-    """The run's ``gain.*`` parameters as ``--set`` style overrides."""
-    out: dict[str, str] = {}
-    for name, value in params.items():
-        if name.startswith("gain."):
-            if isinstance(value, bool):
-                text = "true" if value else "false"
-            elif isinstance(value, list):
-                text = ",".join(str(v) for v in value)
-            elif isinstance(value, float):
-                text = repr(value)
-            else:
-                text = str(value)
-            out[name.removeprefix("gain.")] = text
-    return out
-
-
-def resolve_path(value: str, folder: Path, suffix: str) -> str:
-    """A scenario or trajectory given as a path (has a '/' or the suffix) is read relative to
-    the spec's folder; a bare name is a built-in and passes unchanged."""
-    if "/" in value or os.sep in value or value.endswith(suffix):
-        return str((folder / value).resolve())
-    return value
-
-
-def _toml_value(value: Any) -> str:
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, list):
-        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
-    if isinstance(value, float) and math.isinf(value):
-        return "inf" if value > 0 else "-inf"
-    if isinstance(value, str):
-        return json.dumps(value)  # a JSON string is a TOML basic string
-    return repr(value)
-
-
-def world_toml(params: Mapping[str, Any], folder: Path) -> str:
-    """The run's scenario file: the base scenario, the disturbance case, then its tables."""
-    base = resolve_path(params["scenario"], folder, ".toml")
-    amplitude = params["amplitude"] if params["case"] else 0.0
-    text = scenario_toml(params["case"], amplitude, base)
-    tables: dict[str, dict[str, Any]] = {}
-
-    def put(table: str, key: str, value: Any, name: str) -> None:
-        slot = tables.setdefault(table, {})
-        if key in slot:
-            raise SweepSpecError(
-                f"{name}: scenario key {table}.{key} is already set by {slot[key][1]}"
-            )
-        slot[key] = (value, name)
-
-    if params.get("payload_kg") is not None:
-        put("arm", "payload_kg", params["payload_kg"], "payload_kg")
-    for name in WORLD_PARAMS[1:]:
-        value = params.get(name)
-        if value is not None:
-            pair = value if isinstance(value, list) else [value, value]
-            for link, v in zip(("arm.link1", "arm.link2"), pair, strict=True):
-                put(link, name, v, name)
-    for name in sorted(params):
-        if name.startswith("fault."):
-            put("faults", name.removeprefix("fault."), params[name], name)
-        elif name.startswith("scenario."):
-            table, _, key = name.removeprefix("scenario.").rpartition(".")
-            put(table, key, params[name], name)
-    lines = [text.rstrip("\n")]
-    for table, items in tables.items():
-        lines.append(f"[{table}]")
-        lines += [f"{key} = {_toml_value(v)}" for key, (v, _) in items.items()]
-    return "\n".join(lines) + "\n"
-
-
-def _emulator_checks(name: str) -> bool:
-    """Values only the emulator can judge (the named world parameters are checked here)."""
-    return name == "scenario" or name.startswith(("fault.", "scenario."))
-
-
-def worlds_to_check(spec: SweepSpec, runs: Sequence[SweepRun]) -> list[tuple[str, dict[str, Any]]]:
-    """Few worlds that between them hold every value only the emulator can judge: the first
-    run, each later run that brings such a value (from [fixed] or the grid) no earlier pick
-    had, and the first run with each end of a drawn one's range (or each of its choices)."""
-    drawn = {n: (kind, args) for n, kind, args in spec.random if _emulator_checks(n)}
-    seen: set[str] = set()
-    picks: list[tuple[str, dict[str, Any]]] = []
-    for run in runs:
-        pairs = {
-            json.dumps([k, v])
-            for k, v in run.params.items()
-            if _emulator_checks(k) and k not in drawn
-        }
-        if not picks or not pairs <= seen:
-            seen |= pairs
-            picks.append((f"run {run.index}", dict(run.params)))
-    first = dict(runs[0].params)
-    for name, (kind, args) in drawn.items():
-        for value in args if kind == "choice" else (args[0], args[-1]):
-            picks.append((f"{name} = {value!r}", {**first, name: value}))
-    return picks
-
-
-def emulator_check(scenario_text: str) -> str | None:
-    """Ask the emulator (as a program, on an in-process virtual bus) whether it accepts a
-    scenario; its one-line complaint if it does not, None if it does."""
-    with tempfile.TemporaryDirectory(prefix="canarm-sweep-check-") as tmp:
-        path = Path(tmp) / "scenario.toml"
-        path.write_text(scenario_text, encoding="utf-8")
-        args = ["--scenario", str(path), "--interface", "virtual", "--channel", "sweep-check"]
-        proc = subprocess.run(
-            [sys.executable, "-m", "drive_emulator", *args, "--idle-timeout", "0", "--once"],
-            stdin=subprocess.DEVNULL,
-            capture_output=True,
-            text=True,
-            timeout=60,
-        )
-    if proc.returncode != 2:  # 2 is click's usage error: the emulator refused the scenario
-        return None
-    prefix = "canarm-drive: error: "  # the emulator's one-line errors (drive_emulator.cli)
-    lines = [ln for ln in proc.stderr.splitlines() if ln.startswith(prefix)]
-    return (lines[-1].removeprefix(prefix) if lines else proc.stderr.strip()).replace(
-        str(path), "scenario"
-    )
-
-
-def check_runs(spec: SweepSpec, runs: Sequence[SweepRun], world: bool = True) -> None:
-    """Build every distinct controller and trajectory and (``world``) have the emulator read
-    the worlds of :func:`worlds_to_check`, so a bad spec fails before anything runs."""
-    if not runs:
-        raise SweepSpecError(f"{spec.source}: the spec makes no runs")
-    host = HostConfig()
-    checked: set[str] = set()
-    for run in runs:
-        p = run.params
-        gains = gain_overrides(p)
-        combo = json.dumps([p["controller"], p["preset"], gains])
-        if combo not in checked:
-            checked.add(combo)
-            try:
-                make_controller(p["controller"], p["preset"], host.arm, gains)
-            except CanarmError as exc:
-                raise SweepSpecError(f"{spec.source}: run {run.index}: {exc}") from None
-        traj = resolve_path(p["trajectory"], spec.folder, ".csv")
-        if "traj:" + traj not in checked:
-            checked.add("traj:" + traj)
-            try:
-                load_trajectory(traj, host.arm)
-            except CanarmError as exc:
-                raise SweepSpecError(f"{spec.source}: trajectory: {exc}") from None
-    if not world:
-        return
-    picks = worlds_to_check(spec, runs)
-    with ThreadPoolExecutor(max_workers=min(4, os.cpu_count() or 1)) as pool:
-        texts = [world_toml(params, spec.folder) for _, params in picks]
-        for (what, _), complaint in zip(picks, pool.map(emulator_check, texts), strict=True):
-            if complaint is not None:
-                raise SweepSpecError(
-                    f"{spec.source}: the emulator refuses the scenario of {what}: {complaint}"
-                )
-
-
-def varied_columns(spec: SweepSpec, runs: Sequence[SweepRun]) -> list[str]:
-    """Parameter columns for sweep.csv: the varied ones first, then the others that any run
-    sets (a world parameter left to the base scenario everywhere has no column)."""
-    names: list[str] = list(spec.varied)
-    for run in runs:
-        for name, value in run.params.items():
-            if name not in names and value is not None:
-                names.append(name)
-    return names

@@ -1,0 +1,112 @@
+"""A sweep spec checked before anything runs: every distinct controller and trajectory is
+built, and the emulator (as a program) reads the few worlds that between them carry every
+value only it can judge, so a bad spec fails with a SweepSpecError naming the key.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import tempfile
+from collections.abc import Sequence
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+from typing import Any
+
+from host.arm.trajectories import load_trajectory
+from host.config import HostConfig
+from host.controllers import make_controller
+from host.errors import CanarmError
+from host.studies.sweep_runs import gain_overrides, resolve_path, world_toml
+from host.studies.sweep_spec import SweepRun, SweepSpec, SweepSpecError
+
+__all__ = ["check_runs", "emulator_check", "worlds_to_check"]
+
+
+def _emulator_checks(name: str) -> bool:
+    """Values only the emulator can judge (the named world parameters are checked here)."""
+    return name == "scenario" or name.startswith(("fault.", "scenario."))
+
+
+def worlds_to_check(spec: SweepSpec, runs: Sequence[SweepRun]) -> list[tuple[str, dict[str, Any]]]:
+    """Few worlds that between them hold every value only the emulator can judge: the first
+    run, each later run that brings such a value (from [fixed] or the grid) no earlier pick
+    had, and the first run with each end of a drawn one's range (or each of its choices)."""
+    drawn = {n: (kind, args) for n, kind, args in spec.random if _emulator_checks(n)}
+    seen: set[str] = set()
+    picks: list[tuple[str, dict[str, Any]]] = []
+    for run in runs:
+        pairs = {
+            json.dumps([k, v])
+            for k, v in run.params.items()
+            if _emulator_checks(k) and k not in drawn
+        }
+        if not picks or not pairs <= seen:
+            seen |= pairs
+            picks.append((f"run {run.index}", dict(run.params)))
+    first = dict(runs[0].params)
+    for name, (kind, args) in drawn.items():
+        for value in args if kind == "choice" else (args[0], args[-1]):
+            picks.append((f"{name} = {value!r}", {**first, name: value}))
+    return picks
+
+
+def emulator_check(scenario_text: str) -> str | None:
+    """Ask the emulator (as a program, on an in-process virtual bus) whether it accepts a
+    scenario; its one-line complaint if it does not, None if it does."""
+    with tempfile.TemporaryDirectory(prefix="canarm-sweep-check-") as tmp:
+        path = Path(tmp) / "scenario.toml"
+        path.write_text(scenario_text, encoding="utf-8")
+        args = ["--scenario", str(path), "--interface", "virtual", "--channel", "sweep-check"]
+        proc = subprocess.run(
+            [sys.executable, "-m", "drive_emulator", *args, "--idle-timeout", "0", "--once"],
+            stdin=subprocess.DEVNULL,
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
+    if proc.returncode != 2:  # 2 is click's usage error: the emulator refused the scenario
+        return None
+    prefix = "canarm-drive: error: "  # the emulator's one-line errors (drive_emulator.cli)
+    lines = [ln for ln in proc.stderr.splitlines() if ln.startswith(prefix)]
+    return (lines[-1].removeprefix(prefix) if lines else proc.stderr.strip()).replace(
+        str(path), "scenario"
+    )
+
+
+def check_runs(spec: SweepSpec, runs: Sequence[SweepRun], world: bool = True) -> None:
+    """Build every distinct controller and trajectory and (``world``) have the emulator read
+    the worlds of :func:`worlds_to_check`, so a bad spec fails before anything runs."""
+    if not runs:
+        raise SweepSpecError(f"{spec.source}: the spec makes no runs")
+    host = HostConfig()
+    checked: set[str] = set()
+    for run in runs:
+        p = run.params
+        gains = gain_overrides(p)
+        combo = json.dumps([p["controller"], p["preset"], gains])
+        if combo not in checked:
+            checked.add(combo)
+            try:
+                make_controller(p["controller"], p["preset"], host.arm, gains)
+            except CanarmError as exc:
+                raise SweepSpecError(f"{spec.source}: run {run.index}: {exc}") from None
+        traj = resolve_path(p["trajectory"], spec.folder, ".csv")
+        if "traj:" + traj not in checked:
+            checked.add("traj:" + traj)
+            try:
+                load_trajectory(traj, host.arm)
+            except CanarmError as exc:
+                raise SweepSpecError(f"{spec.source}: trajectory: {exc}") from None
+    if not world:
+        return
+    picks = worlds_to_check(spec, runs)
+    with ThreadPoolExecutor(max_workers=min(4, os.cpu_count() or 1)) as pool:
+        texts = [world_toml(params, spec.folder) for _, params in picks]
+        for (what, _), complaint in zip(picks, pool.map(emulator_check, texts), strict=True):
+            if complaint is not None:
+                raise SweepSpecError(
+                    f"{spec.source}: the emulator refuses the scenario of {what}: {complaint}"
+                )

@@ -1,0 +1,204 @@
+"""The runs of a sweep spec: every grid point with its Monte Carlo draws and defaults
+resolved, each with a stable key, and the emulator world written for each.
+
+Draws are a function of ``(random_seed, seed, parameter name)`` only, so the same seed sees
+the same draws at every grid point (worlds compared like for like) and a spec that grows
+keeps the runs it had. A run's key is a hash of its resolved parameters: the same run in
+another spec, or after an interruption, has the same key.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import itertools
+import json
+import math
+import os
+import zlib
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from host.controllers import CONTROLLERS
+from host.studies.compare.matrix import AMPLITUDES, scenario_toml
+from host.studies.sweep_spec import (
+    PARAMS,
+    WORLD_PARAMS,
+    SweepRun,
+    SweepSpec,
+    SweepSpecError,
+)
+
+__all__ = [
+    "KEY_VERSION",
+    "expand",
+    "gain_overrides",
+    "resolve_path",
+    "run_key",
+    "varied_columns",
+    "world_toml",
+]
+
+KEY_VERSION = 1
+"""Part of every run key: bump it when what a parameter means changes."""
+
+
+def _draw(spec: SweepSpec, name: str, kind: str, args: tuple[Any, ...], seed: int) -> Any:
+    rng = np.random.default_rng([spec.random_seed, seed, zlib.crc32(name.encode())])
+    if kind == "choice":
+        return args[int(rng.integers(len(args)))]
+    if kind == "integers":
+        return int(rng.integers(args[0], args[1], endpoint=True))
+    if kind == "loguniform":
+        value = math.exp(rng.uniform(math.log(args[0]), math.log(args[1])))
+    else:
+        value = rng.uniform(args[0], args[1])
+    return float(f"{value:.9g}")  # readable in the CSV; still a pure function of the seed
+
+
+def run_key(params: Mapping[str, Any]) -> str:
+    """A stable 16-hex-digit key for a run's resolved parameters."""
+    text = json.dumps({"_v": KEY_VERSION, **params}, sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def _resolve(params: dict[str, Any], where: str) -> dict[str, Any]:
+    for name, p in PARAMS.items():
+        params.setdefault(name, p.default)
+    entry = CONTROLLERS.get(params["controller"])
+    if entry is None:
+        raise SweepSpecError(
+            f"{where}: unknown controller {params['controller']!r}; known: {', '.join(CONTROLLERS)}"
+        )
+    if not params["preset"]:
+        params["preset"] = entry.default_preset
+    elif params["preset"] not in entry.presets:
+        raise SweepSpecError(
+            f"{where}: controller {entry.name} has no preset {params['preset']!r} "
+            f"(presets: {', '.join(entry.presets)})"
+        )
+    if params["case"] == 0:
+        params["amplitude"] = None  # no disturbance of ours: no amplitude either
+    elif isinstance(params["amplitude"], str):
+        params["amplitude"] = AMPLITUDES[params["amplitude"]]
+    duration = params["duration_s"]
+    if params["window_s"] is None:
+        params["window_s"] = [max(0.0, duration - 2.0), duration]
+    t0, t1 = params["window_s"]
+    if not t0 < t1:
+        raise SweepSpecError(
+            f"{where}: window_s {params['window_s']}: its start must come before its end"
+        )
+    if not 0.0 <= t0 < t1 <= duration + 1e-9:
+        raise SweepSpecError(
+            f"{where}: window_s {params['window_s']} is not inside [0, {duration}]"
+        )
+    return params
+
+
+def expand(spec: SweepSpec) -> list[SweepRun]:
+    """Every run of the spec, in order (grid axes vary last-fastest), with its key."""
+    runs: list[SweepRun] = []
+    seen: dict[str, int] = {}
+    names = [n for n, _ in spec.grid]
+    for i, point in enumerate(itertools.product(*(v for _, v in spec.grid))):
+        params = {**spec.fixed, **dict(zip(names, point, strict=True))}
+        seed = int(params.get("seed", 0))
+        for name, kind, args in spec.random:
+            params[name] = _draw(spec, name, kind, args, seed)
+        params = _resolve(params, f"{spec.source}: run {i}")
+        key = run_key(params)
+        if key in seen:
+            raise SweepSpecError(
+                f"{spec.source}: runs {seen[key]} and {i} are the same run "
+                "(a parameter that does not apply, e.g. amplitude with case 0?)"
+            )
+        seen[key] = i
+        runs.append(SweepRun(i, key, params))
+    return runs
+
+
+def gain_overrides(params: Mapping[str, Any]) -> dict[str, str]:
+    """The run's ``gain.*`` parameters as ``--set`` style overrides."""
+    out: dict[str, str] = {}
+    for name, value in params.items():
+        if name.startswith("gain."):
+            if isinstance(value, bool):
+                text = "true" if value else "false"
+            elif isinstance(value, list):
+                text = ",".join(str(v) for v in value)
+            elif isinstance(value, float):
+                text = repr(value)
+            else:
+                text = str(value)
+            out[name.removeprefix("gain.")] = text
+    return out
+
+
+def resolve_path(value: str, folder: Path, suffix: str) -> str:
+    """A scenario or trajectory given as a path (has a '/' or the suffix) is read relative to
+    the spec's folder; a bare name is a built-in and passes unchanged."""
+    if "/" in value or os.sep in value or value.endswith(suffix):
+        return str((folder / value).resolve())
+    return value
+
+
+def _toml_value(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, list):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    if isinstance(value, float) and math.isinf(value):
+        return "inf" if value > 0 else "-inf"
+    if isinstance(value, str):
+        return json.dumps(value)  # a JSON string is a TOML basic string
+    return repr(value)
+
+
+def world_toml(params: Mapping[str, Any], folder: Path) -> str:
+    """The run's scenario file: the base scenario, the disturbance case, then its tables."""
+    base = resolve_path(params["scenario"], folder, ".toml")
+    amplitude = params["amplitude"] if params["case"] else 0.0
+    text = scenario_toml(params["case"], amplitude, base)
+    tables: dict[str, dict[str, Any]] = {}
+
+    def put(table: str, key: str, value: Any, name: str) -> None:
+        slot = tables.setdefault(table, {})
+        if key in slot:
+            raise SweepSpecError(
+                f"{name}: scenario key {table}.{key} is already set by {slot[key][1]}"
+            )
+        slot[key] = (value, name)
+
+    if params.get("payload_kg") is not None:
+        put("arm", "payload_kg", params["payload_kg"], "payload_kg")
+    for name in WORLD_PARAMS[1:]:
+        value = params.get(name)
+        if value is not None:
+            pair = value if isinstance(value, list) else [value, value]
+            for link, v in zip(("arm.link1", "arm.link2"), pair, strict=True):
+                put(link, name, v, name)
+    for name in sorted(params):
+        if name.startswith("fault."):
+            put("faults", name.removeprefix("fault."), params[name], name)
+        elif name.startswith("scenario."):
+            table, _, key = name.removeprefix("scenario.").rpartition(".")
+            put(table, key, params[name], name)
+    lines = [text.rstrip("\n")]
+    for table, items in tables.items():
+        lines.append(f"[{table}]")
+        lines += [f"{key} = {_toml_value(v)}" for key, (v, _) in items.items()]
+    return "\n".join(lines) + "\n"
+
+
+def varied_columns(spec: SweepSpec, runs: Sequence[SweepRun]) -> list[str]:
+    """Parameter columns for sweep.csv: the varied ones first, then the others that any run
+    sets (a world parameter left to the base scenario everywhere has no column)."""
+    names: list[str] = list(spec.varied)
+    for run in runs:
+        for name, value in run.params.items():
+            if name not in names and value is not None:
+                names.append(name)
+    return names
