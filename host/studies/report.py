@@ -1,4 +1,4 @@
-"""``report.md`` and the figures of ``canarm compare``, from its rows and saved traces.
+"""``report.md`` of ``canarm compare``, from its rows (the figures: host.studies.report_figures).
 
 Every number in the report comes from the rows just measured; the statements of where each
 controller wins and loses are computed from them, not written in advance.

@@ -9,20 +9,12 @@ A spec is a TOML file of four tables (see docs/sweeps.md for a worked example)::
     [random]  parameter = { uniform = [lo, hi] } | { loguniform = [lo, hi] }
                         | { integers = [lo, hi] } | { choice = [a, b, ...] }
 
-A run's parameters (anything not given takes its default, :data:`PARAMS`):
-
-- the host: ``controller``, ``preset``, ``gain.NAME`` (a gain override, as ``--set``),
-  ``model_error``, ``trajectory``, ``duration_s``, ``rate_hz``, ``initial_error_rad``,
-  ``window_s`` (where the windowed metrics are taken; default the last 2 s);
-- the emulator's world, written per run as a scenario file on top of ``scenario``:
-  ``case`` (0: the scenario's own disturbances; 1, 2: the paper's cases) and ``amplitude``
-  (N·m or N, or a1/a2/a3), ``payload_kg``, ``viscous_friction_nm_s_per_rad`` and
-  ``coulomb_friction_nm`` (one number for both links, or [link1, link2]), ``fault.NAME``
-  (drop, drop_in, duplicate, reorder, corrupt, short_dlc), ``scenario.TABLE.KEY`` (any other
-  scenario key, e.g. ``scenario.physics.substep_hz``), and ``seed`` (the emulator's).
+A run's parameters are :data:`PARAMS` (anything not given takes its default) and the open
+families ``gain.NAME`` (a gain override, as ``--set``), ``fault.NAME`` and
+``scenario.TABLE.KEY`` (the emulator's world, written per run on top of ``scenario``).
 
 Bad input is a :class:`SweepSpecError` naming the key. The runs a spec makes are
-:mod:`host.studies.sweep_runs`'; :mod:`host.studies.sweep_check` checks them before they run.
+:mod:`host.studies.sweep_runs`'s; :mod:`host.studies.sweep_check` checks them before they run.
 """
 
 from __future__ import annotations

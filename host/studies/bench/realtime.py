@@ -117,7 +117,7 @@ def period_stats(starts: np.ndarray, start: float, period_s: float) -> dict[str,
 def bench_timer_baseline(duration_s: float) -> dict[str, Any]:
     """What the machine alone does to a 1 kHz loop: the host's own wait, with no work.
 
-    The real-time run's cycle starts come from ``runner._sleep_until`` (a wait on the bus
+    The real-time run's cycle starts come from ``host.run.loop._sleep_until`` (a wait on the bus
     socket, then a short spin). Here the same wait runs on an ``ArmClient`` over a fresh
     udp_multicast group that nobody else uses, so no frame ever comes, and the loop does
     nothing else: the lateness left is the kernel's and the hypervisor's (cyclictest's
