@@ -73,6 +73,8 @@ QUICK = Sizes(500, 100, 5, 200, 2, 2.0, 200, 20)
 
 
 def num(x: float | np.floating[Any] | None, digits: int = 3) -> float | None:
+    """A figure as bench.json holds it: rounded to ``digits``; None if missing or not finite
+    (the table prints it as n/a)."""
     if x is None:
         return None
     v = float(x)
@@ -101,6 +103,7 @@ def playback(duration_s: float, mode: str) -> tuple[Any, ReferenceSamples, RunSe
 
 
 def rtf(rec: RunRecord, settings: RunSettings) -> dict[str, Any]:
+    """A lockstep run's real-time factor (simulated over wall time) and cycle cost."""
     sim = rec.cycles * settings.period_s
     wall = rec.wall_time_s
     return {
@@ -120,6 +123,7 @@ _EXPECTED_FAILURES = (CanarmError, OSError, can.CanError)
 
 
 def guarded(fn: Callable[[], dict[str, Any]], method: str | None = None) -> dict[str, Any]:
+    """``fn()``, or ``{"error": ...}`` if it could not run; with ``method`` if given."""
     try:
         row = fn()
     except _EXPECTED_FAILURES as exc:
