@@ -8,15 +8,14 @@ from __future__ import annotations
 import contextlib
 import multiprocessing
 import signal
-import sys
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Sequence
 from concurrent.futures import Future, ProcessPoolExecutor, as_completed
 from pathlib import Path
 from typing import Any
 
 from host.studies.store import forget_run
 
-__all__ = ["BatchInterrupted", "RunLines", "resume", "run_in_workers"]
+__all__ = ["BatchInterrupted", "resume", "run_in_workers"]
 
 
 class BatchInterrupted(KeyboardInterrupt):
@@ -152,30 +151,3 @@ def resume(
             progress(count, len(run_ids), row)
 
     return done, tick
-
-
-class RunLines:
-    """The plain progress lines of a resumed batch (``canarm faults``; ``canarm compare`` off
-    a terminal): one line for the runs an earlier invocation finished (``start``, as
-    ``on_start``), then one per run this one runs (``line``, as ``progress``)."""
-
-    def __init__(self, command: str, out: Path) -> None:
-        self._command = command
-        self._out = out
-        self.reused = 0
-
-    def start(self, total: int, already: int) -> None:
-        self.reused = already
-        if already:
-            _stderr(
-                f"{self._command}: {already} of {total} runs already finished in {self._out}: "
-                "not run again"
-            )
-
-    def line(self, done: int, total: int, row: Mapping[str, Any]) -> None:
-        if done > self.reused:
-            _stderr(f"{self._command}: {done}/{total} {row['run_id']}: {row['status']}")
-
-
-def _stderr(text: str) -> None:
-    print(text, file=sys.stderr, flush=True)

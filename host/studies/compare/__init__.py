@@ -6,7 +6,7 @@
 re-exported here for the callers that know them from this module.
 """
 
-from host.studies.batch import BatchInterrupted, RunLines, resume, run_in_workers
+from host.studies.batch import BatchInterrupted, resume, run_in_workers
 from host.studies.compare.execution import execute, run_compare, summarise, write_results
 from host.studies.compare.matrix import (
     ABLATIONS,
@@ -49,7 +49,6 @@ __all__ = [
     "UNSTABLE_ERROR_M",
     "WINDOW_S",
     "BatchInterrupted",
-    "RunLines",
     "RunSpec",
     "builtin_scenarios_dir",
     "code_identity",
