@@ -333,9 +333,9 @@ def test_lockstep_over_a_saturated_queue_rides_out_enobufs(
     ENOBUFS on every step, ridden out by retrying, never a crash, and the run is bit for bit
     the run on plain vcan. (The client's 20 ms step retry is tuned for 1 Mbit/s; a step takes
     ~130 ms at this rate, so it is lengthened here to keep the test about ENOBUFS.)"""
-    import host.drives.client
+    import host.drives.protocol
 
-    monkeypatch.setattr(host.drives.client, "_RETRY_S", 1.0)
+    monkeypatch.setattr(host.drives.protocol, "_RETRY_S", 1.0)
     clean, full0 = _lockstep_record(vcan0, 0.03, tx_retry_s=0.05)
     slow, full = _lockstep_record(crawling, 0.03, tx_retry_s=0.05)
     assert full0 == 0

@@ -21,7 +21,8 @@ from typing import Any
 import can
 import numpy as np
 
-from dbc import HOST_MESSAGES, Codec, CodecError, Frame, RemoteRequest
+from dbc import HOST_MESSAGES, Codec, CodecError, RemoteRequest
+from dbc.transport.message import frame_from_message
 from dbc.transport.udp import use_lockstep_spin
 from host.arm.trajectories import ReferenceSamples, with_approach
 from host.config import HostConfig, JointConfig
@@ -124,11 +125,8 @@ def check_no_other_host(bus: can.BusABC, where: str, listen_s: float = BUS_CHECK
             raise BusError(f"receiving from the bus failed: {exc}") from exc
         if msg is None:
             continue
-        frame = Frame(
-            msg.arbitration_id, bytes(msg.data), msg.is_extended_id, msg.is_remote_frame, msg.dlc
-        )
         try:
-            decoded = codec.decode(frame)
+            decoded = codec.decode(frame_from_message(msg))
         except CodecError:
             continue
         if isinstance(decoded, HOST_MESSAGES) and not isinstance(decoded, RemoteRequest):
