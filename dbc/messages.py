@@ -39,6 +39,8 @@ __all__ = [
     "SimAxisTruth",
     "SimReset",
     "SimResetAck",
+    "SimHostAlive",
+    "SimEmulatorAlive",
     "SimResetStatus",
     "SimStatus",
     "SimStep",
@@ -322,6 +324,22 @@ class SimResetAck:
 
 
 @dataclass(frozen=True, slots=True)
+class SimHostAlive:
+    """A lockstep host's keep-alive: it is there, whether or not it is stepping."""
+
+    sender_id: int
+    step_index: int
+
+
+@dataclass(frozen=True, slots=True)
+class SimEmulatorAlive:
+    """A standalone emulator's lockstep keep-alive: it is there, even while it computes."""
+
+    counter: int
+    step_index: int
+
+
+@dataclass(frozen=True, slots=True)
 class SimAxisTruth:
     """The arm joint's true state (not the motor, not the encoder)."""
 
@@ -359,6 +377,8 @@ Message: TypeAlias = (
     | SimStepDone
     | SimReset
     | SimResetAck
+    | SimHostAlive
+    | SimEmulatorAlive
     | SimAxisTruth
     | SimAxisInit
 )
@@ -376,6 +396,7 @@ HOST_MESSAGES: tuple[type, ...] = (
     RemoteRequest,
     SimStep,
     SimReset,
+    SimHostAlive,
     SimAxisInit,
 )
 """The messages a host sends (the DBC's sender ``Host``); all others come from drives."""

@@ -135,6 +135,16 @@ MESSAGE_SPECS: tuple[MessageSpec, ...] = (
         (_F("token", "Token"), _F("status", "Status"), _F("n_axes", "N_Axes")),
     ),
     MessageSpec(
+        m.SimHostAlive,
+        "Sim_Host_Alive",
+        (_F("sender_id", "Sender_Id"), _F("step_index", "Step_Index")),
+    ),
+    MessageSpec(
+        m.SimEmulatorAlive,
+        "Sim_Emulator_Alive",
+        (_F("counter", "Counter"), _F("step_index", "Step_Index")),
+    ),
+    MessageSpec(
         m.SimAxisTruth,
         "Sim_Axis0_Truth",
         (_F("joint_position_rad", "Joint_Pos"), _F("joint_velocity_rad_s", "Joint_Vel")),

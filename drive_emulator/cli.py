@@ -178,7 +178,9 @@ class _OneLineErrors(click.Command):
     type=_FiniteFloatRange(0.0, min_open=True),
     default=1.0,
     show_default=True,
-    help="Seconds of host silence (wall time) before disarming.",
+    help="Seconds of host silence (wall time) before disarming. In lockstep the host's "
+    "keep-alives count, and a host that started this emulator (--parent-pid) is waited for "
+    "as long as it lives.",
 )
 @click.option(
     "--idle-timeout",
@@ -453,6 +455,7 @@ def _write_summary(
             "send_errors": runner.send_errors,
             "overruns": runner.overruns,
             "lost_periods": runner.lost_periods,
+            "keepalives_sent": runner.keepalive.sent if runner.keepalive is not None else 0,
         },
         "faults": core.faults.as_dict(),
         "fault_counts": core.fault_counts,

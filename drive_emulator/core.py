@@ -23,6 +23,7 @@ from dbc import (
     Frame,
     RemoteRequest,
     SimAxisInit,
+    SimHostAlive,
     SimReset,
     SimResetAck,
     SimResetStatus,
@@ -107,6 +108,7 @@ class EmulatorCore:
             SimReset: self._on_sim_reset,  # type: ignore[dict-item]
             SimAxisInit: self._on_sim_axis_init,  # type: ignore[dict-item]
             RemoteRequest: self._on_remote,  # type: ignore[dict-item]
+            SimHostAlive: _no_answer,  # liveness only: counted as a host frame
         }
         self._joint_torques = [0.0, 0.0]
         self.host_frames = 0
@@ -186,6 +188,11 @@ class EmulatorCore:
 
     def axis(self, node_id: int) -> Axis:
         return self._slots[node_id].axis
+
+    @property
+    def last_step(self) -> int:
+        """The last lockstep step run (0 before the first)."""
+        return self._last_step
 
     # --- frames in ----------------------------------------------------------------------
 
@@ -471,6 +478,10 @@ class EmulatorCore:
             joints[0], joints[1], _, _ = arm.advance(tau[0], tau[1], h, force)
         self.time_us += dt_us
         self._note_disarms()
+
+
+def _no_answer(msg: object) -> list[Frame]:
+    return []
 
 
 def _bind_substeps(core: EmulatorCore) -> Substeps | None:

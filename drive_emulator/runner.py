@@ -5,11 +5,13 @@ a pacer wakes every encoder period on the monotonic clock, drains the bus, advan
 by the period and sends the cyclic frames. This is the only emulator code that reads a
 clock or sleeps.
 
-A host that falls silent is noticed here: once any host frame has been seen, ``host_timeout_s``
-of wall time without one disarms every axis (a real drive's watchdog would do it in real
-time; in lockstep simulated time stands still, so wall time has to) and, with ``once``, the
-emulator exits. ``parent_pid`` makes a spawned emulator exit when the program that started
-it is gone, so no run leaves a process behind.
+A host that falls silent is noticed here: once any host frame has been seen,
+``host_timeout_s`` of wall time without one disarms every axis and, with ``once``, the
+emulator exits. In lockstep, where simulated time stands still while the host is busy, a
+slow or paused host is not a lost one: an emulator the host started (``parent_pid``) waits
+as long as that process lives and exits when it is gone; a standalone one counts the
+host's keep-alives (Sim_Host_Alive) as frames, and sends its own (Sim_Emulator_Alive) from a
+thread, so that a host attached to it can tell a busy emulator from a dead one.
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ import csv
 import os
 import signal
 import sys
+import threading
 import time
 from collections.abc import Iterable
 from dataclasses import dataclass
@@ -26,7 +29,7 @@ from typing import IO, Any
 
 import can
 
-from dbc import EchoFilter, Frame
+from dbc import EchoFilter, Frame, SimEmulatorAlive
 from dbc.transport.gcpause import CollectorPause
 from dbc.transport.message import echoes_own_frames, frame_from_message, message_from_frame
 from dbc.transport.udp import use_lockstep_spin
@@ -128,6 +131,12 @@ class EmulatorRunner:
         self.pacer = WirePacer(config.pace_bitrate) if config.pace_bitrate else None
         self.gc = CollectorPause()
         """The cyclic collector runs only at ``gc.due`` points while ``run`` runs."""
+        lockstep = core.mode == TimeMode.LOCKSTEP
+        self._waits = lockstep and config.parent_pid is not None
+        """Host silence is no loss: a lockstep host this process was started by is there as
+        long as it lives (``_parent_gone``)."""
+        self.keepalive: KeepAlive | None = None
+        self._keepalive_wanted = lockstep and config.parent_pid is None
 
     # --- lifecycle ----------------------------------------------------------------------
 
@@ -176,9 +185,13 @@ class EmulatorRunner:
         try:
             self.announce()
             if self.core.mode == TimeMode.LOCKSTEP:
+                if self._keepalive_wanted:
+                    self.keepalive = KeepAlive(self.bus, self.core)
                 return self._run_lockstep()
             return self._run_realtime()
         finally:
+            if self.keepalive is not None:
+                self.keepalive.stop()
             self.gc.stop()
             self.core.disarm_all()
             self._log_disarms()
@@ -257,7 +270,7 @@ class EmulatorRunner:
         if self._parent_gone():
             return "parent process exited"
         last = self._last_host
-        if last is not None and now - last > self.config.host_timeout_s:
+        if last is not None and now - last > self.config.host_timeout_s and not self._waits:
             return f"host silent for more than {self.config.host_timeout_s:g} s"
         idle = self.config.idle_timeout_s
         if last is None and idle is not None and now - started > idle:
@@ -362,3 +375,41 @@ class EmulatorRunner:
                     if release is not None:
                         left = min(left, max(0.0, release - time.monotonic()))
                 self._receive(left)
+
+
+KEEPALIVE_PERIOD_S = 0.1
+"""How often a standalone lockstep emulator says it is there (Sim_Emulator_Alive)."""
+
+
+class KeepAlive:
+    """The thread that sends a standalone lockstep emulator's Sim_Emulator_Alive frames,
+    also while the main thread computes a step. It sends on the bus directly (python-can's
+    send is safe beside the main thread's), past fault injection and pacing: the frames are
+    the bench's, not a drive's."""
+
+    def __init__(self, bus: can.BusABC, core: EmulatorCore, period_s: float = KEEPALIVE_PERIOD_S):
+        self._bus = bus
+        self._core = core
+        self._period_s = period_s
+        self.sent = 0
+        self.send_errors = 0
+        self._halt = threading.Event()
+        self._thread = threading.Thread(
+            target=self._run, name="canarm-drive keep-alive", daemon=True
+        )
+        self._thread.start()
+
+    def _run(self) -> None:
+        codec, core = self._core.codec, self._core
+        while not self._halt.wait(self._period_s):
+            frame = codec.encode(SimEmulatorAlive((self.sent + 1) & 0xFFFFFFFF, core.last_step))
+            try:
+                self._bus.send(message_from_frame(frame))
+            except (can.CanError, OSError):
+                self.send_errors += 1
+                continue
+            self.sent += 1
+
+    def stop(self) -> None:
+        self._halt.set()
+        self._thread.join(timeout=2.0)

@@ -57,6 +57,8 @@ from dbc import (
     SetLimits,
     SimAxisInit,
     SimAxisTruth,
+    SimEmulatorAlive,
+    SimHostAlive,
     SimReset,
     SimResetAck,
     SimResetStatus,
@@ -128,6 +130,8 @@ SIM = {
     "Sim_Step_Done": (0x18CA07E2, "Emulator"),
     "Sim_Reset": (0x18CA07E3, "Host"),
     "Sim_Reset_Ack": (0x18CA07E4, "Emulator"),
+    "Sim_Host_Alive": (0x18CA07E5, "Host"),
+    "Sim_Emulator_Alive": (0x18CA07E6, "Emulator"),
     "Sim_Axis0_Truth": (0x18CA0010, "Emulator"),
     "Sim_Axis0_Init": (0x18CA0011, "Host"),
     "Sim_Axis1_Truth": (0x18CA0030, "Emulator"),
@@ -181,6 +185,8 @@ LAYOUT_CASES: list[tuple[Any, int, bytes]] = [
     (SimReset(0xDEADBEEF, 42), 0x18CA07E3, struct.pack("<II", 0xDEADBEEF, 42)),
     (SimReset(3), 0x18CA07E3, struct.pack("<II", 3, 0)),
     (SimResetAck(0xDEADBEEF, 1, 2), 0x18CA07E4, struct.pack("<IBBH", 0xDEADBEEF, 1, 2, 0)),
+    (SimHostAlive(0xA1B2C3D4, 9), 0x18CA07E5, struct.pack("<II", 0xA1B2C3D4, 9)),
+    (SimEmulatorAlive(12, 0xFFFFFFFF), 0x18CA07E6, struct.pack("<II", 12, 0xFFFFFFFF)),
     (SimAxisTruth(0, 0.5, -1.25), 0x18CA0010, struct.pack("<ff", 0.5, -1.25)),
     (SimAxisTruth(1, 0.5, -1.25), 0x18CA0030, struct.pack("<ff", 0.5, -1.25)),
     (SimAxisInit(0, 0.0625, 0.0), 0x18CA0011, struct.pack("<ff", 0.0625, 0.0)),
@@ -429,6 +435,8 @@ ROUND_TRIP = st.one_of(
     st.builds(SimStepDone, U32, U8, U8),
     st.builds(SimReset, U32, U32),
     st.builds(SimResetAck, U32, U8, U8),
+    st.builds(SimHostAlive, U32, U32),
+    st.builds(SimEmulatorAlive, U32, U32),
     st.builds(SimAxisTruth, NODE, F32, F32),
     st.builds(SimAxisInit, NODE, F32, F32),
 )
@@ -566,7 +574,7 @@ def test_unknown_standard_cmd_ids_are_not_ours(codec: Codec, cmd: int) -> None:
         Frame(0x18C9FFFF, bytes(8), is_extended=True),  # just before it
         Frame(0x1FFFFFFF, bytes(8), is_extended=True),
         Frame(0x0000002E, bytes(8), is_extended=True),  # a CANSimple id, but extended
-        Frame(0x18CA07E5, bytes(8), is_extended=True),  # in range, unknown global kind
+        Frame(0x18CA07E7, bytes(8), is_extended=True),  # in range, unknown global kind
         Frame(0x18CA0001, bytes(8), is_extended=True),  # global kind with node 0
         Frame(0x18CA0012, bytes(8), is_extended=True),  # unknown per-axis kind
         Frame(0x18CA07E1, bytes(8)),  # a sim id as a standard frame

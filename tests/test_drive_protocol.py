@@ -29,6 +29,8 @@ from dbc import (
     SetInputTorque,
     SimAxisInit,
     SimAxisTruth,
+    SimEmulatorAlive,
+    SimHostAlive,
     SimReset,
     SimResetAck,
     SimResetStatus,
@@ -42,7 +44,7 @@ from host.config import HostConfig, JointConfig
 from host.drives import axes
 from host.drives.presence import PresenceWait
 from host.drives.protocol import DriveProtocol, TorqueNotEncoded
-from host.errors import BusError, DriveFault, DriveNotFound
+from host.errors import DriveFault, DriveNotFound
 
 CODEC = Codec()
 CLOSED = AxisState.CLOSED_LOOP_CONTROL
@@ -96,19 +98,19 @@ def test_torques_are_clipped_geared_and_counted_for_the_next_step() -> None:
     proto = DriveProtocol(joints, CODEC)
     frames = proto.torque_frames(np.array([10.0, -0.5]))
     assert decoded(frames) == [SetInputTorque(0, -1.5), SetInputTorque(1, -0.5)]
-    step = proto.begin_step(1, 1000, now=0.0, timeout_s=2.0)
+    step = proto.begin_step(1, 1000, now=0.0)
     assert CODEC.decode(step) == SimStep(1, 1000, 2, SimStepFlag.NONE)
     # Only drive commands (standard data frames) count: RTRs and simulation frames do not.
     proto.heartbeat_requests()
     proto.reset_frames([0.0, 0.0], [0.0, 0.0], token=1, seed=0)
     proto.frame_for(SetAxisState(0, AxisState.IDLE))
-    assert CODEC.decode(proto.begin_step(2, 1000, 0.0, 2.0)) == SimStep(2, 1000, 1, 0)
+    assert CODEC.decode(proto.begin_step(2, 1000, 0.0)) == SimStep(2, 1000, 1, 0)
 
 
 def test_commands_the_bus_refused_are_not_counted(proto: DriveProtocol) -> None:
     frames = proto.torque_frames(np.array([0.1, 0.2]))
     proto.not_sent(frames[1:])
-    assert CODEC.decode(proto.begin_step(1, 1000, 0.0, 2.0)) == SimStep(1, 1000, 1, 0)
+    assert CODEC.decode(proto.begin_step(1, 1000, 0.0)) == SimStep(1, 1000, 1, 0)
 
 
 def test_a_torque_no_frame_carries_leaves_the_joints_before_it_to_send(
@@ -117,11 +119,11 @@ def test_a_torque_no_frame_carries_leaves_the_joints_before_it_to_send(
     with pytest.raises(TorqueNotEncoded) as caught:
         proto.torque_frames(np.array([0.5, 1e40]))
     assert decoded(caught.value.encoded) == [SetInputTorque(0, 0.5)]
-    assert CODEC.decode(proto.begin_step(1, 1000, 0.0, 2.0)) == SimStep(1, 1000, 1, 0)
+    assert CODEC.decode(proto.begin_step(1, 1000, 0.0)) == SimStep(1, 1000, 1, 0)
 
 
 def test_a_complete_answer_ends_the_step(proto: DriveProtocol) -> None:
-    proto.begin_step(1, 1000, now=10.0, timeout_s=2.0)
+    proto.begin_step(1, 1000, now=10.0)
     assert proto.retry_deadline(10.0) == 10.0 + 0.02
     for node in (0, 1):
         proto.receive(frame(EncoderEstimates(node, 1.0, 0.0)), 10.001)
@@ -131,7 +133,8 @@ def test_a_complete_answer_ends_the_step(proto: DriveProtocol) -> None:
     proto.receive(frame(SimStepDone(1, SimStatus.OK, 4)), 10.002)
     assert proto.step_answered()
     proto.stop_awaiting()
-    assert proto.end_attempt() is None
+    assert proto.end_attempt(10.002) is None
+    assert proto.step_time_s == pytest.approx(0.002)  # the first answer time, as it was
     a0 = proto.axes[0]
     assert a0.encoder_frames == 1 and a0.encoder_time == 10.002
     assert a0.motor_pos_rad == pytest.approx(1.0, abs=1e-6)
@@ -141,56 +144,54 @@ def test_a_complete_answer_ends_the_step(proto: DriveProtocol) -> None:
 
 
 def test_a_done_counting_frames_that_did_not_arrive_asks_again(proto: DriveProtocol) -> None:
-    proto.begin_step(1, 1000, 0.0, 2.0)
+    proto.begin_step(1, 1000, 0.0)
     for node in (0, 1):
         proto.receive(frame(EncoderEstimates(node, 1.0, 0.0)), 0.0)
     proto.receive(frame(SimAxisTruth(0, 1.0, 0.0)), 0.0)  # node 1's truth was lost
     proto.receive(frame(SimStepDone(1, SimStatus.OK, 4)), 0.0)
     assert not proto.step_answered()
     proto.stop_awaiting()
-    assert proto.end_attempt() == ()
+    assert proto.end_attempt(0.0) == ()
     again = proto.next_attempt(0.02)
     assert CODEC.decode(again) == SimStep(1, 1000, 0, SimStepFlag.REPUBLISH)
     assert proto.stats.step_retries == 1
     answer(proto, 1, 1.0)
-    assert proto.step_answered() and proto.end_attempt() is None
+    assert proto.step_answered() and proto.end_attempt(0.0) is None
 
 
 def test_a_done_of_another_step_makes_its_feedback_stale(proto: DriveProtocol) -> None:
     answer(proto, 1, 1.0)  # step 1 before anything was asked: applied
-    proto.begin_step(2, 1000, 0.0, 2.0)
+    proto.begin_step(2, 1000, 0.0)
     answer(proto, 1, 5.0)  # a retry of step 1 answered late
     assert proto.stats.stale_frames == 4 and not proto.step_answered()
     assert proto.axes[0].motor_pos_rad == pytest.approx(1.0, abs=1e-6)
     proto.stop_awaiting()
-    assert proto.end_attempt() == ()
+    assert proto.end_attempt(0.0) == ()
 
 
 def test_missing_commands_resends_the_latest_torques_and_counts_them(
     proto: DriveProtocol,
 ) -> None:
     torques = proto.torque_frames(np.array([0.25, -0.25]))
-    assert CODEC.decode(proto.begin_step(1, 1000, 0.0, 2.0)).n_commands == 2  # type: ignore[union-attr]
+    assert CODEC.decode(proto.begin_step(1, 1000, 0.0)).n_commands == 2  # type: ignore[union-attr]
     proto.receive(frame(SimStepDone(1, SimStatus.MISSING_COMMANDS, 0)), 0.0)
     assert proto.step_answered()
     proto.stop_awaiting()
-    assert list(proto.end_attempt() or ()) == torques
+    assert list(proto.end_attempt(0.0) or ()) == torques
     assert CODEC.decode(proto.next_attempt(0.0)) == SimStep(1, 1000, 2, SimStepFlag.REPUBLISH)
 
 
 @pytest.mark.parametrize("status", [SimStatus.OUT_OF_SEQUENCE, SimStatus.NOT_LOCKSTEP])
 def test_a_refused_step_is_a_drive_fault(proto: DriveProtocol, status: SimStatus) -> None:
-    proto.begin_step(7, 1000, 0.0, 2.0)
+    proto.begin_step(7, 1000, 0.0)
     proto.receive(frame(SimStepDone(7, status, 0)), 0.0)
     with pytest.raises(DriveFault, match=f"refused step 7: {status.name}"):
-        proto.end_attempt()
+        proto.end_attempt(0.0)
 
 
-def test_truth_off_the_bus_and_the_step_deadline(proto: DriveProtocol) -> None:
-    step = proto.begin_step(1, 500, now=1.0, timeout_s=0.5, truth_on_bus=False)
+def test_truth_off_the_bus(proto: DriveProtocol) -> None:
+    step = proto.begin_step(1, 500, now=1.0, truth_on_bus=False)
     assert CODEC.decode(step) == SimStep(1, 500, 0, SimStepFlag.TRUTH_OFF_BUS)
-    assert proto.retry_deadline(1.49) == pytest.approx(1.5)  # never beyond the step's own
-    assert proto.retry_deadline(1.6) == 1.6
     for node in (0, 1):
         proto.receive(frame(EncoderEstimates(node, 1.0, 0.0)), 1.0)
     proto.receive(frame(SimStepDone(1, SimStatus.OK, 2)), 1.0)
@@ -200,8 +201,50 @@ def test_truth_off_the_bus_and_the_step_deadline(proto: DriveProtocol) -> None:
     assert np.isnan(q).all() and np.isnan(dq).all()
     again = proto.next_attempt(1.5)
     assert CODEC.decode(again).flags == SimStepFlag.TRUTH_OFF_BUS | SimStepFlag.REPUBLISH  # type: ignore[union-attr]
-    with pytest.raises(BusError, match="step 1: no complete feedback within 0.5 s"):
-        proto.next_attempt(1.5001)
+
+
+def test_a_step_has_no_deadline_and_its_retries_back_off(proto: DriveProtocol) -> None:
+    """Simulated time stands still while the emulator is busy: a step is asked for again
+    and again, never given up by the protocol; after three quick retries each waits twice
+    as long as the one before, up to a second."""
+    proto.begin_step(1, 1000, now=0.0)
+    waits = []
+    now = 0.0
+    for _ in range(10):
+        deadline = proto.retry_deadline(now)
+        waits.append(round(deadline - now, 9))
+        now = deadline
+        proto.stop_awaiting()
+        assert proto.end_attempt(now) == ()
+        proto.next_attempt(now)
+    assert waits == [0.02, 0.02, 0.02, 0.04, 0.08, 0.16, 0.32, 0.64, 1.0, 1.0]
+    assert proto.stats.step_retries == 10
+    assert proto.stats.longest_step_wait_s == pytest.approx(sum(waits))
+    assert proto.peer_silent_s(now) == pytest.approx(now)  # nothing heard since it began
+
+
+def test_the_retry_wait_follows_slow_steps(proto: DriveProtocol) -> None:
+    """On a machine where steps take 30 ms, the first retry waits four of them."""
+    for k in range(1, 4):
+        proto.begin_step(k, 1000, now=float(k))
+        answer(proto, k, 1.0, float(k) + 0.030)
+        proto.stop_awaiting()
+        assert proto.end_attempt(float(k) + 0.030) is None
+    assert proto.step_time_s == pytest.approx(0.030)
+    proto.begin_step(4, 1000, now=10.0)
+    assert proto.retry_deadline(10.0) == pytest.approx(10.0 + 4 * 0.030)
+
+
+def test_keep_alives_show_the_emulator_alive_and_ours_are_not_a_second_host() -> None:
+    proto = DriveProtocol((JointConfig(0), JointConfig(1)), CODEC, sender_id=0x1234)
+    proto.begin_step(5, 1000, now=100.0)
+    assert CODEC.decode(proto.host_alive_frame()) == SimHostAlive(0x1234, 5)
+    proto.receive(frame(SimEmulatorAlive(7, 4)), 103.0)
+    assert proto.peer_silent_s(104.5) == pytest.approx(1.5)
+    proto.receive(proto.host_alive_frame(), 104.5)  # our own, echoed
+    assert proto.stats.foreign_host_frames == 0
+    proto.receive(frame(SimHostAlive(0x9999, 5)), 104.5)  # somebody else's
+    assert proto.stats.foreign_host_frames == 1
 
 
 def test_reset_is_acked_by_its_own_token(proto: DriveProtocol) -> None:

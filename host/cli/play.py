@@ -121,7 +121,16 @@ __all__ = ["PlayOptions", "play_cmd"]
     "--feedback-timeout",
     type=FloatRange(0.01, 60),
     default=None,
-    help="Stop if the drives are silent this long, s (default 0.3 real time, 1 lockstep).",
+    help="Real time: stop if the drives are silent this long, s (default 0.3). A lockstep "
+    "step waits while the emulator lives: see --peer-timeout.",
+)
+@click.option(
+    "--peer-timeout",
+    type=FloatRange(0.2, 3600),
+    default=1.5,
+    show_default=True,
+    help="Lockstep on an attached emulator: stop when it is silent this long, s, its "
+    "keep-alives included (an emulator canarm starts is waited for while its process lives).",
 )
 @click.option(
     "--fault",
@@ -220,6 +229,7 @@ class PlayOptions:
     elbow: str
     gains: tuple[str, ...]
     feedback_timeout: float | None
+    peer_timeout: float
     fault: str | None
     feedback_hold: float
     max_following_error: float | None
@@ -250,6 +260,11 @@ def _play(o: PlayOptions) -> int:
         )
     if o.rt_priority is not None and o.mode != "realtime":
         raise CanarmError("--rt-priority is for real-time runs: add --mode realtime")
+    if o.feedback_timeout is not None and o.mode == "lockstep":
+        raise CanarmError(
+            "--feedback-timeout is for real-time runs: a lockstep step waits while the "
+            "emulator lives (--peer-timeout bounds an attached emulator's silence)"
+        )
     if not o.attach and (o.interface or o.channel or o.bitrate or o.port):
         raise CanarmError(
             "--interface/--channel/--bitrate/--port pick an existing bus: add --attach"
@@ -260,6 +275,7 @@ def _play(o: PlayOptions) -> int:
         duration_s=o.duration,
         mode=o.mode,
         feedback_timeout_s=o.feedback_timeout,
+        peer_timeout_s=o.peer_timeout,
         feedback_hold_s=o.feedback_hold,
         max_following_error_rad=o.max_following_error,
     )

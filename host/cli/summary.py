@@ -41,6 +41,13 @@ def print_summary(metrics: dict[str, Any], out: Path, bus_log: str = "bus.log") 
             f"{metrics['deadline_misses']} / {metrics['step_retries']}",
         ),
     ]
+    if metrics.get("long_step_waits"):
+        rows.append(
+            (
+                "lockstep waits for the emulator",
+                f"{metrics['long_step_waits']}, longest {metrics['longest_step_wait_s']:.1f} s",
+            )
+        )
     for k, v in rows:
         table.add_row(k, v)
     console = Console(stderr=False)

@@ -38,6 +38,11 @@ class ClientStats:
     step_retries: int = 0
     stale_frames: int = 0
     """Feedback frames of an earlier step's answer (a retry answered late), not used."""
+    longest_step_wait_s: float = 0.0
+    """Lockstep: the longest a step waited for its answer, retries included (a paused or
+    starved peer; simulated time stood still meanwhile)."""
+    long_waits: int = 0
+    """Lockstep: steps that waited over ``LONG_WAIT_S`` for their answer."""
 
 
 class AxisView:

@@ -19,6 +19,8 @@ Rules it follows, from real setups:
 
 from __future__ import annotations
 
+import queue
+import threading
 import time
 from collections.abc import Callable, Sequence
 
@@ -38,6 +40,16 @@ __all__ = ["ArmClient", "AxisView", "ClientStats"]
 
 _LOG_QUEUE_MAX = 64
 """Frames queued for the log at most (a client that never waits still logs as it goes)."""
+
+PEER_TIMEOUT_S = 1.5
+"""An attached lockstep emulator silent this long (its 0.1 s keep-alives included) is gone."""
+LONG_WAIT_S = 1.0
+"""A lockstep step answered later than this is a long wait: counted, and noticed."""
+_NOTICE_AFTER_S = (2.0, 5.0, 10.0)
+"""When a long wait is reported (s into it), then every ``_NOTICE_EVERY_S``."""
+_NOTICE_EVERY_S = 10.0
+KEEPALIVE_PERIOD_S = 0.1
+"""How often a host attached to a lockstep emulator says it is there (Sim_Host_Alive)."""
 
 
 def _never() -> bool:
@@ -73,9 +85,17 @@ class ArmClient:
         self._echo = EchoFilter() if echoes_own_frames(bus) else None
         self.peer_alive: Callable[[], bool] | None = None
         """Whether the emulator this client's run started is still running (None: no such
-        process, e.g. attached drives): a lockstep step that goes unanswered checks it
-        before asking again, so a dead emulator ends the run at its first retry instead of
-        at the step's timeout."""
+        process, e.g. attached drives). A lockstep step waits for its answer as long as it
+        is (simulated time stands still meanwhile: a paused or starved emulator is slow,
+        not dead), and a dead one ends the run at the step's first retry."""
+        self.peer_stopped: Callable[[], bool] | None = None
+        """Whether that process is stopped (SIGSTOP, a debugger), for the waiting notices."""
+        self.peer_timeout_s = PEER_TIMEOUT_S
+        """Lockstep without such a process (an attached emulator): how long the emulator
+        may be silent, its keep-alives (Sim_Emulator_Alive) included, before it is gone."""
+        self.notice: Callable[[str], None] | None = None
+        """Where a long lockstep wait is reported (one line now and then); None: nowhere."""
+        self._keepalive: _KeepAlive | None = None
 
     @property
     def last_done(self) -> SimStepDone | None:
@@ -121,6 +141,7 @@ class ArmClient:
 
     def flush_log(self) -> None:
         """Hand every frame sent or received so far to ``log``, in order."""
+        self._take_keepalives()
         queue, log = self._log_queue, self._log
         if queue and log is not None:
             self._log_queue = []
@@ -142,6 +163,8 @@ class ArmClient:
             raise BusError(f"receiving from the bus failed: {exc}") from exc
         if cmsg is None:
             return None
+        if self._keepalive is not None:
+            self._take_keepalives()  # logged in the order sent and received
         echo = self._echo
         if echo is not None and echo.is_echo(
             cmsg.arbitration_id, bytes(cmsg.data), cmsg.is_remote_frame
@@ -302,9 +325,7 @@ class ArmClient:
                 return
         raise BusError(f"no Sim_Reset_Ack within {timeout:g} s: is the bus a simulation?")
 
-    def sim_step(
-        self, step_index: int, dt_us: int, timeout: float = 2.0, truth_on_bus: bool = True
-    ) -> None:
+    def sim_step(self, step_index: int, dt_us: int, truth_on_bus: bool = True) -> None:
         """Advance simulated time one control period and collect that step's feedback.
 
         ``Sim_Step`` carries the number of drive commands sent since the previous
@@ -312,7 +333,10 @@ class ArmClient:
         reply, else it answers MISSING_COMMANDS and the latest torques are sent again
         (setpoints are idempotent) and counted afresh.
         A lost ``Sim_Step`` or lost feedback is asked for again with the same step index,
-        which the emulator answers by republishing that step. ``timeout`` bounds the total.
+        which the emulator answers by republishing that step, after a wait that adapts to
+        the recent steps' answer times and backs off while no answer comes. The step waits
+        as long as the emulator lives (``peer_alive``; attached: ``peer_timeout_s`` of
+        silence), since in lockstep slowness is never a fault; BusError once it is gone.
 
         A step's answer is complete when ``Sim_Step_Done`` and the ``n_frames`` frames it
         counts have arrived, a truth frame from every axis among them unless
@@ -322,7 +346,8 @@ class ArmClient:
         are not asked for again: they are missing feedback, which the control loop handles.
         """
         proto = self.protocol
-        frame = proto.begin_step(step_index, dt_us, time.monotonic(), timeout, truth_on_bus)
+        frame = proto.begin_step(step_index, dt_us, time.monotonic(), truth_on_bus)
+        notices = 0
         while True:
             self._send_frame(frame)
             # Wait for the step's own feedback, not merely a count: a duplicated frame must
@@ -331,11 +356,118 @@ class ArmClient:
                 self._pump_until_time(proto.step_answered, proto.retry_deadline(time.monotonic()))
             finally:
                 proto.stop_awaiting()
-            resend = proto.end_attempt()
+            now = time.monotonic()
+            resend = proto.end_attempt(now)
             if resend is None:
+                if notices:
+                    self._notify(
+                        f"the emulator answered step {step_index} after "
+                        f"{now - proto.step_began:.1f} s; the run goes on"
+                    )
+                if now - proto.step_began > LONG_WAIT_S:
+                    self.stats.long_waits += 1
                 return
             self._send_frames(resend)
-            alive = self.peer_alive
-            if alive is not None and not alive():
+            self._check_peer(step_index, now)
+            notices = self._maybe_notice(step_index, now, notices)
+            frame = proto.next_attempt(now)
+
+    def _check_peer(self, step_index: int, now: float) -> None:
+        """BusError if the emulator this step waits for is gone."""
+        alive = self.peer_alive
+        if alive is not None:
+            if not alive():
                 raise BusError(f"step {step_index}: the emulator stopped answering")
-            frame = proto.next_attempt(time.monotonic())
+            return
+        silent = self.protocol.peer_silent_s(now)
+        if silent > self.peer_timeout_s:
+            raise BusError(
+                f"step {step_index}: nothing from the emulator for {silent:.1f} s, its "
+                f"keep-alives included (--peer-timeout {self.peer_timeout_s:g} s)"
+            )
+
+    def _maybe_notice(self, step_index: int, now: float, notices: int) -> int:
+        """Report a long wait at 2, 5 and 10 s into it, then every 10 s; the notices made."""
+        waited = now - self.protocol.step_began
+        due = (
+            _NOTICE_AFTER_S[notices]
+            if notices < len(_NOTICE_AFTER_S)
+            else _NOTICE_AFTER_S[-1] + _NOTICE_EVERY_S * (notices - len(_NOTICE_AFTER_S) + 1)
+        )
+        if waited < due:
+            return notices
+        stopped = self.peer_stopped is not None and self.peer_stopped()
+        why = " (its process is stopped: SIGSTOP or a debugger)" if stopped else ""
+        self._notify(
+            f"waiting for the emulator: {waited:.0f} s at step {step_index}{why}; simulated "
+            "time stands still meanwhile; Ctrl-C to stop"
+        )
+        return notices + 1
+
+    def _notify(self, line: str) -> None:
+        if self.notice is not None:
+            self.notice(line)
+
+    # --- the keep-alive of an attached lockstep host ------------------------------------
+
+    def start_keepalive(self, period_s: float = KEEPALIVE_PERIOD_S) -> None:
+        """Send this host's Sim_Host_Alive every ``period_s`` from a thread of its own until
+        ``stop_keepalive``: a standalone emulator then knows the host is there while its
+        main thread is busy or paused (a breakpoint), and only its silence is a lost host."""
+        if self._keepalive is None:
+            self._keepalive = _KeepAlive(self, period_s)
+
+    def stop_keepalive(self) -> None:
+        keepalive = self._keepalive
+        if keepalive is not None:
+            keepalive.stop()
+            self._take_keepalives()
+            self._keepalive = None
+
+    def _take_keepalives(self) -> None:
+        """Count the keep-alives the thread sent and hand them to the log, in this thread."""
+        keepalive = self._keepalive
+        if keepalive is None:
+            return
+        for cmsg in keepalive.take_sent():
+            self.stats.frames_sent += 1
+            if self._log is not None:
+                self._to_log(cmsg)
+
+
+class _KeepAlive:
+    """The thread that sends a client's Sim_Host_Alive frames. It sends on the client's bus
+    directly (python-can's send is safe beside the main thread's) and leaves the frames it
+    sent for the main thread to log."""
+
+    def __init__(self, client: ArmClient, period_s: float) -> None:
+        self._client = client
+        self._period_s = period_s
+        self._halt = threading.Event()
+        self._sent: queue.SimpleQueue[can.Message] = queue.SimpleQueue()
+        self.send_errors = 0
+        self._thread = threading.Thread(target=self._run, name="canarm keep-alive", daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        client = self._client
+        while not self._halt.wait(self._period_s):
+            cmsg = message_from_frame(client.protocol.host_alive_frame())
+            cmsg.channel = client._channel_name
+            cmsg.timestamp = time.time()
+            try:
+                client.bus.send(cmsg)
+            except (can.CanError, OSError):
+                self.send_errors += 1  # the main thread's own sends report a broken bus
+                continue
+            self._sent.put(cmsg)
+
+    def take_sent(self) -> list[can.Message]:
+        sent = []
+        while not self._sent.empty():
+            sent.append(self._sent.get_nowait())
+        return sent
+
+    def stop(self) -> None:
+        self._halt.set()
+        self._thread.join(timeout=2.0)

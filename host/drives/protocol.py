@@ -14,6 +14,8 @@ and ``reset_*`` methods, which the runner uses only when the bus is a simulation
 
 from __future__ import annotations
 
+import math
+import secrets
 from collections.abc import Iterable, Sequence
 
 import numpy as np
@@ -37,6 +39,8 @@ from dbc import (
     SetInputTorque,
     SimAxisInit,
     SimAxisTruth,
+    SimEmulatorAlive,
+    SimHostAlive,
     SimReset,
     SimResetAck,
     SimResetStatus,
@@ -48,7 +52,7 @@ from dbc import (
 from dbc.ids import CMD_GET_ENCODER_ESTIMATES, CMD_HEARTBEAT
 from host.config import JointConfig
 from host.drives.axes import AxisView, ClientStats
-from host.errors import BusError, DriveFault
+from host.errors import DriveFault
 
 __all__ = ["DriveProtocol", "TorqueNotEncoded"]
 
@@ -58,8 +62,16 @@ _NO_FRAMES: tuple[Frame, ...] = ()
 _NO_TRUTHS: frozenset[tuple[int, int]] = frozenset()
 
 _RETRY_S = 0.02
-"""Wait this long for a step's feedback before asking again. A step takes ~0.4 ms; a retry
-that was not needed only makes the emulator republish the step, so erring short is cheap."""
+"""The shortest wait for a step's feedback before asking again: a retry that was not needed
+only makes the emulator republish the step, so erring short is cheap."""
+_RETRY_STEP_TIMES = 4.0
+"""...but at least this many of the recent steps' answer times (a slow machine's steps)."""
+_QUICK_RETRIES = 3
+_RETRY_MAX_S = 1.0
+"""After the first few retries each waits twice as long as the one before, up to this: a
+paused peer is not flooded, and is asked again within a second of its return."""
+_STEP_TIME_WEIGHT = 0.05
+"""The weight of the newest step in the moving average of answer times."""
 
 
 class TorqueNotEncoded(CodecError):
@@ -79,7 +91,12 @@ class DriveProtocol:
     went out.
     """
 
-    def __init__(self, joints: Sequence[JointConfig], codec: Codec | None = None) -> None:
+    def __init__(
+        self,
+        joints: Sequence[JointConfig],
+        codec: Codec | None = None,
+        sender_id: int | None = None,
+    ) -> None:
         self.codec = codec or Codec()
         self._encode = self.codec.encode
         self._decode = self.codec.decode
@@ -107,9 +124,16 @@ class DriveProtocol:
         self._n_commands = 0
         self._truths = self._all_truths
         self._flags = SimStepFlag.NONE
-        self._step_deadline = 0.0
-        self._step_timeout_s = 0.0
         self._reset_token = 0
+        self.step_began = 0.0
+        """When the step being asked for was first asked for (monotonic)."""
+        self.step_time_s = 0.0
+        """Moving average of the time a step took to be answered (0 before the first)."""
+        self.sender_id = secrets.randbits(32) if sender_id is None else sender_id
+        """This host's id in its Sim_Host_Alive keep-alives (its own echoes are not a
+        second host)."""
+        self.peer_heard = -math.inf
+        """When the emulator's last Sim_Emulator_Alive arrived (monotonic)."""
 
     # --- frames out ---------------------------------------------------------------------
 
@@ -186,6 +210,10 @@ class DriveProtocol:
             self.last_done = msg
         elif isinstance(msg, SimResetAck):
             self.last_reset_ack = msg
+        elif isinstance(msg, SimEmulatorAlive):
+            self.peer_heard = now
+        elif isinstance(msg, SimHostAlive) and msg.sender_id == self.sender_id:
+            pass  # our own keep-alive, back from a bus that echoes
         elif isinstance(msg, HOST_MESSAGES):
             self.stats.foreign_host_frames += 1
 
@@ -319,15 +347,15 @@ class DriveProtocol:
         return all(a.encoder_frames > 0 for a in self.axes)
 
     def begin_step(
-        self, step_index: int, dt_us: int, now: float, timeout_s: float, truth_on_bus: bool = True
+        self, step_index: int, dt_us: int, now: float, truth_on_bus: bool = True
     ) -> Frame:
-        """The first Sim_Step asking for step ``step_index``, to be answered by ``now +
-        timeout_s``. ``truth_on_bus`` off asks the emulator to write the step's truth frames
-        to its truth record instead (``SimStepFlag.TRUTH_OFF_BUS``)."""
+        """The first Sim_Step asking for step ``step_index``. ``truth_on_bus`` off asks the
+        emulator to write the step's truth frames to its truth record instead
+        (``SimStepFlag.TRUTH_OFF_BUS``). A step has no deadline: simulated time stands still
+        until it is answered, and only the peer's death ends the wait (the shell's call)."""
         self._step = step_index
         self._dt_us = dt_us
-        self._step_deadline = now + timeout_s
-        self._step_timeout_s = timeout_s
+        self.step_began = now
         self._attempt = 0
         self._n_commands = self._commands
         if truth_on_bus:
@@ -346,9 +374,26 @@ class DriveProtocol:
         flags = int(self._flags | republish)
         return self._encode(SimStep(self._step, self._dt_us, min(self._n_commands, 255), flags))
 
+    def retry_interval(self) -> float:
+        """How long this attempt waits for its answer before the step is asked for again:
+        the first attempts a few recent answer times (at least ``_RETRY_S``), then twice as
+        long each time, up to ``_RETRY_MAX_S``."""
+        base = max(_RETRY_S, _RETRY_STEP_TIMES * self.step_time_s)
+        backoff = 2.0 ** max(0, self._attempt - _QUICK_RETRIES + 1)
+        return min(_RETRY_MAX_S, base * backoff)
+
     def retry_deadline(self, now: float) -> float:
-        """When to give up waiting for this attempt's answer, at the latest."""
-        return now + min(_RETRY_S, max(0.0, self._step_deadline - now))
+        """When to stop waiting for this attempt's answer and ask again."""
+        return now + self.retry_interval()
+
+    def peer_silent_s(self, now: float) -> float:
+        """How long nothing showed the emulator alive: neither this step's answer nor its
+        keep-alive (Sim_Emulator_Alive), counted from when the step was first asked for."""
+        return now - max(self.peer_heard, self.step_began)
+
+    def host_alive_frame(self) -> Frame:
+        """This host's keep-alive, naming the step it asked for last."""
+        return self._encode(SimHostAlive(self.sender_id, self._step))
 
     def step_answered(self) -> bool:
         """Whether the awaited step's own Sim_Step_Done arrived with everything it counts
@@ -367,17 +412,22 @@ class DriveProtocol:
         """The wait for this attempt's answer is over: feedback is applied as it comes."""
         self._awaiting = None
 
-    def end_attempt(self) -> Sequence[Frame] | None:
-        """None if the step is complete; else the frames to send before asking again: the
-        latest torques when the emulator missed commands (setpoints are idempotent; they are
-        the next Sim_Step's count), none when the answer was lost, late or unreadable.
-        DriveFault if the emulator refused the step."""
+    def end_attempt(self, now: float) -> Sequence[Frame] | None:
+        """None if the step is complete (``now``: when that was seen); else the frames to
+        send before asking again: the latest torques when the emulator missed commands
+        (setpoints are idempotent; they are the next Sim_Step's count), none when the answer
+        was lost, late or unreadable. DriveFault if the emulator refused the step."""
         done = self.last_done
         if done is None or done.step_index != self._step:
             return _NO_FRAMES
         if done.status == SimStatus.OK:
             fresh = self._fresh
-            return None if len(fresh) >= done.n_frames and self._truths <= fresh else _NO_FRAMES
+            if len(fresh) >= done.n_frames and self._truths <= fresh:
+                took = now - self.step_began
+                avg = self.step_time_s
+                self.step_time_s = took if avg == 0.0 else avg + _STEP_TIME_WEIGHT * (took - avg)
+                return None
+            return _NO_FRAMES
         if done.status == SimStatus.MISSING_COMMANDS:
             # The emulator's count restarts with its reply: it needs the resent ones.
             frames = self._last_torques
@@ -391,11 +441,10 @@ class DriveProtocol:
 
     def next_attempt(self, now: float) -> Frame:
         """The Sim_Step asking again for the same step (the emulator republishes it); counted
-        as a retry. BusError once the step's deadline has passed."""
+        as a retry."""
         self._attempt += 1
         self.stats.step_retries += 1
-        if now > self._step_deadline:
-            raise BusError(
-                f"step {self._step}: no complete feedback within {self._step_timeout_s:g} s"
-            )
+        waited = now - self.step_began
+        if waited > self.stats.longest_step_wait_s:
+            self.stats.longest_step_wait_s = waited
         return self._attempt_frame()

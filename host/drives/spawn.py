@@ -111,6 +111,18 @@ class EmulatorProcess:
     def alive(self) -> bool:
         return self.proc is not None and self.proc.poll() is None
 
+    def stopped(self) -> bool:
+        """Whether the process is stopped (SIGSTOP, a debugger's trap), from /proc (Linux;
+        False where it cannot tell)."""
+        proc = self.proc
+        if proc is None:
+            return False
+        try:
+            stat = Path(f"/proc/{proc.pid}/stat").read_text()
+        except OSError:
+            return False
+        return stat.rpartition(")")[2].split()[:1] in (["T"], ["t"])
+
     def log_tail(self, lines: int = 3) -> str:
         try:
             text = self.log_path.read_text(encoding="utf-8", errors="replace").strip().splitlines()

@@ -47,8 +47,12 @@ class RunSettings:
     duration_s: float = 10.0
     mode: str = "lockstep"
     feedback_timeout_s: float | None = None
-    """Stop when the drives are silent this long (wall time). Default: 3 heartbeat periods
-    (0.3 s) in real time; 1 s for a lockstep step, which normally answers in ~1 ms."""
+    """Real time: stop when the drives are silent this long (wall time). Default: 3
+    heartbeat periods (0.3 s). A lockstep step has no such bound: it waits while the
+    emulator lives (``peer_timeout_s``)."""
+    peer_timeout_s: float = 1.5
+    """Lockstep, attached emulator: stop when it is silent this long, its keep-alives
+    included (an emulator the host started is watched as a process instead)."""
     feedback_hold_s: float = 0.1
     """Run on extrapolated estimates for at most this long of missing encoder feedback, then
     stop (docs/faults.md: one heartbeat period, the drives' own watchdog timeout; at most
@@ -192,6 +196,7 @@ def run_loop(
     dt = settings.period_s
     dt_us = settings.period_us
     lockstep = settings.mode == "lockstep"
+    client.peer_timeout_s = settings.peer_timeout_s
     q_meas = np.zeros(2)
     dq_meas = np.zeros(2)
     q_true = np.zeros(2)
@@ -276,9 +281,7 @@ def run_loop(
                 )
                 break
             if lockstep:
-                client.sim_step(
-                    k + 1, dt_us, timeout=settings.feedback_timeout, truth_on_bus=truth_on_bus
-                )
+                client.sim_step(k + 1, dt_us, truth_on_bus=truth_on_bus)
             fault = client.check_armed()
             if fault is not None:
                 rec.stop("drive-fault", f"drive fault at t = {ref.t[k]:.3f} s: {fault}")

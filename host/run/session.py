@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import sys
 import time
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, replace
@@ -168,6 +169,10 @@ def open_client(
         bus.shutdown()
 
 
+def _notice(line: str) -> None:
+    print(f"canarm: {line}", file=sys.stderr, flush=True)
+
+
 def run_session(
     controller: Controller,
     ref: ReferenceSamples,
@@ -182,6 +187,7 @@ def run_session(
     log_format: str = "log",
     meanwhile: Callable[[], None] | None = None,
     loop_ended: Callable[[], None] | None = None,
+    notice: Callable[[str], None] | None = _notice,
 ) -> SessionResult:
     """Run once; raises CanarmError if the run cannot start, KeyboardInterrupt if stopped
     before it started. Failures during the run end it early and are in the record.
@@ -192,7 +198,8 @@ def run_session(
     other core. Attached to a bus it is not called: nothing would hide it. ``loop_ended`` is
     called as soon as the control loop has ended, however it ended, before the drives are
     made safe and the bus and emulator are closed: a caller that must not lose the record
-    to a second interrupt shields itself from then on (canarm play)."""
+    to a second interrupt shields itself from then on (canarm play). ``notice`` gets the
+    lines that report a long lockstep wait for the emulator (default: stderr)."""
     b = bus_choice
     sim = not b.hardware
     started = time.monotonic()
@@ -238,8 +245,14 @@ def run_session(
             stack.callback(writer.stop)
             log = writer.on_message_received
         client = ArmClient(bus, host.joints, log=log, channel_name=channel_name)
+        client.notice = notice
         if emulator is not None:
             client.peer_alive = emulator.alive
+            client.peer_stopped = emulator.stopped
+        elif sim and settings.mode == "lockstep":
+            # A standalone emulator knows us by our keep-alives while we compute or pause.
+            client.start_keepalive()
+            stack.callback(client.stop_keepalive)
         stack.callback(client.flush_log)  # before the writer stops, after the last frames
         stack.callback(_make_safe, client, emulator)
         try:

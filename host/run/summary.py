@@ -98,6 +98,8 @@ def run_metrics(
         foreign_host_frames=s.foreign_host_frames,
         malformed_frames=s.malformed_frames,
         step_retries=s.step_retries,
+        long_step_waits=s.long_waits,
+        longest_step_wait_s=s.longest_step_wait_s,
         deadline_misses=rec.deadline_misses,
         cpu_wakeup_latency=rec.cpu_wakeup_latency,
         period_jitter_us_p50=_percentile(np.abs(rec.period_jitter_us), 50),
