@@ -4,9 +4,11 @@ A scenario is everything the *emulator* knows; the host's beliefs about the arm 
 host's own configuration, so a controller can be tested against a plant it does not know
 exactly. Built-ins ship as package data in ``drive_emulator/scenarios/`` and are selected by
 name; anything else is read as a path. Loading is strict: an unknown key, a missing required
-key, a wrong type or a non-finite number (outside ``[drive.firmware]``, where AxisConfig gives
-inf a meaning) is a :class:`ScenarioError` naming the key, so a typo never falls back to a
-default. Every table and key, its default and its range: docs/scenarios.md.
+key, a wrong type, NaN, or a number outside the key's accepted range (``scenario_values``:
+finite and physically sensible, inf only where AxisConfig gives it a meaning) is a
+:class:`ScenarioError` naming the key, so a typo never falls back to a default and an absurd
+value never reaches the physics. Every table and key, its default and its range:
+docs/scenarios.md.
 """
 
 from __future__ import annotations
@@ -21,11 +23,28 @@ from pathlib import Path
 from typing import Any
 
 from firmware_model import AxisConfig
+from firmware_model.config import AxisConfigError
 
 from .arm import ArmSpec, ArmState, LinkSpec
 from .faults import FaultSpec, parse_faults
+from .scenario_values import (
+    SEED_MAX,
+    SUBSTEP_HZ_MAX,
+    SUBSTEP_HZ_MIN,
+    ScenarioError,
+    at_key,
+    check_keys,
+    integer,
+    number,
+    number_text,
+    pair,
+    table_of,
+)
 
 __all__ = [
+    "SEED_MAX",
+    "SUBSTEP_HZ_MAX",
+    "SUBSTEP_HZ_MIN",
     "ScenarioError",
     "DriveSpec",
     "Disturbance",
@@ -35,10 +54,6 @@ __all__ = [
     "load_scenario",
     "parse_scenario",
 ]
-
-
-class ScenarioError(ValueError):
-    """A scenario file is missing, malformed, or names a key or value we do not accept."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -106,20 +121,6 @@ class Scenario:
 
 BUILTIN_SCENARIOS = ("ideal", "default", "case1", "case2")
 
-SEED_MAX = 2**32 - 1
-"""Seeds are 0..SEED_MAX, as the host's ``--seed`` and Sim_Reset's 32-bit Seed field."""
-
-SUBSTEP_HZ_MIN = 5000.0
-SUBSTEP_HZ_MAX = 1_000_000.0
-"""The physics substep rate's ceiling, 1 MHz: there one simulated millisecond already costs
-more than a millisecond of CPU (real-time mode falls behind, lockstep runs slower than real
-time); far above it one step takes so long that the host gives up waiting for its feedback
-("no complete feedback within 1 s")."""
-
-SOLVER_ITERATIONS_MAX = 1000
-"""Chipmunk's solver iterations per substep, at most: a substep's cost grows with the count
-(1000 is far beyond the built-ins' 30), and Chipmunk holds it in a C int."""
-
 
 def builtin_scenario_names() -> tuple[str, ...]:
     return BUILTIN_SCENARIOS
@@ -186,71 +187,6 @@ def _merge(base: dict[str, Any], over: Mapping[str, Any]) -> dict[str, Any]:
     return out
 
 
-# --- strict parsing -----------------------------------------------------------------------
-
-
-def _check_keys(table: Mapping[str, Any], allowed: set[str], where: str) -> None:
-    for key in table:
-        if key not in allowed:
-            raise ScenarioError(
-                f"{where}: unknown key '{key}' (allowed: {', '.join(sorted(allowed))})"
-            )
-
-
-def _table(data: Mapping[str, Any], key: str, where: str) -> Mapping[str, Any]:
-    value = data.get(key, {})
-    if not isinstance(value, Mapping):
-        raise ScenarioError(f"{where}: '{key}' must be a table")
-    return value
-
-
-def _number(
-    table: Mapping[str, Any],
-    key: str,
-    where: str,
-    default: float | None = None,
-    *,
-    finite: bool = True,
-) -> float:
-    """A number (NaN refused; +-inf too unless ``finite`` is False)."""
-    if key not in table:
-        if default is None:
-            raise ScenarioError(f"{where}: missing required key '{key}'")
-        return default
-    value = table[key]
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        raise ScenarioError(f"{where}.{key}: expected a number, got {value!r}")
-    if math.isnan(value):
-        raise ScenarioError(f"{where}.{key}: NaN is not allowed")
-    if finite and math.isinf(value):
-        raise ScenarioError(f"{where}.{key}: must be a finite number, got {value!r}")
-    return float(value)
-
-
-def _integer(table: Mapping[str, Any], key: str, where: str, default: int | None = None) -> int:
-    if key not in table:
-        if default is None:
-            raise ScenarioError(f"{where}: missing required key '{key}'")
-        return default
-    value = table[key]
-    if isinstance(value, bool) or not isinstance(value, int):
-        raise ScenarioError(f"{where}.{key}: expected an integer, got {value!r}")
-    return value
-
-
-def _pair(table: Mapping[str, Any], key: str, where: str) -> tuple[float, float]:
-    value = table.get(key, [0.0, 0.0])
-    if (
-        not isinstance(value, list)
-        or len(value) != 2
-        or not all(isinstance(v, int | float) and not isinstance(v, bool) for v in value)
-    ):
-        raise ScenarioError(f"{where}.{key}: expected a list of two numbers, got {value!r}")
-    if not all(math.isfinite(v) for v in value):
-        raise ScenarioError(f"{where}.{key}: expected two finite numbers, got {value!r}")
-    return (float(value[0]), float(value[1]))
-
-
 def _link(table: Mapping[str, Any], where: str) -> LinkSpec:
     keys = {
         "mass_kg",
@@ -260,17 +196,17 @@ def _link(table: Mapping[str, Any], where: str) -> LinkSpec:
         "viscous_friction_nm_s_per_rad",
         "coulomb_friction_nm",
     }
-    _check_keys(table, keys, where)
+    check_keys(table, keys, where)
     try:
         return LinkSpec(
-            mass_kg=_number(table, "mass_kg", where),
-            length_m=_number(table, "length_m", where),
-            com_m=_number(table, "com_m", where),
-            inertia_com_kgm2=_number(table, "inertia_com_kgm2", where),
-            viscous_friction_nm_s_per_rad=_number(
-                table, "viscous_friction_nm_s_per_rad", where, 0.0
+            mass_kg=number(table, "mass_kg", where, schema="arm.link"),
+            length_m=number(table, "length_m", where, schema="arm.link"),
+            com_m=number(table, "com_m", where, schema="arm.link"),
+            inertia_com_kgm2=number(table, "inertia_com_kgm2", where, schema="arm.link"),
+            viscous_friction_nm_s_per_rad=number(
+                table, "viscous_friction_nm_s_per_rad", where, 0.0, schema="arm.link"
             ),
-            coulomb_friction_nm=_number(table, "coulomb_friction_nm", where, 0.0),
+            coulomb_friction_nm=number(table, "coulomb_friction_nm", where, 0.0, schema="arm.link"),
         )
     except ValueError as exc:
         if isinstance(exc, ScenarioError):
@@ -279,10 +215,12 @@ def _link(table: Mapping[str, Any], where: str) -> LinkSpec:
 
 
 _FIRMWARE_FIELDS = {f.name: f for f in dataclasses.fields(AxisConfig)}
+_FIRMWARE_CHOICES = frozenset({"control_mode", "input_mode"})
+"""Integer fields that are choices, not ranges: AxisConfig refuses a mode it does not emulate."""
 
 
 def _firmware(table: Mapping[str, Any], where: str) -> AxisConfig:
-    _check_keys(table, set(_FIRMWARE_FIELDS), where)
+    check_keys(table, set(_FIRMWARE_FIELDS), where)
     defaults = AxisConfig()
     values: dict[str, Any] = {}
     for key, raw in table.items():
@@ -292,11 +230,14 @@ def _firmware(table: Mapping[str, Any], where: str) -> AxisConfig:
                 raise ScenarioError(f"{where}.{key}: expected true or false, got {raw!r}")
             values[key] = raw
         elif isinstance(current, int):
-            values[key] = _integer(table, key, where)
-        else:  # inf is AxisConfig's to refuse or accept (it validates every field)
-            values[key] = _number(table, key, where, finite=False)
+            schema = None if key in _FIRMWARE_CHOICES else "drive.firmware"
+            values[key] = integer(table, key, where, schema=schema)
+        else:
+            values[key] = number(table, key, where, schema="drive.firmware")
     try:
         return AxisConfig(**values)
+    except AxisConfigError as exc:  # the firmware's own checks, pinned on the field
+        raise ScenarioError(f"{at_key(where, exc.field)}: {exc.reason}") from exc
     except (TypeError, ValueError) as exc:
         raise ScenarioError(f"{where}: {exc}") from exc
 
@@ -312,52 +253,44 @@ def _drive(table: Mapping[str, Any], where: str) -> DriveSpec:
         "brake_torque_nm",
         "firmware",
     }
-    _check_keys(table, keys, where)
-    node_id = _integer(table, "node_id", where)
-    if not 0 <= node_id <= 0x3F:
-        raise ScenarioError(f"{where}.node_id: {node_id} is outside 0..63")
-    joint = _integer(table, "joint", where)
+    check_keys(table, keys, where)
+    node_id = integer(table, "node_id", where, schema="drive")
+    joint = integer(table, "joint", where, schema=None)
     if joint not in (1, 2):
         raise ScenarioError(f"{where}.joint: must be 1 or 2, got {joint}")
-    gear = _number(table, "gear_ratio", where, 1.0)
-    if not gear > 0:
-        raise ScenarioError(f"{where}.gear_ratio: must be positive, got {gear}")
-    direction = _integer(table, "direction", where, 1)
+    gear = number(table, "gear_ratio", where, 1.0, schema="drive")
+    direction = integer(table, "direction", where, 1, schema=None)
     if direction not in (1, -1):
         raise ScenarioError(f"{where}.direction: must be 1 or -1, got {direction}")
-    noise = _number(table, "encoder_noise_counts_rms", where, 0.0)
-    if noise < 0:
-        raise ScenarioError(f"{where}.encoder_noise_counts_rms: must be non-negative")
-    brake = _number(table, "brake_torque_nm", where, 0.0)
-    if not 0.0 <= brake < math.inf:
-        raise ScenarioError(f"{where}.brake_torque_nm: must be a non-negative number")
+    noise = number(table, "encoder_noise_counts_rms", where, 0.0, schema="drive")
+    brake = number(table, "brake_torque_nm", where, 0.0, schema="drive")
     return DriveSpec(
         node_id=node_id,
         brake_torque_nm=brake,
         joint=joint,
         gear_ratio=gear,
         direction=direction,
-        encoder_offset_rad=_number(table, "encoder_offset_rad", where, 0.0),
+        encoder_offset_rad=number(table, "encoder_offset_rad", where, 0.0, schema="drive"),
         encoder_noise_counts_rms=noise,
-        firmware=_firmware(_table(table, "firmware", where), f"{where}.firmware"),
+        firmware=_firmware(table_of(table, "firmware", where), f"{where}.firmware"),
     )
 
 
 def _disturbance(table: Mapping[str, Any], where: str) -> Disturbance:
-    _check_keys(
+    check_keys(
         table,
         {"kind", "joint", "axis", "amplitude", "frequency_hz", "phase_rad", "offset"},
         where,
     )
     kind = table.get("kind")
-    amplitude = _number(table, "amplitude", where, 0.0)
-    frequency_hz = _number(table, "frequency_hz", where, 0.0)
-    phase_rad = _number(table, "phase_rad", where, 0.0)
-    offset = _number(table, "offset", where, 0.0)
+    amplitude = number(table, "amplitude", where, 0.0, schema="disturbance")
+    frequency_hz = number(table, "frequency_hz", where, 0.0, schema="disturbance")
+    phase_rad = number(table, "phase_rad", where, 0.0, schema="disturbance")
+    offset = number(table, "offset", where, 0.0, schema="disturbance")
     if kind == "joint_torque":
         if "axis" in table:
             raise ScenarioError(f"{where}: 'axis' belongs to kind 'tip_force', not 'joint_torque'")
-        joint = _integer(table, "joint", where)
+        joint = integer(table, "joint", where, schema=None)
         if joint not in (1, 2):
             raise ScenarioError(f"{where}.joint: must be 1 or 2, got {joint}")
         return Disturbance(kind, amplitude, frequency_hz, phase_rad, offset, joint=joint)
@@ -373,7 +306,7 @@ def _disturbance(table: Mapping[str, Any], where: str) -> Disturbance:
 
 def parse_scenario(data: Mapping[str, Any], source: str = "scenario") -> Scenario:
     """Build a :class:`Scenario` from parsed TOML, strictly."""
-    _check_keys(
+    check_keys(
         data,
         {
             "name",
@@ -389,35 +322,35 @@ def parse_scenario(data: Mapping[str, Any], source: str = "scenario") -> Scenari
         },
         source,
     )
-    physics = _table(data, "physics", source)
-    _check_keys(physics, {"substep_hz", "solver_iterations", "gravity_m_s2"}, f"{source}: physics")
-    timing = _table(data, "timing", source)
-    _check_keys(timing, {"encoder_period_s", "heartbeat_period_s"}, f"{source}: timing")
-    arm_t = _table(data, "arm", source)
-    _check_keys(arm_t, {"payload_kg", "link1", "link2"}, f"{source}: arm")
-    initial_t = _table(data, "initial", source)
-    _check_keys(initial_t, {"q_rad", "dq_rad_s"}, f"{source}: initial")
+    physics = table_of(data, "physics", source)
+    check_keys(physics, {"substep_hz", "solver_iterations", "gravity_m_s2"}, f"{source}: physics")
+    timing = table_of(data, "timing", source)
+    check_keys(timing, {"encoder_period_s", "heartbeat_period_s"}, f"{source}: timing")
+    arm_t = table_of(data, "arm", source)
+    check_keys(arm_t, {"payload_kg", "link1", "link2"}, f"{source}: arm")
+    initial_t = table_of(data, "initial", source)
+    check_keys(initial_t, {"q_rad", "dq_rad_s"}, f"{source}: initial")
 
     default_arm = ArmSpec()
     link1 = (
-        _link(_table(arm_t, "link1", source), f"{source}: arm.link1")
+        _link(table_of(arm_t, "link1", source), f"{source}: arm.link1")
         if "link1" in arm_t
         else default_arm.link1
     )
     link2 = (
-        _link(_table(arm_t, "link2", source), f"{source}: arm.link2")
+        _link(table_of(arm_t, "link2", source), f"{source}: arm.link2")
         if "link2" in arm_t
         else default_arm.link2
     )
-    payload = _number(arm_t, "payload_kg", f"{source}: arm", 0.0)
-    gravity = _number(physics, "gravity_m_s2", f"{source}: physics", 9.81)
+    payload = number(arm_t, "payload_kg", f"{source}: arm", 0.0, schema="arm")
+    gravity = number(physics, "gravity_m_s2", f"{source}: physics", 9.81, schema="physics")
     try:
         arm = ArmSpec(link1=link1, link2=link2, payload_kg=payload, gravity_m_s2=gravity)
     except ValueError as exc:
         raise ScenarioError(f"{source}: arm: {exc}") from exc
 
-    q0 = _pair(initial_t, "q_rad", f"{source}: initial")
-    dq0 = _pair(initial_t, "dq_rad_s", f"{source}: initial")
+    q0 = pair(initial_t, "q_rad", f"{source}: initial", schema="initial")
+    dq0 = pair(initial_t, "dq_rad_s", f"{source}: initial", schema="initial")
 
     raw_drives = data.get("drive", [])
     if not isinstance(raw_drives, list) or not raw_drives:
@@ -430,38 +363,30 @@ def parse_scenario(data: Mapping[str, Any], source: str = "scenario") -> Scenari
     if len(set(joints)) != len(joints):
         raise ScenarioError(f"{source}: two drives move the same joint ({joints})")
 
+    substep_hz = number(physics, "substep_hz", f"{source}: physics", 8000.0, schema="physics")
+    iterations = integer(physics, "solver_iterations", f"{source}: physics", 30, schema="physics")
+    encoder_period = number(timing, "encoder_period_s", f"{source}: timing", 0.001, schema="timing")
+    heartbeat_period = number(
+        timing, "heartbeat_period_s", f"{source}: timing", 0.1, schema="timing"
+    )
+
     raw_dist = data.get("disturbance", [])
     if not isinstance(raw_dist, list):
         raise ScenarioError(f"{source}: 'disturbance' must be an array of tables")
     disturbances = tuple(
         _disturbance(d, f"{source}: disturbance[{i}]") for i, d in enumerate(raw_dist)
     )
-
-    substep_hz = _number(physics, "substep_hz", f"{source}: physics", 8000.0)
-    if substep_hz < SUBSTEP_HZ_MIN:
-        raise ScenarioError(
-            f"{source}: physics.substep_hz must be at least {SUBSTEP_HZ_MIN:g}, got {substep_hz}"
-        )
-    if substep_hz > SUBSTEP_HZ_MAX:
-        raise ScenarioError(
-            f"{source}: physics.substep_hz must be at most {SUBSTEP_HZ_MAX:.0f} (1 MHz: already "
-            f"slower than real time), got {substep_hz:g}"
-        )
-    iterations = _integer(physics, "solver_iterations", f"{source}: physics", 30)
-    if not 1 <= iterations <= SOLVER_ITERATIONS_MAX:
-        raise ScenarioError(
-            f"{source}: physics.solver_iterations must be in 1..{SOLVER_ITERATIONS_MAX}, "
-            f"got {iterations}"
-        )
-    encoder_period = _number(timing, "encoder_period_s", f"{source}: timing", 0.001)
-    heartbeat_period = _number(timing, "heartbeat_period_s", f"{source}: timing", 0.1)
-    if not (0.0 < encoder_period <= 1.0 and 0.0 < heartbeat_period <= 10.0):
-        raise ScenarioError(f"{source}: timing periods must be positive (and sensible)")
-    if encoder_period < 0.001:
-        raise ScenarioError(f"{source}: timing.encoder_period_s below 1 ms exceeds the bus ceiling")
+    nyquist_hz = substep_hz / 2.0
+    for i, d in enumerate(disturbances):
+        if d.frequency_hz > nyquist_hz:
+            raise ScenarioError(
+                f"{source}: disturbance[{i}].frequency_hz: {number_text(d.frequency_hz)} Hz is "
+                f"above half the substep rate ({number_text(nyquist_hz)} Hz): the physics "
+                "cannot represent it"
+            )
 
     try:
-        faults = parse_faults(_table(data, "faults", source), f"{source}: faults")
+        faults = parse_faults(table_of(data, "faults", source), f"{source}: faults")
     except ValueError as exc:
         raise ScenarioError(str(exc)) from None
     problem = faults.node_problem(nodes)
@@ -471,9 +396,7 @@ def parse_scenario(data: Mapping[str, Any], source: str = "scenario") -> Scenari
     description = data.get("description", "")
     if not isinstance(name, str) or not isinstance(description, str):
         raise ScenarioError(f"{source}: 'name' and 'description' must be strings")
-    seed = _integer(data, "seed", source, 0)
-    if not 0 <= seed <= SEED_MAX:
-        raise ScenarioError(f"{source}: seed must be in 0..{SEED_MAX}, got {seed}")
+    seed = integer(data, "seed", f"{source}:", 0, schema="")
     return Scenario(
         name=name,
         description=description,

@@ -1,7 +1,7 @@
 """One axis's configuration: a frozen value object, SI units in every name.
 
 Validation happens here, at construction (never mid-loop): a config that cannot run raises
-``ValueError``.
+:class:`AxisConfigError` (a ``ValueError`` that names the field, so a loader can point at it).
 """
 
 from __future__ import annotations
@@ -11,12 +11,21 @@ from dataclasses import dataclass
 
 from .enums import ControlMode, InputMode
 
-__all__ = ["AxisConfig", "ABSURD_TORQUE_FALLBACK_NM"]
+__all__ = ["AxisConfig", "AxisConfigError", "ABSURD_TORQUE_FALLBACK_NM"]
 
 _TURN = 2.0 * math.pi
 
 ABSURD_TORQUE_FALLBACK_NM = 1.0e4
 """Refusal threshold used when ten times the effective torque limit is not a finite number."""
+
+
+class AxisConfigError(ValueError):
+    """An AxisConfig field holds a value the firmware cannot run with: ``"<field> <reason>"``."""
+
+    def __init__(self, field: str, reason: str) -> None:
+        super().__init__(f"{field} {reason}")
+        self.field = field
+        self.reason = reason
 
 
 @dataclass(frozen=True, slots=True)
@@ -83,21 +92,21 @@ class AxisConfig:
         def positive_finite(name: str) -> None:
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0.0):
-                raise ValueError(f"{name} must be positive and finite, got {value!r}")
+                raise AxisConfigError(name, f"must be positive and finite, got {value!r}")
 
         def non_negative(name: str, allow_inf: bool) -> None:
             value = getattr(self, name)
             if math.isnan(value) or value < 0.0 or (math.isinf(value) and not allow_inf):
-                raise ValueError(f"{name} must be >= 0, got {value!r}")
+                raise AxisConfigError(name, f"must be >= 0, got {value!r}")
 
         if (
             math.isnan(self.pos_min_rad)
             or math.isnan(self.pos_max_rad)
             or not (self.pos_min_rad < self.pos_max_rad)
         ):
-            raise ValueError(
-                "pos_min_rad must be below pos_max_rad, got "
-                f"[{self.pos_min_rad}, {self.pos_max_rad}]"
+            raise AxisConfigError(
+                "pos_min_rad",
+                f"must be below pos_max_rad, got [{self.pos_min_rad}, {self.pos_max_rad}]",
             )
         positive_finite("torque_constant_nm_per_a")
         positive_finite("current_limit_a")
@@ -105,7 +114,9 @@ class AxisConfig:
         positive_finite("encoder_pll_bandwidth_rad_s")
         bandwidth = self.current_bandwidth_rad_s
         if not bandwidth > 0.0:  # +inf allowed: an ideal current loop
-            raise ValueError(f"current_bandwidth_rad_s must be > 0 (inf: ideal), got {bandwidth!r}")
+            raise AxisConfigError(
+                "current_bandwidth_rad_s", f"must be > 0 (inf: ideal), got {bandwidth!r}"
+            )
         non_negative("current_limit_margin_a", allow_inf=True)
         non_negative("torque_limit_nm", allow_inf=True)
         non_negative("pos_gain_per_s", allow_inf=False)
@@ -117,19 +128,21 @@ class AxisConfig:
         non_negative("torque_ramp_rate_nm_s", allow_inf=True)
         non_negative("input_filter_bandwidth_rad_s", allow_inf=False)
         if isinstance(self.encoder_cpr, bool) or not isinstance(self.encoder_cpr, int):
-            raise ValueError(f"encoder_cpr must be an integer, got {self.encoder_cpr!r}")
+            raise AxisConfigError("encoder_cpr", f"must be an integer, got {self.encoder_cpr!r}")
         if self.encoder_cpr < 1:
-            raise ValueError(f"encoder_cpr must be >= 1, got {self.encoder_cpr!r}")
+            raise AxisConfigError("encoder_cpr", f"must be >= 1, got {self.encoder_cpr!r}")
         if self.enable_watchdog:
             positive_finite("watchdog_timeout_s")
         if self.absurd_torque_nm is not None and not (
             self.absurd_torque_nm > 0.0 and not math.isnan(self.absurd_torque_nm)
         ):
-            raise ValueError(f"absurd_torque_nm must be > 0 or None, got {self.absurd_torque_nm!r}")
+            raise AxisConfigError(
+                "absurd_torque_nm", f"must be > 0 or None, got {self.absurd_torque_nm!r}"
+            )
         if self.control_mode not in _SUPPORTED_CONTROL_MODES:
-            raise ValueError(f"control_mode {self.control_mode!r} is not emulated")
+            raise AxisConfigError("control_mode", f"{self.control_mode!r} is not emulated")
         if self.input_mode not in _SUPPORTED_INPUT_MODES:
-            raise ValueError(f"input_mode {self.input_mode!r} is not emulated")
+            raise AxisConfigError("input_mode", f"{self.input_mode!r} is not emulated")
 
     @property
     def effective_torque_limit_nm(self) -> float:

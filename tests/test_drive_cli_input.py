@@ -104,7 +104,7 @@ def test_bad_scenario_seed_is_refused(tmp_path: Path, value: str) -> None:
     scenario = tmp_path / "s.toml"
     scenario.write_text(f"{BASE}seed = {value}\n")
     res = _drive(*UDP, "--scenario", str(scenario), "--idle-timeout", "0")
-    _refused(res, "seed must be in 0..4294967295", value)
+    _refused(res, f"seed: {value} is outside the accepted range 0..4294967295")
 
 
 def test_the_largest_seed_runs() -> None:
@@ -275,11 +275,25 @@ def test_open_outputs_leaves_nothing_open_when_one_fails(tmp_path: Path) -> None
 @pytest.mark.parametrize(
     ("text", "words"),
     [
-        ("[physics]\nsubstep_hz = 1e12\n", ("physics.substep_hz must be at most 1000000",)),
+        (
+            "[physics]\nsubstep_hz = 1e12\n",
+            ("physics.substep_hz: 1e+12 is outside the accepted range 5000..1e+06 Hz",),
+        ),
         ("[physics]\nsubstep_hz = inf\n", ("physics.substep_hz", "finite")),
         ("[physics]\nsubstep_hz = nan\n", ("physics.substep_hz", "NaN")),
-        ("[physics]\nsolver_iterations = 4294967296\n", ("solver_iterations must be in 1..",)),
+        (
+            "[physics]\nsolver_iterations = 4294967296\n",
+            ("physics.solver_iterations: 4294967296 is outside the accepted range 1..1000",),
+        ),
         ("[arm]\npayload_kg = inf\n", ("arm.payload_kg", "finite")),
+        (
+            "[arm]\npayload_kg = 1e300\n",
+            ("arm.payload_kg: 1e+300 is outside the accepted range 0..10000 kg",),
+        ),
+        (
+            "[[drive]]\nnode_id = 0\njoint = 1\n[drive.firmware]\ntorque_limit_nm = 1e30\n",
+            ("drive[0].firmware.torque_limit_nm: 1e+30 is outside the accepted range",),
+        ),
         ("[initial]\nq_rad = [nan, 0.0]\n", ("initial.q_rad", "finite")),
     ],
 )
@@ -294,14 +308,23 @@ def test_bad_scenario_numbers_are_refused_by_the_program(
 @pytest.mark.parametrize(
     ("text", "fragment"),
     [
-        ("seed = -1\n", "seed must be in 0..4294967295, got -1"),
-        ("seed = 4294967296\n", "seed must be in 0..4294967295"),
-        ("[physics]\nsubstep_hz = 1000001\n", "substep_hz must be at most 1000000"),
+        ("seed = -1\n", "s.toml: seed: -1 is outside the accepted range 0..4294967295"),
+        ("seed = 4294967296\n", "seed: 4294967296 is outside the accepted range 0..4294967295"),
+        (
+            "[physics]\nsubstep_hz = 1000001\n",
+            "physics.substep_hz: 1000001 is outside the accepted range 5000..1e+06 Hz",
+        ),
         ("[physics]\nsubstep_hz = -inf\n", "physics.substep_hz: must be a finite number"),
         ("[physics]\ngravity_m_s2 = inf\n", "physics.gravity_m_s2: must be a finite number"),
         ("[physics]\ngravity_m_s2 = nan\n", "physics.gravity_m_s2: NaN is not allowed"),
-        ("[physics]\nsolver_iterations = 1001\n", "solver_iterations must be in 1..1000"),
-        ("[physics]\nsolver_iterations = 0\n", "solver_iterations must be in 1..1000"),
+        (
+            "[physics]\nsolver_iterations = 1001\n",
+            "physics.solver_iterations: 1001 is outside the accepted range 1..1000",
+        ),
+        (
+            "[physics]\nsolver_iterations = 0\n",
+            "physics.solver_iterations: 0 is outside the accepted range 1..1000",
+        ),
         ("[timing]\nencoder_period_s = nan\n", "timing.encoder_period_s: NaN"),
         ("[timing]\nheartbeat_period_s = inf\n", "timing.heartbeat_period_s"),
         ("[arm]\npayload_kg = nan\n", "arm.payload_kg: NaN"),
