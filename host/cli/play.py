@@ -17,7 +17,7 @@ from typing import Any
 import click
 import numpy as np
 
-from host.arm.trajectories import DEFAULT_TRAJECTORY
+from host.arm.trajectories import DEFAULT_TRAJECTORY, INTERPOLATIONS, file_duration_s
 from host.cli.interrupts import InterruptShield
 from host.cli.options import (
     EXIT_INTERRUPTED,
@@ -45,12 +45,20 @@ __all__ = ["PlayOptions", "play_cmd"]
 
 @click.command("play")
 @click.argument("trajectory", default=DEFAULT_TRAJECTORY, metavar="[TRAJECTORY]")
+@click.option(
+    "--interpolation",
+    type=click.Choice(INTERPOLATIONS),
+    default=None,
+    help="Join a CSV's waypoints by spline (C2 cubic; can overshoot), linear (straight, "
+    "corners blended) or monotone (smooth, no overshoot). Default: the file's "
+    "'# interpolation:' line, else spline. Built-in trajectories ignore it.",
+)
 @click.option("--controller", default="ctpd", show_default=True, help="Controller name.")
 @click.option("--preset", default=None, help="Gain preset (default: the controller's first).")
 @click.option(
     "--scenario", default="default", show_default=True, help="Emulator scenario: name or TOML."
 )
-@click.option("--duration", type=FloatRange(0.01, 3600), default=10.0, show_default=True, help="s")
+@click.option("--duration", type=FloatRange(0.01, 3600), help="s (default: a CSV's, else 10).")
 @click.option("--rate", type=FloatRange(100, 2000), default=1000.0, show_default=True, help="Hz")
 @click.option(
     "--mode", type=click.Choice(["lockstep", "realtime"]), default="lockstep", show_default=True
@@ -199,10 +207,11 @@ class PlayOptions:
     """``canarm play``'s options, as click parsed them (one field per option)."""
 
     trajectory: str
+    interpolation: str | None
     controller: str
     preset: str | None
     scenario: str
-    duration: float
+    duration: float | None
     rate: float
     mode: str
     seed: int
@@ -255,9 +264,10 @@ def _play(o: PlayOptions) -> int:
             "--interface/--channel/--bitrate/--port pick an existing bus: add --attach"
         )
     config = load_host_config(o.host_config)
+    duration_s = _duration_s(o)
     settings = RunSettings(
         rate_hz=o.rate,
-        duration_s=o.duration,
+        duration_s=duration_s,
         mode=o.mode,
         feedback_timeout_s=o.feedback_timeout,
         feedback_hold_s=o.feedback_hold,
@@ -272,14 +282,15 @@ def _play(o: PlayOptions) -> int:
         o.trajectory,
         o.model_error,
         elbow=1 if o.elbow == "up" else -1,
+        interpolation=o.interpolation,
     )
     ctrl, preset, traj, ref = plan.controller, plan.preset, plan.trajectory, plan.ref
     check_joint_limits(config, ref.t, ref.q + np.asarray(o.initial_error))
     ends = traj.duration_s
-    if ends is not None and ends < o.duration and not o.quiet:
+    if ends is not None and ends < duration_s and not o.quiet:
         click.echo(
             f"canarm: note: {traj.name} ends at {ends:g} s; its last point is held for the rest "
-            f"of the {o.duration:g} s run",
+            f"of the {duration_s:g} s run",
             err=True,
         )
     prepare_out(o.out)
@@ -329,6 +340,14 @@ def _play(o: PlayOptions) -> int:
         except KeyboardInterrupt:
             click.echo("canarm: writing the results abandoned; they may be incomplete", err=True)
             return EXIT_INTERRUPTED
+
+
+def _duration_s(o: PlayOptions) -> float:
+    """--duration, else a CSV file's duration (its last waypoint's time), else 10 s."""
+    ends = file_duration_s(o.trajectory) if o.duration is None else None
+    if ends is not None and not 0.01 <= ends <= 3600.0:
+        raise CanarmError(f"{o.trajectory} ends at t = {ends:g} s: give --duration (0.01-3600)")
+    return o.duration or ends or 10.0
 
 
 def _write_results(

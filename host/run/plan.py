@@ -38,14 +38,16 @@ def plan_run(
     trajectory: str = "circle",
     model_error: float = 0.0,
     elbow: int = 1,
+    interpolation: str | None = None,
 ) -> RunPlan:
     """The controller (its model the host's arm scaled by ``1 - model_error``) and the
     trajectory (on the host's true arm) of one run. ``preset`` None is the controller's
-    default. Raises ConfigError / TrajectoryError naming what is wrong."""
+    default; ``interpolation`` None is a CSV file's own (see ``load_trajectory``). Raises
+    ConfigError / TrajectoryError naming what is wrong."""
     model = host.arm.scaled(1.0 - model_error) if model_error else host.arm
     entry = CONTROLLERS.get(controller)
     chosen = preset or (entry.default_preset if entry is not None else "")
     ctrl = make_controller(controller, chosen, model, dict(overrides or {}))
-    traj = load_trajectory(trajectory, host.arm, elbow=elbow)
+    traj = load_trajectory(trajectory, host.arm, elbow=elbow, interpolation=interpolation)
     ref = traj.sample(np.arange(settings.cycles) / settings.rate_hz)
     return RunPlan(ctrl, chosen, traj, ref)

@@ -1,9 +1,10 @@
 """Reference trajectories: built-in curves and CSV playback (controller spec, section 2).
 
 ``samples`` (``ReferenceSamples``, the ``Trajectory`` protocol), ``cartesian`` (circle,
-figure-8, weld seam), ``joint`` (joint sine), ``playback`` (CSV waypoints), ``approach`` (the
-quintic from rest to a reference's start) and ``registry`` (the built-ins by name,
-``load_trajectory``, ``describe``). Built-ins: ``circle`` (default), ``figure8``,
+figure-8, weld seam), ``joint`` (joint sine), ``playback`` (CSV waypoints) joined by
+``interpolation`` (spline, linear, monotone), ``approach`` (the quintic from rest to a
+reference's start) and ``registry`` (the built-ins by name, ``load_trajectory``,
+``file_duration_s``, ``describe``). Built-ins: ``circle`` (default), ``figure8``,
 ``joint-sine``, ``weld``.
 """
 
@@ -15,6 +16,7 @@ from host.arm.trajectories.cartesian import (
     Figure8Path,
     WeldSeamPath,
 )
+from host.arm.trajectories.interpolation import DEFAULT_INTERPOLATION, INTERPOLATIONS
 from host.arm.trajectories.joint import JointSineTrajectory
 from host.arm.trajectories.playback import (
     CsvCartesianTrajectory,
@@ -25,6 +27,7 @@ from host.arm.trajectories.registry import (
     BUILTIN_TRAJECTORIES,
     DEFAULT_TRAJECTORY,
     describe,
+    file_duration_s,
     load_trajectory,
 )
 from host.arm.trajectories.samples import ReferenceSamples, Trajectory
@@ -42,7 +45,10 @@ __all__ = [
     "CsvCartesianTrajectory",
     "BUILTIN_TRAJECTORIES",
     "DEFAULT_TRAJECTORY",
+    "DEFAULT_INTERPOLATION",
+    "INTERPOLATIONS",
     "describe",
+    "file_duration_s",
     "load_trajectory",
     "load_csv_trajectory",
     "with_approach",

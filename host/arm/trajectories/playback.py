@@ -1,7 +1,8 @@
-"""Trajectories played back from CSV waypoints through a clamped cubic spline.
+"""Trajectories played back from CSV waypoints (joint ``t,q1,q2`` or Cartesian ``t,x,y``).
 
-``load_csv_trajectory`` reads ``t,q1,q2`` (joint) or ``t,x,y`` (Cartesian) files; every
-problem is a one-line TrajectoryError naming the file. scipy is imported only here, when a
+``load_csv_trajectory`` reads the file, with its optional ``# interpolation:`` and
+``# blend_s:`` comment lines, and joins the waypoints by the chosen mode (interpolation.py);
+every problem is a one-line TrajectoryError naming the file. scipy is imported only when a
 CSV trajectory is built.
 """
 
@@ -9,12 +10,20 @@ from __future__ import annotations
 
 import csv
 import math
+import re
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import numpy.typing as npt
 
 from host.arm.model import IK_BOUNDARY_MARGIN_M, ArmParams, FloatArray
+from host.arm.trajectories.interpolation import (
+    DEFAULT_INTERPOLATION,
+    Interpolation,
+    check_interpolation,
+    make_playback,
+)
 from host.arm.trajectories.samples import (
     ReferenceSamples,
     _cartesian_to_joint,
@@ -23,11 +32,58 @@ from host.arm.trajectories.samples import (
 )
 from host.errors import ConfigError, TrajectoryError
 
-__all__ = ["CsvCartesianTrajectory", "CsvJointTrajectory", "load_csv_trajectory"]
+__all__ = [
+    "CsvCartesianTrajectory",
+    "CsvFile",
+    "CsvJointTrajectory",
+    "load_csv_trajectory",
+    "read_csv",
+]
+
+_SETTING = re.compile(r"#\s*(interpolation|blend_s)\s*:\s*(.*?)\s*$", re.IGNORECASE)
 
 
-def _read_csv(path: Path) -> tuple[tuple[str, str, str], FloatArray]:
-    """Header and (N, 3) numeric rows of a trajectory CSV, or TrajectoryError."""
+@dataclass(frozen=True, slots=True)
+class CsvFile:
+    """A trajectory CSV as read: its column names, (N, 3) rows, and the settings its comment
+    lines give (None where it gives none)."""
+
+    header: tuple[str, str, str]
+    data: FloatArray
+    interpolation: Interpolation | None
+    blend_s: float | None
+
+    @property
+    def duration_s(self) -> float:
+        """The last waypoint's time."""
+        return float(self.data[-1, 0])
+
+
+def _settings(
+    path: Path, found: dict[str, tuple[int, str]]
+) -> tuple[Interpolation | None, float | None]:
+    """The interpolation and blend time the file's comment lines give, checked."""
+    mode: Interpolation | None = None
+    blend: float | None = None
+    if "interpolation" in found:
+        lineno, value = found["interpolation"]
+        mode = check_interpolation(value.lower(), f"{path}: line {lineno}")
+    if "blend_s" in found:
+        lineno, value = found["blend_s"]
+        try:
+            blend = float(value)
+        except ValueError:
+            blend = math.nan
+        if not (math.isfinite(blend) and blend > 0.0):
+            raise TrajectoryError(
+                f"{path}: line {lineno}: blend_s must be a positive number of seconds, "
+                f"got {value!r}"
+            )
+    return mode, blend
+
+
+def read_csv(path: Path) -> CsvFile:
+    """A trajectory CSV read and checked, or TrajectoryError."""
     try:
         text = path.read_text(encoding="utf-8-sig")  # a BOM (Excel, Notepad) is not a header
     except FileNotFoundError:
@@ -36,8 +92,18 @@ def _read_csv(path: Path) -> tuple[tuple[str, str, str], FloatArray]:
         raise TrajectoryError(f"{path}: cannot read file: {exc}") from exc
     header: tuple[str, str, str] | None = None
     rows: list[list[float]] = []
-    for lineno, cells in enumerate(csv.reader(text.splitlines()), start=1):
-        if not cells or all(not c.strip() for c in cells) or cells[0].lstrip().startswith("#"):
+    found: dict[str, tuple[int, str]] = {}
+    lines = text.splitlines()
+    for lineno, cells in enumerate(csv.reader(lines), start=1):
+        if cells and cells[0].lstrip().startswith("#"):
+            setting = _SETTING.match(lines[lineno - 1].strip())
+            if setting is not None:
+                key = setting.group(1).lower()
+                if key in found:
+                    raise TrajectoryError(f"{path}: line {lineno}: '{key}' is given twice")
+                found[key] = (lineno, setting.group(2))
+            continue
+        if not cells or all(not c.strip() for c in cells):
             continue
         stripped = [c.strip() for c in cells]
         if header is None:
@@ -78,49 +144,28 @@ def _read_csv(path: Path) -> tuple[tuple[str, str, str], FloatArray]:
             f"{path}: time must be strictly increasing: t = {data[i + 1, 0]:.6g} s follows "
             f"t = {data[i, 0]:.6g} s (data row {i + 2})"
         )
-    return header, data
-
-
-class _SplinePlayback:
-    """C2 cubic spline through waypoints (clamped: zero velocity at both ends), holding the
-    first point before the first waypoint and the last point after the last one."""
-
-    __slots__ = ("_spline", "_d1", "_d2", "_t0", "_t1", "_y0", "_y1")
-
-    def __init__(self, t: FloatArray, y: FloatArray) -> None:
-        # Here, not at import: scipy.interpolate takes ~0.4 s to load, and only CSV
-        # trajectories need it.
-        from scipy.interpolate import CubicSpline
-
-        self._spline = CubicSpline(t, y, axis=0, bc_type="clamped")
-        self._d1 = self._spline.derivative(1)
-        self._d2 = self._spline.derivative(2)
-        self._t0, self._t1 = float(t[0]), float(t[-1])
-        self._y0, self._y1 = y[0].copy(), y[-1].copy()
-
-    def __call__(self, t: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
-        tc = np.clip(t, self._t0, self._t1)
-        y = np.asarray(self._spline(tc), dtype=np.float64)
-        dy = np.asarray(self._d1(tc), dtype=np.float64)
-        ddy = np.asarray(self._d2(tc), dtype=np.float64)
-        outside = (t < self._t0) | (t > self._t1)
-        y[t < self._t0] = self._y0
-        y[t > self._t1] = self._y1
-        dy[outside] = 0.0
-        ddy[outside] = 0.0
-        return y, dy, ddy
+    mode, blend = _settings(path, found)
+    return CsvFile(header, data, mode, blend)
 
 
 class CsvJointTrajectory:
-    """Joint waypoints ``t,q1,q2`` (s, rad) played back through a clamped cubic spline."""
+    """Joint waypoints ``t,q1,q2`` (s, rad) joined in joint space by ``interpolation``."""
 
-    __slots__ = ("_name", "_arm", "_play", "_duration_s", "waypoints")
+    __slots__ = ("_name", "_arm", "_play", "_duration_s", "waypoints", "interpolation")
 
-    def __init__(self, name: str, arm: ArmParams, waypoints: FloatArray) -> None:
+    def __init__(
+        self,
+        name: str,
+        arm: ArmParams,
+        waypoints: FloatArray,
+        interpolation: Interpolation = DEFAULT_INTERPOLATION,
+        blend_s: float | None = None,
+    ) -> None:
         self._name = name
         self._arm = arm
         self.waypoints = waypoints
-        self._play = _SplinePlayback(waypoints[:, 0], waypoints[:, 1:3])
+        self.interpolation = interpolation
+        self._play = make_playback(interpolation, waypoints[:, 0], waypoints[:, 1:3], blend_s)
         self._duration_s = float(waypoints[-1, 0])
 
     @property
@@ -141,22 +186,46 @@ class CsvJointTrajectory:
         return _joint_samples(self._arm, ta, q, dq, ddq)
 
 
+_CURVE_NAMES: dict[Interpolation, str] = {
+    "spline": "the spline",
+    "linear": "the linear path",
+    "monotone": "the monotone curve",
+}
+
+
 class CsvCartesianTrajectory:
-    """Cartesian waypoints ``t,x,y`` (s, m): splined in Cartesian space (clamped cubic),
+    """Cartesian waypoints ``t,x,y`` (s, m): joined in Cartesian space by ``interpolation``,
     then mapped through IK on one elbow branch per sample."""
 
-    __slots__ = ("_name", "_arm", "_elbow", "_play", "_duration_s", "waypoints")
+    __slots__ = (
+        "_name",
+        "_arm",
+        "_elbow",
+        "_play",
+        "_duration_s",
+        "waypoints",
+        "interpolation",
+    )
 
-    # Density of the load-time reachability check of the spline between waypoints.
+    # Density of the load-time reachability check of the curve between waypoints.
     CHECK_SAMPLES_PER_SEGMENT = 64
 
-    def __init__(self, name: str, arm: ArmParams, waypoints: FloatArray, elbow: int = 1) -> None:
+    def __init__(
+        self,
+        name: str,
+        arm: ArmParams,
+        waypoints: FloatArray,
+        elbow: int = 1,
+        interpolation: Interpolation = DEFAULT_INTERPOLATION,
+        blend_s: float | None = None,
+    ) -> None:
         if elbow not in (1, -1):
             raise ConfigError(f"elbow must be +1 or -1, got {elbow!r}")
         self._name = name
         self._arm = arm
         self._elbow = elbow
         self.waypoints = waypoints
+        self.interpolation = interpolation
         t, p = waypoints[:, 0], waypoints[:, 1:3]
         ok = arm.is_reachable(p)
         if not np.all(ok):
@@ -166,10 +235,11 @@ class CsvCartesianTrajectory:
                 "unreachable (outside the workspace or within "
                 f"{IK_BOUNDARY_MARGIN_M * 1e3:g} mm of its boundary)"
             )
-        self._play = _SplinePlayback(t, p)
+        self._play = make_playback(interpolation, t, p, blend_s)
         self._duration_s = float(t[-1])
-        # The spline can overshoot between waypoints: check it densely now, so that an
-        # unreachable stretch is reported when the file is loaded, not mid-run.
+        # A spline can overshoot between waypoints, and a straight segment can cut through
+        # the workspace's hole: check the curve densely now, so that an unreachable stretch
+        # is reported when the file is loaded, not mid-run.
         frac = np.linspace(0.0, 1.0, self.CHECK_SAMPLES_PER_SEGMENT, endpoint=False)
         tc = np.concatenate([(t[:-1, None] + np.diff(t)[:, None] * frac).ravel(), t[-1:]])
         pc, _, _ = self._play(tc)
@@ -177,9 +247,9 @@ class CsvCartesianTrajectory:
         if not np.all(ok):
             i = int(np.argmin(ok))
             raise TrajectoryError(
-                f"{name}: the spline between waypoints leaves the workspace at t = {tc[i]:.6g} "
-                f"s, point ({pc[i, 0]:.6g}, {pc[i, 1]:.6g}) m; add waypoints or move them "
-                "inwards"
+                f"{name}: {_CURVE_NAMES[interpolation]} between waypoints leaves the workspace "
+                f"at t = {tc[i]:.6g} s, point ({pc[i, 0]:.6g}, {pc[i, 1]:.6g}) m; add "
+                "waypoints or move them inwards"
             )
 
     @property
@@ -201,24 +271,34 @@ class CsvCartesianTrajectory:
 
 
 def load_csv_trajectory(
-    path: str | Path, arm: ArmParams, elbow: int = 1
+    path: str | Path,
+    arm: ArmParams,
+    elbow: int = 1,
+    interpolation: str | None = None,
 ) -> CsvJointTrajectory | CsvCartesianTrajectory:
     """A trajectory played back from a CSV file.
 
     Format: optional ``#`` comment lines and blank lines; a header row ``t,q1,q2`` (joint
     waypoints, s and rad) or ``t,x,y`` (Cartesian waypoints, s and m); then at least two rows
-    with strictly increasing, finite times and finite values.
+    with strictly increasing, finite times and finite values. A comment line
+    ``# interpolation: spline|linear|monotone`` picks the mode and ``# blend_s: S`` the
+    ``linear`` mode's blend time (default: automatic); ``interpolation`` given here overrides
+    the file's, and without either the mode is ``spline``.
 
-    Interpolation is a C2 cubic spline with *clamped* ends (zero velocity at the first and
-    last waypoint), which is what playing back waypoints from rest to rest means; the spline
-    passes exactly through every waypoint. Before the first waypoint and after the last one
-    the reference holds that point with zero velocity and acceleration (the acceleration
-    steps to zero there; velocity is continuous). ``duration_s`` is the last waypoint's time.
-    Errors raise TrajectoryError with one line naming the file and the problem.
+    Every mode passes exactly through the first and last waypoint, at rest; ``spline`` and
+    ``monotone`` through every waypoint, ``linear`` within its blend of the interior ones.
+    Before the first waypoint and after the last one the reference holds that point with
+    zero velocity and acceleration (the acceleration steps to zero there; velocity is
+    continuous). ``duration_s`` is the last waypoint's time. Errors raise TrajectoryError
+    with one line naming the file and the problem.
     """
     p = Path(path)
-    header, data = _read_csv(p)
+    csv_file = read_csv(p)
     name = str(p)
-    if header[1] == "q1":
-        return CsvJointTrajectory(name, arm, data)
-    return CsvCartesianTrajectory(name, arm, data, elbow)
+    if interpolation is not None:
+        mode = check_interpolation(interpolation, name)
+    else:
+        mode = csv_file.interpolation or DEFAULT_INTERPOLATION
+    if csv_file.header[1] == "q1":
+        return CsvJointTrajectory(name, arm, csv_file.data, mode, csv_file.blend_s)
+    return CsvCartesianTrajectory(name, arm, csv_file.data, elbow, mode, csv_file.blend_s)

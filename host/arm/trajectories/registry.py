@@ -1,5 +1,6 @@
-"""The built-in trajectories by name, their descriptions, and ``load_trajectory``
-(a built-in by name or a CSV file by path).
+"""The built-in trajectories by name, their descriptions, ``load_trajectory`` (a built-in
+by name or a CSV file by path) and ``file_duration_s`` (how long a run of a file lasts by
+default).
 """
 
 from __future__ import annotations
@@ -15,7 +16,7 @@ from host.arm.trajectories.cartesian import (
     WeldSeamPath,
 )
 from host.arm.trajectories.joint import JointSineTrajectory
-from host.arm.trajectories.playback import load_csv_trajectory
+from host.arm.trajectories.playback import load_csv_trajectory, read_csv
 from host.arm.trajectories.samples import Trajectory
 from host.errors import TrajectoryError
 
@@ -24,6 +25,7 @@ __all__ = [
     "DEFAULT_TRAJECTORY",
     "TrajectoryFactory",
     "describe",
+    "file_duration_s",
     "load_trajectory",
 ]
 
@@ -59,20 +61,47 @@ def describe() -> str:
     lines += [
         "",
         "Or a CSV file path: a header 't,q1,q2' (s, rad) or 't,x,y' (s, m), then at least two",
-        "rows with increasing time; '#' lines are comments. Waypoints are joined by a C2",
-        "cubic spline with zero velocity at both ends; the last point is held afterwards.",
+        "rows with increasing time; '#' lines are comments. Waypoints are joined, from rest to",
+        "rest, by the interpolation --interpolation or a '# interpolation: MODE' line picks:",
+        "  spline    C2 cubic spline through every waypoint; can overshoot (default)",
+        "  linear    straight segments, corners cut by parabolic blends ('# blend_s: S', or",
+        "            automatic: each corner passed within 1 mm, or 1 mrad, of its waypoint)",
+        "  monotone  C1 cubic (PCHIP) through every waypoint, never overshooting them",
+        "A run of a file lasts as long as the file unless --duration says otherwise; the last",
+        "point is held afterwards.",
     ]
     return "\n".join(lines)
 
 
-def load_trajectory(spec: str, arm: ArmParams, elbow: int = 1) -> Trajectory:
-    """A built-in trajectory by name, or a CSV file by path (see :func:`load_csv_trajectory`)."""
+def load_trajectory(
+    spec: str, arm: ArmParams, elbow: int = 1, interpolation: str | None = None
+) -> Trajectory:
+    """A built-in trajectory by name, or a CSV file by path (see :func:`load_csv_trajectory`).
+
+    ``interpolation`` applies to CSV files (None: the file's own, else ``spline``); the
+    built-ins are curves, not waypoints, and ignore it.
+    """
     factory = BUILTIN_TRAJECTORIES.get(spec)
     if factory is not None:
         return factory(arm, elbow)
+    return load_csv_trajectory(_csv_path(spec), arm, elbow, interpolation)
+
+
+def file_duration_s(spec: str) -> float | None:
+    """A CSV file's duration (its last waypoint's time), None for a built-in trajectory.
+
+    Reads and checks the file as ``load_trajectory`` does, raising the same errors.
+    """
+    if spec in BUILTIN_TRAJECTORIES:
+        return None
+    return read_csv(_csv_path(spec)).duration_s
+
+
+def _csv_path(spec: str) -> Path:
+    """``spec`` as a CSV file's path, or TrajectoryError if it names nothing known."""
     path = Path(spec)
     if path.suffix.lower() == ".csv" or path.exists() or "/" in spec or "\\" in spec:
-        return load_csv_trajectory(path, arm, elbow)
+        return path
     known = ", ".join(BUILTIN_TRAJECTORIES)
     raise TrajectoryError(
         f"unknown trajectory {spec!r}; built-ins are {known}, or give a path to a .csv file"
