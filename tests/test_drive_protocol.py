@@ -344,3 +344,19 @@ def test_presence_times_out_on_attached_drives(proto: DriveProtocol) -> None:
         wait.check(2.01, wait.missing())
     proto.receive(heartbeat(0), 2.1)
     assert wait.all_present()
+
+
+def test_the_answer_time_is_the_answered_attempts_not_the_lost_ones(
+    proto: DriveProtocol,
+) -> None:
+    """A step whose first Sim_Step was lost and whose retry was answered 5 ms later took
+    5 ms to answer: counting the 20 ms lost wait too would lengthen the next retry waits,
+    which on a lossy bus would feed on itself."""
+    proto.begin_step(1, 1000, now=0.0)
+    proto.stop_awaiting()
+    assert proto.end_attempt(0.020) == ()
+    proto.next_attempt(0.020)
+    answer(proto, 1, 1.0, 0.025)
+    proto.stop_awaiting()
+    assert proto.end_attempt(0.025) is None
+    assert proto.step_time_s == pytest.approx(0.005)

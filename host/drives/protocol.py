@@ -128,7 +128,10 @@ class DriveProtocol:
         self.step_began = 0.0
         """When the step being asked for was first asked for (monotonic)."""
         self.step_time_s = 0.0
-        """Moving average of the time a step took to be answered (0 before the first)."""
+        """Moving average of the time from asking to the answer, of the attempts answered (0
+        before the first): a step's own work and round trip, never the waits for a lost
+        frame, which would otherwise lengthen the retry wait they are measured by."""
+        self._asked = 0.0
         self.sender_id = secrets.randbits(32) if sender_id is None else sender_id
         """This host's id in its Sim_Host_Alive keep-alives (its own echoes are not a
         second host)."""
@@ -355,7 +358,7 @@ class DriveProtocol:
         until it is answered, and only the peer's death ends the wait (the shell's call)."""
         self._step = step_index
         self._dt_us = dt_us
-        self.step_began = now
+        self.step_began = self._asked = now
         self._attempt = 0
         self._n_commands = self._commands
         if truth_on_bus:
@@ -423,7 +426,7 @@ class DriveProtocol:
         if done.status == SimStatus.OK:
             fresh = self._fresh
             if len(fresh) >= done.n_frames and self._truths <= fresh:
-                took = now - self.step_began
+                took = now - self._asked
                 avg = self.step_time_s
                 self.step_time_s = took if avg == 0.0 else avg + _STEP_TIME_WEIGHT * (took - avg)
                 return None
@@ -444,6 +447,7 @@ class DriveProtocol:
         as a retry."""
         self._attempt += 1
         self.stats.step_retries += 1
+        self._asked = now
         waited = now - self.step_began
         if waited > self.stats.longest_step_wait_s:
             self.stats.longest_step_wait_s = waited
