@@ -45,7 +45,12 @@ __all__ = ["PlayOptions", "play_cmd"]
 
 @click.command("play")
 @click.argument("trajectory", default=DEFAULT_TRAJECTORY, metavar="[TRAJECTORY]")
-@click.option("--controller", default="ctpd", show_default=True, help="Controller name.")
+@click.option(
+    "--controller",
+    default="ctpd",
+    show_default=True,
+    help="Controller: a name (canarm controllers), or your own as PATH.py:NAME or MODULE:NAME.",
+)
 @click.option("--preset", default=None, help="Gain preset (default: the controller's first).")
 @click.option(
     "--scenario", default="default", show_default=True, help="Emulator scenario: name or TOML."
@@ -325,7 +330,7 @@ def _play(o: PlayOptions) -> int:
             return EXIT_INTERRUPTED
         shield.writing()
         try:
-            return _write_results(o, result, ctrl.name, preset, traj.name, config)
+            return _write_results(o, result, plan.name, preset, traj.name, config)
         except KeyboardInterrupt:
             click.echo("canarm: writing the results abandoned; they may be incomplete", err=True)
             return EXIT_INTERRUPTED

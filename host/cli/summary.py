@@ -40,6 +40,7 @@ def print_summary(metrics: dict[str, Any], out: Path, bus_log: str = "bus.log") 
             "deadline misses / step retries",
             f"{metrics['deadline_misses']} / {metrics['step_retries']}",
         ),
+        ("controller overruns", str(metrics.get("controller_overruns", 0))),
     ]
     for k, v in rows:
         table.add_row(k, v)

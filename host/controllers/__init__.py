@@ -3,22 +3,34 @@
 >>> from host.arm.model import ROD
 >>> ctl = make_controller("ctpd", "default", ROD.scaled(0.9))
 
-To add a controller, write its module (a frozen config dataclass, a ``PRESETS`` dict of
-configs, and a class built as ``Cls(config, model)`` that satisfies
-:class:`~host.controllers.base.Controller`), then add one :func:`register` line below.
+A controller of your own needs no edit here: name it ``PATH.py:NAME`` or ``MODULE:NAME``,
+or install it under the ``canarm.controllers`` entry-point group (host/controllers/plugins.py,
+docs/controllers.md). A built-in is a module (a frozen config dataclass, a ``PRESETS`` dict
+of configs, and a class built as ``Cls(config, model)`` that satisfies
+:class:`~host.controllers.base.Controller`) and one :func:`register` line below.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping
-from dataclasses import dataclass
-from types import MappingProxyType
-from typing import Any, TypeVar
+from collections.abc import Mapping
+from typing import Any
 
 from host.arm.model import ArmParams
 from host.controllers import at2fsmc, computed_torque, fpid, nns_smc, smc
 from host.controllers.base import Controller, JointState, Reference
-from host.controllers.overrides import apply_overrides
+from host.controllers.plugins import (
+    ENTRY_POINT_GROUP,
+    available,
+    entry_point_controllers,
+    resolve_controller,
+)
+from host.controllers.registry import (
+    _REGISTRY,
+    CONTROLLERS,
+    ControllerEntry,
+    ControllerSpec,
+    register,
+)
 from host.errors import ConfigError
 
 __all__ = [
@@ -26,52 +38,15 @@ __all__ = [
     "JointState",
     "Reference",
     "ControllerEntry",
+    "ControllerSpec",
     "CONTROLLERS",
+    "ENTRY_POINT_GROUP",
+    "available",
     "register",
     "make_controller",
+    "resolve_controller",
     "describe",
 ]
-
-ConfigT = TypeVar("ConfigT")
-
-
-@dataclass(frozen=True, slots=True)
-class ControllerEntry:
-    """One registered controller: a description, its presets (config objects, in order, the
-    first being its default) and how to build it."""
-
-    name: str
-    description: str
-    presets: Mapping[str, object]
-    build: Callable[[str, ArmParams, Mapping[str, Any]], Controller]
-
-    @property
-    def default_preset(self) -> str:
-        return next(iter(self.presets))
-
-
-_REGISTRY: dict[str, ControllerEntry] = {}
-CONTROLLERS: Mapping[str, ControllerEntry] = MappingProxyType(_REGISTRY)
-"""Read-only view: controller name -> entry (``CONTROLLERS[name].presets`` lists presets)."""
-
-
-def register(
-    name: str,
-    description: str,
-    presets: Mapping[str, ConfigT],
-    factory: Callable[[ConfigT, ArmParams], Controller],
-) -> None:
-    """Add a controller to the registry (called at import time by this module)."""
-    if name in _REGISTRY:
-        raise ValueError(f"controller {name!r} is already registered")
-    if not presets:
-        raise ValueError(f"controller {name!r} needs at least one preset")
-    frozen = MappingProxyType(dict(presets))
-
-    def build(preset: str, model: ArmParams, overrides: Mapping[str, Any]) -> Controller:
-        return factory(apply_overrides(frozen[preset], overrides), model)
-
-    _REGISTRY[name] = ControllerEntry(name, description, frozen, build)
 
 
 def make_controller(
@@ -79,13 +54,12 @@ def make_controller(
 ) -> Controller:
     """A fresh controller ``name`` with gains ``preset``, using ``model`` for its model terms.
 
-    ``overrides`` replaces config fields by name (see :mod:`host.controllers.overrides`).
-    Raises ConfigError listing the valid names (or that controller's presets).
+    ``name`` is anything :func:`resolve_controller` takes: a built-in's or an installed
+    plugin's name, ``PATH.py:NAME`` or ``MODULE:NAME``. ``overrides`` replaces config fields
+    by name (see :mod:`host.controllers.overrides`). Raises ConfigError listing the valid
+    names (or that controller's presets).
     """
-    entry = _REGISTRY.get(name)
-    if entry is None:
-        known = ", ".join(_REGISTRY)
-        raise ConfigError(f"unknown controller {name!r}; known controllers: {known}")
+    entry = resolve_controller(name)
     if preset not in entry.presets:
         known = ", ".join(entry.presets)
         raise ConfigError(f"unknown preset {preset!r} for controller {name!r}; known: {known}")
@@ -93,12 +67,28 @@ def make_controller(
 
 
 def describe() -> str:
-    """Human-readable list of controllers and their presets (for the CLI)."""
-    lines = ["Controllers (presets, default first):"]
-    width = max(len(n) for n in _REGISTRY)
-    for entry in _REGISTRY.values():
-        lines.append(f"  {entry.name:<{width}}  {entry.description}")
-        lines.append(f"  {'':<{width}}  presets: {', '.join(entry.presets)}")
+    """Human-readable list of controllers and their presets (for the CLI): the built-ins,
+    the installed plugins (their entry points), and how to name your own."""
+    installed = entry_point_controllers()
+    width = max(len(n) for n in (*_REGISTRY, *installed))
+
+    def lines_of(entries: Mapping[str, ControllerEntry]) -> list[str]:
+        out = []
+        for entry in entries.values():
+            out.append(f"  {entry.name:<{width}}  {entry.description}")
+            out.append(f"  {'':<{width}}  presets: {', '.join(entry.presets)}")
+            if entry.origin is not None:
+                where = entry.origin.get("distribution") or entry.origin.get("entry_point")
+                out.append(f"  {'':<{width}}  from: {where}")
+        return out
+
+    lines = ["Controllers (presets, default first):", *lines_of(_REGISTRY)]
+    if installed:
+        lines += [f"Installed ({ENTRY_POINT_GROUP} entry points):", *lines_of(installed)]
+    lines.append(
+        "Your own: --controller PATH.py:NAME or MODULE:NAME, NAME a class or function called "
+        "as NAME(model, **gains) or a ControllerSpec (docs/controllers.md)."
+    )
     return "\n".join(lines)
 
 

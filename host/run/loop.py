@@ -6,8 +6,11 @@ then either step the simulation one period (lockstep) or wait for the next deadl
 (real time). The whole reference is sampled once before the loop.
 
 A run stops early (and is marked partial) when a drive leaves closed loop or reports an
-error, when the controller's output is not finite, on a bus failure, or on Ctrl-C; what was
-recorded up to then is kept.
+error, when the controller misbehaves (its step raises, or returns anything but a (2,)
+array of finite torques; in real time, it overruns the control period on more than
+``RunSettings.hold_cycles`` consecutive cycles: the run would then be over the feedback hold
+behind its schedule), on a bus failure, or on Ctrl-C; what was recorded up to then is kept.
+Steps longer than the period are counted in ``RunRecord.controller_overruns`` in either mode.
 
 Missing feedback (docs/faults.md): a cycle in which an axis's encoder estimate did not
 arrive (no new frame since the previous cycle) runs on that axis's last estimate
@@ -35,6 +38,7 @@ from dbc import CodecError
 from dbc.transport.gcpause import CollectorPause
 from host.arm.trajectories import ReferenceSamples
 from host.controllers.base import Controller, JointState, Reference
+from host.controllers.guard import controller_name, not_finite, overran, raised, wrong_output
 from host.drives.client import ArmClient
 from host.errors import CanarmError
 
@@ -105,6 +109,8 @@ class RunRecord:
     interrupted ("" for a complete run)."""
     implausible_estimates: int = 0
     """Encoder estimates not believed (see ``RunSettings.max_feedback_speed_rad_s``)."""
+    controller_overruns: int = 0
+    """Cycles whose controller step took longer than the control period (wall time)."""
     wall_time_s: float = 0.0
     deadline_misses: int = 0
     period_jitter_us: list[float] = field(default_factory=list)
@@ -155,6 +161,7 @@ class RunRecord:
             stop_reason=self.stop_reason,
             stop_kind=self.stop_kind,
             implausible_estimates=self.implausible_estimates,
+            controller_overruns=self.controller_overruns,
             wall_time_s=self.wall_time_s,
             deadline_misses=self.deadline_misses,
             period_jitter_us=self.period_jitter_us,
@@ -186,7 +193,13 @@ def run_loop(
     """
     n = len(ref.t)
     rec = RunRecord.empty(n)
-    controller.reset()
+    name = controller_name(controller)
+    try:
+        controller.reset()
+    except Exception as exc:  # a controller's bug ends its run, never the host
+        rec.stop("controller", raised(name, exc, 0, 0.0, "reset()"))
+        return rec.trimmed()
+    overruns = 0  # consecutive
     diag = getattr(controller, "diagnostics", None) if record_diagnostics else None
     layer = hasattr(controller, "in_boundary_layer") and record_diagnostics
     dt = settings.period_s
@@ -244,8 +257,28 @@ def run_loop(
                 q_true[:], dq_true[:] = q_meas, dq_meas
             reference = Reference(ref.q[k], ref.dq[k], ref.ddq[k])
             t0 = perf()
-            raw = controller.step(reference, JointState(q_meas, dq_meas), dt)
-            rec.step_time_us[k] = (perf() - t0) * 1e6  # the controller's step alone
+            try:
+                raw = controller.step(reference, JointState(q_meas, dq_meas), dt)
+            except Exception as exc:  # a controller's bug ends its run, safely, never the host
+                rec.stop("controller", raised(name, exc, k + 1, ref.t[k]))
+                break
+            step_us = rec.step_time_us[k] = (perf() - t0) * 1e6  # the controller's step alone
+            if step_us > dt_us:
+                rec.controller_overruns += 1
+                overruns += 1
+                if overruns > settings.hold_cycles and not lockstep:
+                    why = overran(name, overruns, dt, step_us, k + 1, ref.t[k])
+                    rec.stop("controller", why)
+                    break
+            else:
+                overruns = 0
+            try:
+                fit = raw.shape == (2,) and raw.dtype.kind in "fiu"
+            except AttributeError:
+                fit = False
+            if not fit:
+                rec.stop("controller", wrong_output(name, raw, k + 1, ref.t[k]))
+                break
             tau = client.clip_torques(raw)
             rec.t[k] = ref.t[k]
             rec.q_ref[k] = ref.q[k]
@@ -266,7 +299,7 @@ def run_loop(
                 rec.diagnostics["in_boundary_layer"][k] = controller.in_boundary_layer  # type: ignore[attr-defined]
             rec.cycles = k + 1
             if not (math.isfinite(float(tau[0])) and math.isfinite(float(tau[1]))):
-                rec.stop("controller", f"controller output not finite at t = {ref.t[k]:.3f} s")
+                rec.stop("controller", not_finite(name, tau, k + 1, ref.t[k]))
                 break
             try:
                 client.send_torques(tau)

@@ -1,7 +1,9 @@
 """What every way of playing a trajectory starts from: the controller, built from its name,
 preset and gain overrides against the host's (possibly mis-scaled) model, and the reference
 sampled at the control rate. ``canarm play``, the studies, the bench and the tests all build
-their runs here, so one run means the same thing everywhere.
+their runs here, so one run means the same thing everywhere. A controller's name is anything
+:func:`host.controllers.resolve_controller` takes: a built-in's, an installed plugin's,
+``PATH.py:NAME`` or ``MODULE:NAME``.
 """
 
 from __future__ import annotations
@@ -13,7 +15,7 @@ import numpy as np
 
 from host.arm.trajectories import ReferenceSamples, Trajectory, load_trajectory
 from host.config import HostConfig
-from host.controllers import CONTROLLERS, make_controller
+from host.controllers import make_controller, resolve_controller
 from host.controllers.base import Controller
 from host.run.loop import RunSettings
 
@@ -27,6 +29,8 @@ class RunPlan:
     trajectory: Trajectory
     ref: ReferenceSamples
     """The reference at every control cycle's time, ``k / rate_hz``."""
+    name: str = ""
+    """The controller's name as given (what the run's results record)."""
 
 
 def plan_run(
@@ -43,9 +47,8 @@ def plan_run(
     trajectory (on the host's true arm) of one run. ``preset`` None is the controller's
     default. Raises ConfigError / TrajectoryError naming what is wrong."""
     model = host.arm.scaled(1.0 - model_error) if model_error else host.arm
-    entry = CONTROLLERS.get(controller)
-    chosen = preset or (entry.default_preset if entry is not None else "")
+    chosen = preset or resolve_controller(controller).default_preset
     ctrl = make_controller(controller, chosen, model, dict(overrides or {}))
     traj = load_trajectory(trajectory, host.arm, elbow=elbow)
     ref = traj.sample(np.arange(settings.cycles) / settings.rate_hz)
-    return RunPlan(ctrl, chosen, traj, ref)
+    return RunPlan(ctrl, chosen, traj, ref, controller)

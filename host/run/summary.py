@@ -107,6 +107,7 @@ def run_metrics(
         held_cycles=int(np.count_nonzero(rec.held.max(axis=1))) if rec.cycles else 0,
         max_held_cycles=int(rec.held.max()) if rec.cycles else 0,
         implausible_estimates=rec.implausible_estimates,
+        controller_overruns=rec.controller_overruns,
         controller_step_us_median=_percentile(rec.step_time_us, 50),
         controller_step_us_p99=_percentile(rec.step_time_us, 99),
         machine=f"{platform.machine()}, {platform.python_implementation()} "
