@@ -35,17 +35,43 @@ __all__ = ["bench_cmd"]
     help="Measure under SCHED_FIFO at this priority (emulators inherit it; needs root or "
     "CAP_SYS_NICE).",
 )
-def bench_cmd(out: Path, quick: bool, duration: float | None, rt_priority: int | None) -> None:
+@click.option(
+    "--controller",
+    "controllers",
+    multiple=True,
+    help="Time this controller's step too, beside the built-ins (repeatable): an installed "
+    "plugin's name, PATH.py:NAME or MODULE:NAME.",
+)
+def bench_cmd(
+    out: Path,
+    quick: bool,
+    duration: float | None,
+    rt_priority: int | None,
+    controllers: tuple[str, ...],
+) -> None:
     """Measure controller steps, the fuzzy core against pyit2fls, lockstep and real-time
     performance and bus load on this machine; write bench.json and print a table. Reports
     only: nothing here passes or fails on speed."""
+    from host.config import HostConfig
+    from host.controllers import make_controller, resolve_controller
     from host.studies.bench import format_table, run_bench
 
+    try:
+        for name in controllers:  # one line now, not a failed section later
+            make_controller(name, resolve_controller(name).default_preset, HostConfig().arm)
+    except CanarmError as exc:
+        raise CliError(str(exc)) from None
     prepare_out(out)
     if rt_priority is not None:
         try:
             use_fifo(rt_priority)
         except CanarmError as exc:
             raise CliError(str(exc)) from None
-    result = run_bench(out, quick, duration, progress=lambda k: click.echo(f"bench: {k}", err=True))
+    result = run_bench(
+        out,
+        quick,
+        duration,
+        progress=lambda k: click.echo(f"bench: {k}", err=True),
+        controllers=controllers,
+    )
     click.echo(format_table(result))

@@ -15,7 +15,8 @@ import click
 from host.cli.options import EXIT_INTERRUPTED, EXIT_PARTIAL, CliError, prepare_out
 from host.cli.progress import BatchLines, bar, on_terminal
 from host.config import load_host_config
-from host.controllers import CONTROLLERS
+from host.controllers import resolve_controller
+from host.errors import CanarmError
 
 __all__ = ["compare_cmd"]
 
@@ -32,7 +33,11 @@ __all__ = ["compare_cmd"]
     "--workers", type=click.IntRange(1, 64), default=None, help="Parallel runs (default: cores)."
 )
 @click.option(
-    "--controller", "controllers", multiple=True, help="Only these controllers (repeatable)."
+    "--controller",
+    "controllers",
+    multiple=True,
+    help="Only these controllers (repeatable): names (canarm controllers) or your own as "
+    "PATH.py:NAME or MODULE:NAME, which run in the matrix beside the built-ins given.",
 )
 def compare_cmd(out: Path, quick: bool, workers: int | None, controllers: tuple[str, ...]) -> None:
     """Run every controller x preset x disturbance case x amplitude x model error through the
@@ -42,9 +47,11 @@ def compare_cmd(out: Path, quick: bool, workers: int | None, controllers: tuple[
     from host.studies.compare import BatchInterrupted, matrix, run_compare
     from host.studies.report import write_report
 
-    unknown = [c for c in controllers if c not in CONTROLLERS]
-    if unknown:
-        raise CliError(f"unknown controller {unknown[0]!r}; known: {', '.join(CONTROLLERS)}")
+    try:
+        for name in controllers:
+            resolve_controller(name)  # one line, before anything runs, if it cannot be had
+    except CanarmError as exc:
+        raise CliError(str(exc)) from None
     prepare_out(out)
     total = len(matrix(quick, controllers or None))
     failures = 0

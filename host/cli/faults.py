@@ -9,6 +9,7 @@ import os
 import platform
 import sys
 from collections.abc import Callable, Sequence
+from dataclasses import replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -16,6 +17,7 @@ import click
 
 from host.cli.options import CliError
 from host.cli.progress import BatchLines
+from host.config import HostConfig
 from host.errors import CanarmError
 from host.run.rtsched import use_fifo
 
@@ -42,11 +44,26 @@ __all__ = ["faults_cmd", "faults_command"]
     default=None,
     help="SCHED_FIFO priority for the real-time runs (run one at a time in any case).",
 )
-def faults_cmd(out: Path, quick: bool, workers: int | None, rt_priority: int | None) -> None:
+@click.option(
+    "--controller",
+    default="ctpd",
+    show_default=True,
+    help="The campaign's controller: a name (canarm controllers), or your own as PATH.py:NAME "
+    "or MODULE:NAME.",
+)
+@click.option("--preset", default=None, help="Its gain preset (default: the controller's first).")
+def faults_cmd(
+    out: Path,
+    quick: bool,
+    workers: int | None,
+    rt_priority: int | None,
+    controller: str,
+    preset: str | None,
+) -> None:
     """Run a fault campaign through the bench (one run per fault type and level); write
     faults.csv and report.md to OUT. Exit 1 if any run crashed."""
     try:
-        code = faults_command(out, quick, workers, rt_priority)
+        code = faults_command(out, quick, workers, rt_priority, controller=(controller, preset))
     except CanarmError as exc:
         raise CliError(str(exc)) from None
     sys.exit(code)
@@ -60,12 +77,27 @@ def faults_command(
     *,
     runs: Sequence[CampaignRun] | None = None,
     run: Callable[[CampaignRun, Path, int | None], dict[str, Any]] | None = None,
+    controller: tuple[str, str | None] | None = None,
 ) -> int:
     """``canarm faults``: run (what ``out`` does not hold yet), report, and the exit code (0,
     1 if any run crashed, 130 if interrupted: faults.csv and report.md then hold the runs
-    that finished). ``run`` executes one run (default: through the bench)."""
-    from host.studies.campaign import STATUSES, execute, run_campaign, write_report
+    that finished). ``run`` executes one run (default: through the bench). ``controller``:
+    (name, preset or None for its first) of every run (default: the campaign's, ctpd)."""
+    from host.controllers import make_controller, resolve_controller
+    from host.studies.campaign import STATUSES, campaign, execute, run_campaign, write_report
+    from host.studies.campaign.runs import CONTROLLER
     from host.studies.compare import BatchInterrupted
+
+    chosen = CONTROLLER
+    if controller is not None:
+        name, preset = controller
+        preset = preset or resolve_controller(name).default_preset
+        make_controller(name, preset, HostConfig().arm)  # one line now if it cannot be built
+        chosen = (name, preset)
+        runs = [
+            replace(r, controller=name, preset=preset)
+            for r in (runs if runs is not None else campaign(quick))
+        ]
 
     try:
         out.mkdir(parents=True, exist_ok=True)
@@ -90,7 +122,9 @@ def faults_command(
             on_start=lines.start,
         )
     except BatchInterrupted as exc:
-        report = write_report(out, exc.rows, quick, machine, interrupted_of=exc.total)
+        report = write_report(
+            out, exc.rows, quick, machine, interrupted_of=exc.total, controller=chosen
+        )
         click.echo(
             f"canarm: fault campaign interrupted: {len(exc.rows)} of {exc.total} runs "
             f"finished, in {out / 'faults.csv'} and {report}; the same command again runs "
@@ -101,7 +135,7 @@ def faults_command(
     except KeyboardInterrupt:
         click.echo("canarm: fault campaign interrupted before any run", err=True)
         return 130
-    report = write_report(out, rows, quick, machine)
+    report = write_report(out, rows, quick, machine, controller=chosen)
     crashed = [r["run_id"] for r in rows if r["status"] == "crashed"]
     counts = {s: sum(r["status"] == s for r in rows) for s in STATUSES}
     click.echo(

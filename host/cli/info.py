@@ -17,7 +17,8 @@ def trajectories_cmd() -> None:
 
 @click.command("controllers")
 def controllers_cmd() -> None:
-    """List the controllers and their gain presets."""
+    """List the controllers and their gain presets: the built-ins and those installed
+    packages declare (entry-point group canarm.controllers)."""
     from host.controllers import describe as describe_controllers
 
     click.echo(describe_controllers())

@@ -120,7 +120,8 @@ __all__ = ["PlayOptions", "play_cmd"]
     multiple=True,
     metavar="NAME=VALUE",
     help="Override a gain of the preset (repeatable), e.g. --set kd_per_s=40 (ctpd) or "
-    "--set kv_per_s=20,10 (at2fsmc, smc, nns-smc).",
+    "--set kv_per_s=20,10 (at2fsmc, smc, nns-smc); for your own NAME(model, **gains), a "
+    "keyword argument.",
 )
 @click.option(
     "--feedback-timeout",

@@ -17,8 +17,7 @@ from dataclasses import asdict, is_dataclass
 from pathlib import Path
 from typing import Any
 
-from host.controllers import CONTROLLERS
-from host.controllers.overrides import apply_overrides
+from host.controllers import resolve_controller
 from host.errors import CanarmError
 
 __all__ = [
@@ -150,14 +149,18 @@ def controller_config(
 ) -> dict[str, Any]:
     """The controller's gains as a run resolves them: its preset's config with the overrides
     applied, every field (a controller or preset that does not exist: the error, which the
-    run itself reports)."""
-    entry = CONTROLLERS.get(controller)
+    run itself reports). A controller not built in adds its ``origin``: its file's SHA-256
+    among it, so an edited controller file is a different run."""
     try:
-        if entry is None or preset not in entry.presets:
+        entry = resolve_controller(controller)
+        if preset not in entry.presets:
             raise CanarmError(f"no preset {preset!r} of controller {controller!r}")
-        config = apply_overrides(entry.presets[preset], dict(overrides))
+        config = entry.config(preset, dict(overrides))
     except CanarmError as exc:
         return {"error": str(exc)}
+    origin = {} if entry.origin is None else {"origin": dict(entry.origin)}
     if is_dataclass(config) and not isinstance(config, type):
-        return {"type": type(config).__qualname__, **asdict(config)}
-    return {"type": type(config).__qualname__, "repr": repr(config)}
+        return {"type": type(config).__qualname__, **asdict(config), **origin}
+    if isinstance(config, Mapping):
+        return {"type": "gains", **dict(config), **origin}
+    return {"type": type(config).__qualname__, "repr": repr(config), **origin}

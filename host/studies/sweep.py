@@ -35,6 +35,7 @@ from host.studies.runner import record_metrics, run_through_bench
 from host.studies.store import RUNS_DIR, write_csv
 from host.studies.sweep_check import check_runs
 from host.studies.sweep_runs import (
+    controller_spec,
     expand,
     gain_overrides,
     resolve_path,
@@ -54,6 +55,8 @@ class RunTask:
     params: Mapping[str, Any]
     scenario_text: str
     trajectory: str
+    controller: str = ""
+    """The controller as resolved (a file's path made absolute); "": ``params``' own."""
 
 
 @dataclass(slots=True)
@@ -86,7 +89,7 @@ def execute_task(task: RunTask) -> dict[str, Any]:
         scenario.write_text(task.scenario_text, encoding="utf-8")
         try:
             result = run_through_bench(
-                p["controller"],
+                task.controller or p["controller"],
                 p["preset"],
                 gain_overrides(p),
                 p["model_error"],
@@ -210,6 +213,7 @@ def _execute(
             run.params,
             world_toml(run.params, spec.folder),
             resolve_path(run.params["trajectory"], spec.folder, ".csv"),
+            controller_spec(run.params, spec.folder),
         )
         (out / "scenarios" / f"{run.key}.toml").write_text(task.scenario_text, encoding="utf-8")
         future = client.submit(execute_task, task, key=f"canarm-{run.key}-{token}", pure=False)

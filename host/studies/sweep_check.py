@@ -19,7 +19,7 @@ from host.arm.trajectories import load_trajectory
 from host.config import HostConfig
 from host.controllers import make_controller
 from host.errors import CanarmError
-from host.studies.sweep_runs import gain_overrides, resolve_path, world_toml
+from host.studies.sweep_runs import controller_spec, gain_overrides, resolve_path, world_toml
 from host.studies.sweep_spec import SweepRun, SweepSpec, SweepSpecError
 
 __all__ = ["check_runs", "emulator_check", "worlds_to_check"]
@@ -90,7 +90,7 @@ def check_runs(spec: SweepSpec, runs: Sequence[SweepRun], world: bool = True) ->
         if combo not in checked:
             checked.add(combo)
             try:
-                make_controller(p["controller"], p["preset"], host.arm, gains)
+                make_controller(controller_spec(p, spec.folder), p["preset"], host.arm, gains)
             except CanarmError as exc:
                 raise SweepSpecError(f"{spec.source}: run {run.index}: {exc}") from None
         traj = resolve_path(p["trajectory"], spec.folder, ".csv")

@@ -21,7 +21,9 @@ from typing import Any
 
 import numpy as np
 
-from host.controllers import CONTROLLERS
+from host.controllers import resolve_controller
+from host.controllers.plugins import anchored
+from host.errors import CanarmError
 from host.studies.compare.matrix import AMPLITUDES, scenario_toml
 from host.studies.sweep_spec import (
     PARAMS,
@@ -33,6 +35,7 @@ from host.studies.sweep_spec import (
 
 __all__ = [
     "KEY_VERSION",
+    "controller_spec",
     "expand",
     "gain_overrides",
     "resolve_path",
@@ -64,19 +67,24 @@ def run_key(params: Mapping[str, Any]) -> str:
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
-def _resolve(params: dict[str, Any], where: str) -> dict[str, Any]:
+def controller_spec(params: Mapping[str, Any], folder: Path) -> str:
+    """The run's controller as :func:`host.controllers.resolve_controller` takes it: a
+    ``PATH.py:NAME`` read relative to the spec's folder (the key keeps it as written)."""
+    return anchored(str(params["controller"]), folder)
+
+
+def _resolve(params: dict[str, Any], where: str, folder: Path) -> dict[str, Any]:
     for name, p in PARAMS.items():
         params.setdefault(name, p.default)
-    entry = CONTROLLERS.get(params["controller"])
-    if entry is None:
-        raise SweepSpecError(
-            f"{where}: unknown controller {params['controller']!r}; known: {', '.join(CONTROLLERS)}"
-        )
+    try:
+        entry = resolve_controller(controller_spec(params, folder))
+    except CanarmError as exc:
+        raise SweepSpecError(f"{where}: {exc}") from None
     if not params["preset"]:
         params["preset"] = entry.default_preset
     elif params["preset"] not in entry.presets:
         raise SweepSpecError(
-            f"{where}: controller {entry.name} has no preset {params['preset']!r} "
+            f"{where}: controller {params['controller']} has no preset {params['preset']!r} "
             f"(presets: {', '.join(entry.presets)})"
         )
     if params["case"] == 0:
@@ -108,7 +116,7 @@ def expand(spec: SweepSpec) -> list[SweepRun]:
         seed = int(params.get("seed", 0))
         for name, kind, args in spec.random:
             params[name] = _draw(spec, name, kind, args, seed)
-        params = _resolve(params, f"{spec.source}: run {i}")
+        params = _resolve(params, f"{spec.source}: run {i}", spec.folder)
         key = run_key(params)
         if key in seen:
             raise SweepSpecError(

@@ -61,7 +61,9 @@ class Param:
 
 
 PARAMS: Mapping[str, Param] = {
-    "controller": Param("str", "ctpd", "controller name (canarm controllers)"),
+    "controller": Param(
+        "str", "ctpd", "controller name (canarm controllers), PATH.py:NAME or MODULE:NAME"
+    ),
     "preset": Param("str", "", "gain preset (default: the controller's first)"),
     "trajectory": Param("str", "circle", "built-in trajectory or CSV path"),
     "duration_s": Param("float", 10.0, "run length, s", 0.01, 3600.0),

@@ -1,17 +1,26 @@
-"""The cost of one controller step, every registered controller interleaved in rounds."""
+"""The cost of one controller step, every registered controller (and any others asked for:
+an installed plugin's, ``PATH.py:NAME``, ``MODULE:NAME``) interleaved in rounds."""
 
 from __future__ import annotations
 
 import time
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 
 from host.arm.trajectories import load_trajectory
 from host.config import HostConfig
-from host.controllers import CONTROLLERS, JointState, Reference, make_controller
+from host.controllers import (
+    CONTROLLERS,
+    JointState,
+    Reference,
+    make_controller,
+    resolve_controller,
+)
 from host.controllers.at2fsmc import AT2FSMC
 from host.controllers.at2fsmc import PRESETS as AT2FSMC_PRESETS
+from host.controllers.guard import raised
 from host.studies.bench.common import (
     RATE_HZ,
     num,
@@ -23,8 +32,11 @@ __all__ = ["bench_controllers"]
 _AT2_NUMPY = "at2fsmc (numpy path)"
 
 
-def bench_controllers(steps: int, warmup: int, rounds: int) -> dict[str, Any]:
-    """Median and p99 of one step of every registered controller, interleaved in rounds."""
+def bench_controllers(
+    steps: int, warmup: int, rounds: int, extra: Sequence[str] = ()
+) -> dict[str, Any]:
+    """Median and p99 of one step of every registered controller and each of ``extra``,
+    interleaved in rounds. One of ``extra`` whose step raises has ``error`` for its row."""
     cfg = HostConfig()
     total = warmup + steps
     ref = load_trajectory("circle", cfg.arm).sample(np.arange(total) / RATE_HZ)
@@ -42,35 +54,56 @@ def bench_controllers(steps: int, warmup: int, rounds: int) -> dict[str, Any]:
         preset = "tuned" if "tuned" in entry.presets else entry.default_preset
         presets[name] = preset
         ctrls[name] = make_controller(name, preset, cfg.arm)
+    for name in dict.fromkeys(extra):
+        if name not in ctrls:
+            entry = resolve_controller(name)
+            presets[name] = "tuned" if "tuned" in entry.presets else entry.default_preset
+            ctrls[name] = make_controller(name, presets[name], cfg.arm)
     # The AT2FSMC on its numpy path too (the reference of its compiled step), same stream.
     numpy_path = AT2FSMC(AT2FSMC_PRESETS["tuned"], cfg.arm, compiled=False)
     ctrls[_AT2_NUMPY] = numpy_path
     presets[_AT2_NUMPY] = "tuned"
-    for ctrl in ctrls.values():
-        ctrl.reset()
-        for i in range(warmup):
-            ctrl.step(refs[i], meas[i], dt)
+    failed: dict[str, str] = {}
+    i = 0
+    for name, ctrl in ctrls.items():
+        try:
+            ctrl.reset()
+            for i in range(warmup):
+                ctrl.step(refs[i], meas[i], dt)
+        except Exception as exc:  # only a controller of extra's can: the built-ins are tested
+            failed[name] = raised(name, exc, i + 1, i * dt)
+    for name in failed:
+        del ctrls[name]
     samples: dict[str, list[int]] = {name: [] for name in ctrls}
     bounds = np.linspace(warmup, total, rounds + 1).astype(int)
     clock = time.perf_counter_ns
     for r in range(rounds):
         for name, ctrl in ctrls.items():
+            if name in failed:
+                continue
             out = samples[name]
             step = ctrl.step
-            for i in range(bounds[r], bounds[r + 1]):
-                t0 = clock()
-                step(refs[i], meas[i], dt)
-                out.append(clock() - t0)
+            try:
+                for i in range(bounds[r], bounds[r + 1]):
+                    t0 = clock()
+                    step(refs[i], meas[i], dt)
+                    out.append(clock() - t0)
+            except Exception as exc:
+                failed[name] = raised(name, exc, i + 1, i * dt)
     result: dict[str, Any] = {}
     base = float(np.median(samples["ctpd"])) if "ctpd" in samples else None
     for name, s in samples.items():
+        if name in failed:
+            continue
         row = {"preset": presets[name], **stats_us(s)}
         med = float(np.median(s))
         row["median_vs_ctpd"] = num(med / base, 2) if base else None
         result[name] = row
-    extra = result.pop(_AT2_NUMPY)
+    for name, why in failed.items():
+        result[name] = {"preset": presets[name], "error": why}
+    numpy_row = result.pop(_AT2_NUMPY)
     if "at2fsmc" in result:
-        extra["median_vs_compiled"] = num(extra["median"] / result["at2fsmc"]["median"], 2)
+        numpy_row["median_vs_compiled"] = num(numpy_row["median"] / result["at2fsmc"]["median"], 2)
     return {
         "method": (
             f"time.perf_counter_ns around each controller.step (two joints, dt = 1 ms) on the "
@@ -85,5 +118,5 @@ def bench_controllers(steps: int, warmup: int, rounds: int) -> dict[str, Any]:
         "warmup": warmup,
         "rounds": rounds,
         "controllers": result,
-        "at2fsmc_numpy_path": extra,
+        "at2fsmc_numpy_path": numpy_row,
     }

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import os
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
@@ -51,6 +51,7 @@ def run_bench(
     quick: bool = False,
     realtime_duration_s: float | None = None,
     progress: Progress | None = None,
+    controllers: Sequence[str] = (),
 ) -> dict[str, Any]:
     """Measure everything, write ``out/bench.json`` and return the same dict.
 
@@ -59,6 +60,8 @@ def run_bench(
     real-time run's length, overriding those defaults. ``progress`` is called with each
     section's key as it starts. Run logs (bus.log, emulator.log) go to subdirectories of
     ``out``. A section that cannot run (no emulator, bus failure) holds ``{"error": ...}``.
+    ``controllers``: more controllers to time the step of, beside the built-ins (any name
+    host.controllers.resolve_controller takes).
     """
     if realtime_duration_s is None:
         realtime_duration_s = QUICK_REALTIME_S if quick else REALTIME_S
@@ -70,14 +73,19 @@ def run_bench(
     # As every run does (run_session): idle CPUs quick to wake, here for the whole bench, so
     # the in-process run and the timer baseline are measured as the runs are.
     with CpuWakeupLatency() as latency:
-        result = _run_sections(out, quick, rt_s, sizes, progress)
+        result = _run_sections(out, quick, rt_s, sizes, progress, controllers)
     result["machine"]["cpu_wakeup_latency"] = latency.status
     write_json(out / BENCH_FILE, result)
     return result
 
 
 def _run_sections(
-    out: Path, quick: bool, rt_s: float, sizes: Sizes, progress: Progress | None
+    out: Path,
+    quick: bool,
+    rt_s: float,
+    sizes: Sizes,
+    progress: Progress | None,
+    controllers: Sequence[str] = (),
 ) -> dict[str, Any]:
     started = time.monotonic()
     result: dict[str, Any] = {
@@ -91,7 +99,7 @@ def _run_sections(
         "controller_step_us",
         progress,
         lambda: bench_controllers(
-            sizes.controller_steps, sizes.controller_warmup, sizes.controller_rounds
+            sizes.controller_steps, sizes.controller_warmup, sizes.controller_rounds, controllers
         ),
     )
     _section(

@@ -53,6 +53,9 @@ def format_table(result: dict[str, Any]) -> str:
         lines.append(f"{title:<40}{'median':>9}{'p99':>9}{'vs ctpd':>9}")
         for name, row in c["controllers"].items():
             label = f"  {name} ({row['preset']})"
+            if "error" in row:
+                lines.append(f"{label}: FAILED: {row['error']}")
+                continue
             lines.append(
                 f"{label:<40}{_fmt(row['median'], '.2f'):>9}{_fmt(row['p99'], '.2f'):>9}"
                 f"{_fmt(row['median_vs_ctpd'], '.2f', 'x'):>9}"

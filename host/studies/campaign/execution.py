@@ -28,7 +28,6 @@ from host.run.metrics import cartesian_error_m
 from host.run.rtsched import throughput_worker, use_fifo
 from host.studies.batch import BatchInterrupted, resume, run_in_workers
 from host.studies.campaign.runs import (
-    CONTROLLER,
     FOLLOWING_ERROR_RAD,
     INITIAL_ERROR_RAD,
     SURVIVE_ERROR_M,
@@ -156,8 +155,8 @@ def execute(spec: CampaignRun, out: Path, rt_priority: int | None = None) -> dic
     }
     try:
         result = run_through_bench(
-            CONTROLLER[0],
-            CONTROLLER[1],
+            spec.controller,
+            spec.preset,
             {},
             0.0,
             TRAJECTORY,
@@ -224,8 +223,8 @@ def _recorded_spec(spec: CampaignRun, out: Path, rt_priority: int | None) -> dic
     return {
         **asdict(spec),
         "scenario": resolved_scenario(scenario_text(spec), _scenario_path(out, spec).parent),
-        "controller": list(CONTROLLER),
-        "gains": controller_config(*CONTROLLER, {}),
+        "controller": [spec.controller, spec.preset],
+        "gains": controller_config(spec.controller, spec.preset, {}),
         "trajectory": TRAJECTORY,
         "settings": asdict(_settings(spec)),
         "initial_error_rad": INITIAL_ERROR_RAD,

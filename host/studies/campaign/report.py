@@ -32,9 +32,11 @@ def write_report(
     quick: bool,
     machine: str,
     interrupted_of: int | None = None,
+    controller: tuple[str, str] = CONTROLLER,
 ) -> Path:
     """``report.md``: the table, what the statuses mean, and the crashes if any.
-    ``interrupted_of``: the campaign was interrupted, and had this many runs in all."""
+    ``interrupted_of``: the campaign was interrupted, and had this many runs in all.
+    ``controller``: the runs' controller and preset."""
     counts: dict[str, int] = {}
     for r in rows:
         counts[r["status"]] = counts.get(r["status"], 0) + 1
@@ -49,7 +51,7 @@ def write_report(
             "",
         ]
     lines += [
-        f"{len(rows)} runs through the bench ({CONTROLLER[0]} ({CONTROLLER[1]}) on "
+        f"{len(rows)} runs through the bench ({controller[0]} ({controller[1]}) on "
         f"'{TRAJECTORY}', scenario 'default' plus each run's faults; {machine}). "
         + ", ".join(f"{n} {s}" for s, n in sorted(counts.items()))
         + ".",

@@ -27,6 +27,7 @@ FOLLOWING_ERROR_RAD = 0.1
 """The campaign host's following-error limit (measured joint angle against the reference),
 as a drive's following-error window: 0.1 rad, ~100 times the fault-free run's error."""
 CONTROLLER = ("ctpd", "default")
+"""The campaign's controller and preset unless ``canarm faults --controller`` names another."""
 TRAJECTORY = "circle"
 
 STATUSES = ("survived", "safe-stopped", "degraded", "crashed")
@@ -36,7 +37,9 @@ INITIAL_ERROR_RAD = (0.0, 0.0)
 
 @dataclass(frozen=True, slots=True)
 class CampaignRun:
-    """One run: a fault at one level (``faults`` in ``--fault`` syntax; empty: baseline)."""
+    """One run: a fault at one level (``faults`` in ``--fault`` syntax; empty: baseline),
+    with ``controller`` (any name host.controllers.resolve_controller takes) and its
+    ``preset``."""
 
     fault: str
     level: str
@@ -44,6 +47,8 @@ class CampaignRun:
     mode: str = "lockstep"
     duration_s: float = 4.0
     onset_s: float = 0.0
+    controller: str = CONTROLLER[0]
+    preset: str = CONTROLLER[1]
 
     @property
     def run_id(self) -> str:

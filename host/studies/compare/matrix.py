@@ -6,12 +6,13 @@ emulator world of each cell (``base = "default"`` plus the disturbance).
 from __future__ import annotations
 
 import json
+import re
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from host.controllers import CONTROLLERS
+from host.controllers import CONTROLLERS, resolve_controller
 from host.errors import CanarmError
 
 __all__ = [
@@ -95,17 +96,23 @@ class RunSpec:
     @property
     def run_id(self) -> str:
         me = f"{self.model_error:g}".replace(".", "p")
-        rid = f"{self.kind}-{self.controller}-{self.preset}-case{self.case}-{self.amplitude}-me{me}"
+        # A file controller's PATH.py:NAME as a file name (a built-in's name is one already)
+        name = re.sub(r"[^A-Za-z0-9._=-]+", "_", self.controller)
+        rid = f"{self.kind}-{name}-{self.preset}-case{self.case}-{self.amplitude}-me{me}"
         if self.overrides:
             rid += "-" + "-".join(f"{k}={v}" for k, v in self.overrides).replace(",", "_")
         return rid
 
 
 def _entries(names: Sequence[str] | None) -> list[tuple[str, str]]:
+    """(controller, preset) of each run of a cell: the built-ins (all, or those in
+    ``names``) in registry order, then the others ``names`` gives (an installed plugin's,
+    ``PATH.py:NAME``, ``MODULE:NAME``), in their order."""
+    chosen = [n for n in CONTROLLERS if names is None or n in names]
+    chosen += [n for n in dict.fromkeys(names or ()) if n not in CONTROLLERS]
     out: list[tuple[str, str]] = []
-    for name, entry in CONTROLLERS.items():
-        if names is not None and name not in names:
-            continue
+    for name in chosen:
+        entry = resolve_controller(name)
         presets = [p for p in ("paper", "tuned") if p in entry.presets] or [entry.default_preset]
         out.extend((name, p) for p in presets)
     return out
