@@ -506,3 +506,37 @@ def test_a_controller_persistently_over_its_period_stops_a_realtime_run(tmp_path
     assert metrics["stop_kind"] == "controller" and metrics["partial"] is True
     assert metrics["controller_overruns"] == 101 and metrics["cycles"] == 100
     assert "overran the 1 ms control period on 101 consecutive cycles" in metrics["stop_reason"]
+
+
+@pytest.mark.parametrize("command", ["play", "compare", "faults", "bench"])
+def test_every_command_refuses_a_bad_controller_in_one_line(command: str, tmp_path: Path) -> None:
+    from click.testing import CliRunner
+
+    from host.cli.main import main
+
+    args = [command, "--controller", "missing.py:PD", "--out", str(tmp_path / "out")]
+    result = CliRunner().invoke(main, args)
+    assert result.exit_code == 2
+    assert (
+        result.output.strip()
+        == "canarm: error: controller 'missing.py:PD': no such file missing.py"
+    )
+    assert not (tmp_path / "out").exists()  # refused before anything ran or was written
+
+
+@pytest.mark.crossprocess
+def test_a_fault_campaign_runs_a_user_controller(tmp_path: Path) -> None:
+    from host.cli.faults import faults_command
+    from host.studies.campaign import CampaignRun
+
+    spec = f"{EXAMPLE}:PD"
+    runs = [
+        CampaignRun("none", "baseline", "", duration_s=0.3),
+        CampaignRun("drop", "0.05", "drop=0.05", duration_s=0.3),
+    ]
+    assert faults_command(tmp_path, True, 2, runs=runs, controller=(spec, None)) == 0
+    report = (tmp_path / "report.md").read_text()
+    assert f"({spec} (default) on 'circle'" in report
+    stored = json.loads((tmp_path / "runs" / f"{runs[1].run_id}.json").read_text())
+    assert stored["spec"]["controller"] == [spec, "default"]
+    assert stored["spec"]["gains"]["origin"]["file"] == str(EXAMPLE)
