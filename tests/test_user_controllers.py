@@ -224,7 +224,7 @@ def test_entry_points_are_controllers_by_name_and_broken_ones_warn_once(
     assert "'plugin-broken' (no_such_plugin_module:PD, from canarm-test-plugins 1.0)" in text
     assert "ModuleNotFoundError" in text
     assert "'plugin-int'" in text and "is a int" in text
-    assert "'ctpd'" in text and "its name is a built-in" in text
+    assert "'ctpd'" in text and "its name is a built-in's" in text
     # the built-ins are untouched, and the plugins work by name
     assert resolve_controller("ctpd") is CONTROLLERS["ctpd"]
     ctrl = make_controller("plugin-pd", "default", ARM, {"kp": "10"})

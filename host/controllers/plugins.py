@@ -61,10 +61,12 @@ class UserController:
     def __init__(self, name: str, wrapped: object) -> None:
         self.name = name
         self.wrapped = wrapped
-        self.step = getattr(wrapped, "step")  # noqa: B009 (checked callable by the caller)
+        self.step = getattr(wrapped, "step")  # noqa: B009 (an object, to the type checker)
         self.reset = getattr(wrapped, "reset")  # noqa: B009
 
     def __getattr__(self, attr: str) -> Any:
+        if attr in UserController.__slots__:  # not set yet (a copy being made)
+            raise AttributeError(attr)
         return getattr(self.wrapped, attr)
 
 
@@ -185,9 +187,17 @@ def entry_point_controllers(refresh: bool = False) -> Mapping[str, ControllerEnt
         dist = getattr(ep, "dist", None)
         source = f"{ep.value}" + (f", from {dist.name} {dist.version}" if dist else "")
         label = f"controller plugin {ep.name!r} ({source})"
-        if ep.name in CONTROLLERS or ep.name in found or ":" in ep.name:
-            why = "a built-in" if ep.name in CONTROLLERS else "another plugin's or not a name"
-            _warn(f"{label} skipped: its name is {why}")
+        clash = (
+            "is a built-in's"
+            if ep.name in CONTROLLERS
+            else "is another plugin's"
+            if ep.name in found
+            else "has a ':' (a MODULE:NAME)"
+            if ":" in ep.name
+            else ""
+        )
+        if clash:
+            _warn(f"{label} skipped: its name {clash}")
             continue
         try:
             obj = ep.load()
