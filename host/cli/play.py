@@ -53,7 +53,12 @@ __all__ = ["PlayOptions", "play_cmd"]
     "corners blended) or monotone (smooth, no overshoot). Default: the file's "
     "'# interpolation:' line, else spline. Built-in trajectories ignore it.",
 )
-@click.option("--controller", default="ctpd", show_default=True, help="Controller name.")
+@click.option(
+    "--controller",
+    default="ctpd",
+    show_default=True,
+    help="Controller: a name (canarm controllers), or your own as PATH.py:NAME or MODULE:NAME.",
+)
 @click.option("--preset", default=None, help="Gain preset (default: the controller's first).")
 @click.option(
     "--scenario", default="default", show_default=True, help="Emulator scenario: name or TOML."
@@ -123,7 +128,8 @@ __all__ = ["PlayOptions", "play_cmd"]
     multiple=True,
     metavar="NAME=VALUE",
     help="Override a gain of the preset (repeatable), e.g. --set kd_per_s=40 (ctpd) or "
-    "--set kv_per_s=20,10 (at2fsmc, smc, nns-smc).",
+    "--set kv_per_s=20,10 (at2fsmc, smc, nns-smc); for your own NAME(model, **gains), a "
+    "keyword argument.",
 )
 @click.option(
     "--feedback-timeout",
@@ -352,7 +358,7 @@ def _play(o: PlayOptions) -> int:
             return EXIT_INTERRUPTED
         shield.writing()
         try:
-            return _write_results(o, result, ctrl.name, preset, traj.name, config)
+            return _write_results(o, result, plan.name, preset, traj.name, config)
         except KeyboardInterrupt:
             click.echo("canarm: writing the results abandoned; they may be incomplete", err=True)
             return EXIT_INTERRUPTED
