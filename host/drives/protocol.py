@@ -429,6 +429,8 @@ class DriveProtocol:
                 took = now - self._asked
                 avg = self.step_time_s
                 self.step_time_s = took if avg == 0.0 else avg + _STEP_TIME_WEIGHT * (took - avg)
+                if self._attempt:
+                    self._note_wait(now)
                 return None
             return _NO_FRAMES
         if done.status == SimStatus.MISSING_COMMANDS:
@@ -448,7 +450,10 @@ class DriveProtocol:
         self._attempt += 1
         self.stats.step_retries += 1
         self._asked = now
+        self._note_wait(now)
+        return self._attempt_frame()
+
+    def _note_wait(self, now: float) -> None:
         waited = now - self.step_began
         if waited > self.stats.longest_step_wait_s:
             self.stats.longest_step_wait_s = waited
-        return self._attempt_frame()
