@@ -1,6 +1,6 @@
 #!/usr/bin/env python3
 """Kill tests, scripted: kill the host or the emulator at a random moment of a real-time run,
-N times each, and check what the safety paths promise (issue 4's done-when).
+N times each, and check what the safety paths promise.
 
 host (``--what host``), in two set-ups per repetition pair:
   * spawned: ``canarm play --mode realtime`` starts its own emulator; SIGKILL the host. The

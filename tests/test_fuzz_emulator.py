@@ -1,4 +1,4 @@
-"""Property-based fuzzing of the emulator's frame handler (issue 4), with hypothesis.
+"""Property-based fuzzing of the emulator's frame handler, with hypothesis.
 
 Every example builds a fresh :class:`EmulatorCore` (scenarios ``default``, ``ideal``,
 ``case1`` and ``default`` with ``torque_limit_nm = inf``, ODrive's default, where only
@@ -44,7 +44,7 @@ total; each test gets a share and runs ``max_examples = ceil(share * CANARM_FUZZ
 MIN_OPS)`` examples of at least ``MIN_OPS`` frames each, so at least that many frames are
 fed (about 1.7 times as many in practice). The last test prints the counts (frames per
 test, steps by status, armed ticks, the largest torque per drive against its limit) and
-asserts the total. The documented full run (issue 4)::
+asserts the total. The documented full run::
 
     CANARM_FUZZ_FRAMES=100000 .venv/bin/python -m pytest tests/test_fuzz_emulator.py -q -s
 
