@@ -11,6 +11,7 @@ from __future__ import annotations
 import ast
 import importlib.util
 import math
+import re
 import struct
 import subprocess
 import sys
@@ -281,7 +282,30 @@ def test_a_reset_to_an_impossible_state_is_refused(virtual_channel: str) -> None
         assert core.arm_state.q1_rad == pytest.approx(load_scenario("default").initial.q1_rad)
 
 
-# --- the example itself ----------------------------------------------------------------------
+# --- the specification and the example themselves --------------------------------------------
+
+
+def test_the_specification_gives_the_dbcs_ids_and_bytes() -> None:
+    """docs/lockstep-protocol.md's frame tables and byte examples, against the DBC."""
+    text = (ROOT / "docs" / "lockstep-protocol.md").read_text(encoding="utf-8")
+    db = cantools.database.load_file(str(DBC_PATH))
+    assert isinstance(db, cantools.database.can.Database)
+    rows = re.findall(r"^\| `(\w+)` \| (0x[0-9A-F]+)", text, re.MULTILINE)
+    assert len(rows) >= 14
+    for name, number in rows:
+        dbc_name = name.replace("AxisN", "Axis0") if name.startswith("Sim_") else "Axis0_" + name
+        assert db.get_message_by_name(dbc_name).frame_id & 0x1FFFFFFF == int(number, 16), name
+    examples = [
+        ("Sim_Step", {"Step_Index": 1, "Dt_Us": 1000, "N_Commands": 10, "Flags": 0}),
+        ("Sim_Step_Done", {"Step_Index": 1, "Status": 0, "N_Frames": 6, "Reserved": 0}),
+        ("Axis1_Set_Input_Torque", {"Input_Torque": 0.5}),
+        ("Sim_Axis1_Init", {"Joint_Pos": -0.5, "Joint_Vel": 0.0}),
+        ("Axis0_Set_Controller_Mode", {"Control_Mode": 1, "Input_Mode": 1}),
+    ]
+    for name, signals in examples:
+        m = db.get_message_by_name(name)
+        line = f"{m.frame_id:X}".rjust(3, "0") + r"\s+" + m.encode(signals).hex(" ")
+        assert re.search(line, text), name
 
 
 def test_the_example_imports_nothing_of_canarm() -> None:

@@ -28,7 +28,8 @@ DBC_PATH = Path(__file__).resolve().parents[2] / "dbc" / "canarm.dbc"
 IDLE, CLOSED_LOOP, TORQUE, PASSTHROUGH = 1, 8, 1, 1  # Axis_State, Control_Mode, Input_Mode
 OK, MISSING_COMMANDS, REFUSED = 0, 1, {2: "OUT_OF_SEQUENCE", 3: "NOT_LOCKSTEP"}
 REPUBLISH = 0x1
-ANSWER = ("Get_Encoder_Estimates", "Sim_Truth", "Heartbeat")  # what a step's answer holds
+ENC = "Get_Encoder_Estimates"
+ANSWER = (ENC, "Sim_Truth", "Heartbeat")  # what a step's answer holds
 
 Estimates = dict[int, tuple[float, float, bytes]]
 """Per node: (position turns, velocity turns/s, the frame's 8 data bytes)."""
@@ -85,7 +86,7 @@ class ForeignHost:
         self.heard, kind = time.monotonic(), m.name.replace("Axis0_", "")
         if kind == "Heartbeat" and node is not None:
             self.heartbeats[node] = signals
-        elif kind == ANSWER[0] and node is not None:
+        elif kind == ENC and node is not None:
             self.latest[node] = (signals["Pos_Estimate"], signals["Vel_Estimate"], data)
             self.encoder_frames += 1
         return kind, node, signals, data
@@ -168,8 +169,8 @@ class ForeignHost:
             status, segment = self._answer(k, min(1.0, 0.02 * 2**attempt))
             if status == OK:
                 self.step_index = k
-                encoders = [(n, s, d) for (kind, n), (s, d) in segment.items() if kind == ANSWER[0]]
-                return {n: (s["Pos_Estimate"], s["Vel_Estimate"], d) for n, s, d in encoders}
+                enc = [(node, s, d) for (kind, node), (s, d) in segment.items() if kind == ENC]
+                return {node: (s["Pos_Estimate"], s["Vel_Estimate"], d) for node, s, d in enc}
             if status in REFUSED:
                 raise ProtocolError(f"the emulator refused step {k}: {REFUSED[status]}")
             if status == MISSING_COMMANDS:  # setpoints are idempotent: send them again
