@@ -204,7 +204,7 @@ class _OneLineErrors(click.Command):
     help="Inject seeded faults (over the scenario's [faults]): drop, drop_in, duplicate, "
     "reorder, corrupt, short_dlc, delay_s, jitter_s, bus_off, babble_hz, babble_id, "
     "babble_start_s, babble_duration_s, babble_count, encoder_noise_counts, stuck_encoder, "
-    "encoder_dropout, feedback_dropout, torque_limit, payload (drive_emulator/faults.py).",
+    "encoder_dropout, feedback_dropout, torque_limit, payload (docs/faults.md).",
 )
 @click.option(
     "--summary",
@@ -456,6 +456,9 @@ def _write_summary(
             "overruns": runner.overruns,
             "lost_periods": runner.lost_periods,
             "keepalives_sent": runner.keepalive.sent if runner.keepalive is not None else 0,
+            "keepalive_send_errors": (
+                runner.keepalive.send_errors if runner.keepalive is not None else 0
+            ),
         },
         "faults": core.faults.as_dict(),
         "fault_counts": core.fault_counts,

@@ -30,6 +30,7 @@ from typing import IO, Any
 import can
 
 from dbc import EchoFilter, Frame, SimEmulatorAlive
+from dbc.ids import SIM_GLOBAL_NODE, SIM_KIND_EMULATOR_ALIVE, sim_arbitration_id
 from dbc.transport.gcpause import CollectorPause
 from dbc.transport.message import echoes_own_frames, frame_from_message, message_from_frame
 from dbc.transport.udp import use_lockstep_spin
@@ -137,6 +138,8 @@ class EmulatorRunner:
         long as it lives (``_parent_gone``)."""
         self.keepalive: KeepAlive | None = None
         self._keepalive_wanted = lockstep and config.parent_pid is None
+        self.send_lock: threading.Lock | None = None
+        """Held around every send while the keep-alive thread sends too."""
 
     # --- lifecycle ----------------------------------------------------------------------
 
@@ -186,7 +189,8 @@ class EmulatorRunner:
             self.announce()
             if self.core.mode == TimeMode.LOCKSTEP:
                 if self._keepalive_wanted:
-                    self.keepalive = KeepAlive(self.bus, self.core)
+                    self.send_lock = threading.Lock()
+                    self.keepalive = KeepAlive(self.bus, self.core, self.send_lock)
                 return self._run_lockstep()
             return self._run_realtime()
         finally:
@@ -247,8 +251,13 @@ class EmulatorRunner:
         if self.pacer is not None:
             frames = self.pacer.paced(frames)
         for frame in frames:
+            lock = self.send_lock
             try:
-                self.bus.send(message_from_frame(frame))
+                if lock is None:
+                    self.bus.send(message_from_frame(frame))
+                else:
+                    with lock:
+                        self.bus.send(message_from_frame(frame))
             except can.CanError:
                 self.send_errors += 1
                 continue
@@ -282,6 +291,8 @@ class EmulatorRunner:
         msg = self.bus.recv(timeout)
         if msg is None:
             return False
+        if msg.arbitration_id == _EMULATOR_ALIVE_ID and self.keepalive is not None:
+            return True  # our own keep-alive (or another emulator's): nothing for the core
         echo = self._echo
         if echo is not None and echo.is_echo(
             msg.arbitration_id, bytes(msg.data), msg.is_remote_frame
@@ -379,6 +390,7 @@ class EmulatorRunner:
 
 KEEPALIVE_PERIOD_S = 0.1
 """How often a standalone lockstep emulator says it is there (Sim_Emulator_Alive)."""
+_EMULATOR_ALIVE_ID = sim_arbitration_id(SIM_GLOBAL_NODE, SIM_KIND_EMULATOR_ALIVE)
 
 
 class KeepAlive:
@@ -387,8 +399,15 @@ class KeepAlive:
     send is safe beside the main thread's), past fault injection and pacing: the frames are
     the bench's, not a drive's."""
 
-    def __init__(self, bus: can.BusABC, core: EmulatorCore, period_s: float = KEEPALIVE_PERIOD_S):
+    def __init__(
+        self,
+        bus: can.BusABC,
+        core: EmulatorCore,
+        lock: threading.Lock,
+        period_s: float = KEEPALIVE_PERIOD_S,
+    ) -> None:
         self._bus = bus
+        self._lock = lock
         self._core = core
         self._period_s = period_s
         self.sent = 0
@@ -404,7 +423,8 @@ class KeepAlive:
         while not self._halt.wait(self._period_s):
             frame = codec.encode(SimEmulatorAlive((self.sent + 1) & 0xFFFFFFFF, core.last_step))
             try:
-                self._bus.send(message_from_frame(frame))
+                with self._lock:
+                    self._bus.send(message_from_frame(frame))
             except (can.CanError, OSError):
                 self.send_errors += 1
                 continue

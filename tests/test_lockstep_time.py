@@ -16,18 +16,22 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 import uuid
 from pathlib import Path
 from typing import Any
 
+import can
 import numpy as np
 import pytest
 
-from dbc import SimStep
-from drive_emulator import load_scenario
+from dbc import Codec, SimStep
+from drive_emulator import EmulatorCore, load_scenario
+from drive_emulator.runner import EmulatorRunner, RunnerConfig
 from host.config import HostConfig
 from host.controllers.base import Controller, JointState, Reference
+from host.drives.client import ArmClient
 from host.drives.spawn import emulator_pids, fresh_local_bus
 from host.run.loop import RunSettings, run_loop
 from host.run.plan import plan_run
@@ -192,3 +196,65 @@ def test_an_attached_host_notices_a_killed_standalone_emulator(tmp_path: Path) -
     assert "--peer-timeout 1.5 s" in m["stop_reason"]
     frames = (tmp_path / "bus.log").read_text()
     assert " 18CA07E6#" in frames and " 18CA07E5#" in frames  # both sides' keep-alives
+
+
+def test_an_echoing_bus_hands_neither_side_its_own_keep_alives(virtual_channel: str) -> None:
+    """On a bus that echoes (python-can's virtual bus with receive_own_messages), each
+    side's own keep-alives come back: dropped as echoes, never counted as received, never
+    another host, and the host's are in its bus log once, as sent."""
+    import can
+
+
+    logged: list[can.Message] = []
+    ebus = can.Bus(interface="virtual", channel=virtual_channel, receive_own_messages=True)
+    hbus = can.Bus(interface="virtual", channel=virtual_channel, receive_own_messages=True)
+    core = EmulatorCore(load_scenario("ideal"), Codec(), "lockstep")
+    runner = EmulatorRunner(ebus, core, RunnerConfig(host_timeout_s=10.0, once=True))
+    thread = threading.Thread(target=runner.run, daemon=True)
+    thread.start()
+    client = ArmClient(hbus, HostConfig().joints, log=logged.append)
+    try:
+        client.start_keepalive(period_s=0.01)
+        client.wait_present(5.0)
+        while runner.keepalive is None or runner.keepalive.sent < 5:
+            client.poll(0.01)
+        while sum(m.arbitration_id == 0x18CA07E5 for m in logged) < 5:
+            client.poll(0.01)
+        client.stop_keepalive()
+    finally:
+        runner.request_stop()
+        thread.join(5.0)
+        hbus.shutdown()
+        ebus.shutdown()
+    host_alive = [m for m in logged if m.arbitration_id == 0x18CA07E5]
+    assert host_alive and all(not m.is_rx for m in host_alive)  # logged once each, as sent
+    assert client.stats.foreign_host_frames == 0
+    assert client.protocol.peer_heard > 0  # the emulator's keep-alives reached the host
+    # The emulator's own keep-alives never reached its core: all it was handed were the
+    # host's frames (heartbeat requests, keep-alives: liveness).
+    assert core.stats.frames_in == core.host_frames >= len(host_alive)
+    assert core.stats.foreign_frames == 0
+
+
+def test_a_batch_runs_step_limit_ends_a_run_on_a_wedged_emulator(virtual_channel: str) -> None:
+    """An emulator that lives but never answers a step would hold its run for ever; a batch
+    study's runs carry a limit (``max_step_wait_s``) and end as a bus error naming it."""
+    cfg = HostConfig()
+    settings = RunSettings(duration_s=0.05, max_step_wait_s=0.5)
+    plan = plan_run(cfg, settings, "ctpd")
+    with bench(load_scenario("ideal"), virtual_channel) as b:
+        handle = b.core.handle
+
+        def wedged(frame: Any) -> list[Any]:
+            msg = b.core.codec.decode(frame)
+            if isinstance(msg, SimStep) and msg.step_index >= 20:
+                return []  # alive, keeping alive, never answering
+            return handle(frame)
+
+        b.core.handle = wedged  # type: ignore[method-assign]
+        b.client.wait_present(5.0)
+        b.client.sim_reset(plan.ref.q[0], plan.ref.dq[0])
+        b.client.bring_up()
+        rec = run_loop(b.client, plan.controller, plan.ref, settings)
+    assert rec.partial and rec.cycles == 20
+    assert rec.stop_reason == "step 20: no answer within 0.5 s (the limit of a batch run)"

@@ -32,6 +32,7 @@ from host.cli.progress import bar, on_terminal
 from host.cli.summary import print_summary
 from host.config import HostConfig, check_joint_limits, load_host_config
 from host.controllers.overrides import parse_assignments
+from host.drives.client import PEER_TIMEOUT_S
 from host.errors import CanarmError
 from host.run.loop import RunSettings
 from host.run.output import plot_tracking, write_metrics, write_trace
@@ -141,10 +142,10 @@ __all__ = ["PlayOptions", "play_cmd"]
 @click.option(
     "--peer-timeout",
     type=FloatRange(0.2, 3600),
-    default=1.5,
-    show_default=True,
-    help="Lockstep on an attached emulator: stop when it is silent this long, s, its "
-    "keep-alives included (an emulator canarm starts is waited for while its process lives).",
+    default=None,
+    help="Lockstep on an attached emulator: stop when it is silent this long, s (default "
+    "1.5), its keep-alives included (an emulator canarm starts is waited for while its "
+    "process lives).",
 )
 @click.option(
     "--fault",
@@ -244,7 +245,7 @@ class PlayOptions:
     elbow: str
     gains: tuple[str, ...]
     feedback_timeout: float | None
-    peer_timeout: float
+    peer_timeout: float | None
     fault: str | None
     feedback_hold: float
     max_following_error: float | None
@@ -275,6 +276,11 @@ def _play(o: PlayOptions) -> int:
         )
     if o.rt_priority is not None and o.mode != "realtime":
         raise CanarmError("--rt-priority is for real-time runs: add --mode realtime")
+    if o.peer_timeout is not None and o.mode != "lockstep":
+        raise CanarmError(
+            "--peer-timeout is for lockstep runs: in real time --feedback-timeout and the "
+            "drives' watchdogs bound silence"
+        )
     if o.feedback_timeout is not None and o.mode == "lockstep":
         raise CanarmError(
             "--feedback-timeout is for real-time runs: a lockstep step waits while the "
@@ -291,7 +297,7 @@ def _play(o: PlayOptions) -> int:
         duration_s=duration_s,
         mode=o.mode,
         feedback_timeout_s=o.feedback_timeout,
-        peer_timeout_s=o.peer_timeout,
+        peer_timeout_s=o.peer_timeout if o.peer_timeout is not None else PEER_TIMEOUT_S,
         feedback_hold_s=o.feedback_hold,
         max_following_error_rad=o.max_following_error,
     )

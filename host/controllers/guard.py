@@ -35,6 +35,8 @@ def location(exc: BaseException) -> str:
     (not canarm's, the standard library's or an installed package's)."""
     libraries = _library_dirs()
     for frame in reversed(traceback.extract_tb(exc.__traceback__)):
+        if frame.filename.startswith("<"):  # <frozen ...>, <string>: no file of the user's
+            continue
         path = Path(frame.filename).resolve()
         if not any(lib in path.parents for lib in libraries):
             return f" ({path.name} line {frame.lineno})"

@@ -153,7 +153,7 @@ def _from_file(spec: str) -> ControllerEntry:
         sys.modules[modname] = module  # dataclasses and pickle look a class's module up
         try:
             found.loader.exec_module(module)
-        except Exception as exc:
+        except (Exception, SystemExit) as exc:  # a file that exits on import: one line too
             del sys.modules[modname]
             raise _import_failed(spec, text, exc) from None
     obj = _attribute(spec, module, attr)
@@ -164,7 +164,7 @@ def _from_module(spec: str) -> ControllerEntry:
     modname, _, attr = spec.rpartition(":")
     try:
         module = importlib.import_module(modname)
-    except Exception as exc:
+    except (Exception, SystemExit) as exc:
         raise _import_failed(spec, modname, exc) from None
     obj = _attribute(spec, module, attr)
     file = getattr(module, "__file__", None)

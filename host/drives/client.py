@@ -28,6 +28,7 @@ import can
 import numpy as np
 
 from dbc import AxisState, Codec, EchoFilter, Frame, Message, SimResetAck, SimStepDone
+from dbc.ids import SIM_GLOBAL_NODE, SIM_KIND_HOST_ALIVE, sim_arbitration_id
 from dbc.transport.message import echoes_own_frames, frame_from_message, message_from_frame
 from host.config import JointConfig
 from host.drives import axes as _axes
@@ -48,6 +49,7 @@ LONG_WAIT_S = 1.0
 _NOTICE_AFTER_S = (2.0, 5.0, 10.0)
 """When a long wait is reported (s into it), then every ``_NOTICE_EVERY_S``."""
 _NOTICE_EVERY_S = 10.0
+_HOST_ALIVE_ID = sim_arbitration_id(SIM_GLOBAL_NODE, SIM_KIND_HOST_ALIVE)
 KEEPALIVE_PERIOD_S = 0.1
 """How often a host attached to a lockstep emulator says it is there (Sim_Host_Alive)."""
 
@@ -96,6 +98,12 @@ class ArmClient:
         self.notice: Callable[[str], None] | None = None
         """Where a long lockstep wait is reported (one line now and then); None: nowhere."""
         self._keepalive: _KeepAlive | None = None
+        self._send_lock: threading.Lock | None = None
+        """Held around every send while the keep-alive thread sends too: not every
+        python-can interface is safe to send on from two threads."""
+        self.max_step_wait_s: float | None = None
+        """Give a lockstep step up after this long even while the emulator lives (None:
+        never); batch studies set it, so that a wedged emulator cannot hold a worker for ever."""
 
     @property
     def last_done(self) -> SimStepDone | None:
@@ -114,8 +122,13 @@ class ArmClient:
         cmsg = message_from_frame(frame)
         cmsg.channel = self._channel_name
         cmsg.timestamp = time.time()
+        lock = self._send_lock
         try:
-            self.bus.send(cmsg)
+            if lock is None:
+                self.bus.send(cmsg)
+            else:
+                with lock:
+                    self.bus.send(cmsg)
         except can.CanError as exc:
             self.stats.send_errors += 1
             raise BusError(f"sending a frame failed: {exc}") from exc
@@ -163,8 +176,12 @@ class ArmClient:
             raise BusError(f"receiving from the bus failed: {exc}") from exc
         if cmsg is None:
             return None
-        if self._keepalive is not None:
+        keepalive = self._keepalive
+        if keepalive is not None:
             self._take_keepalives()  # logged in the order sent and received
+            if cmsg.arbitration_id == _HOST_ALIVE_ID and bytes(cmsg.data[:4]) == keepalive.sender:
+                self.stats.echoes_dropped += 1  # our own keep-alive, back from the bus
+                return None
         echo = self._echo
         if echo is not None and echo.is_echo(
             cmsg.arbitration_id, bytes(cmsg.data), cmsg.is_remote_frame
@@ -373,7 +390,13 @@ class ArmClient:
             frame = proto.next_attempt(now)
 
     def _check_peer(self, step_index: int, now: float) -> None:
-        """BusError if the emulator this step waits for is gone."""
+        """BusError if the emulator this step waits for is gone (or, where a limit is set,
+        has not answered within it)."""
+        limit = self.max_step_wait_s
+        if limit is not None and now - self.protocol.step_began > limit:
+            raise BusError(
+                f"step {step_index}: no answer within {limit:g} s (the limit of a batch run)"
+            )
         alive = self.peer_alive
         if alive is not None:
             if not alive():
@@ -415,6 +438,7 @@ class ArmClient:
         ``stop_keepalive``: a standalone emulator then knows the host is there while its
         main thread is busy or paused (a breakpoint), and only its silence is a lost host."""
         if self._keepalive is None:
+            self._send_lock = threading.Lock()
             self._keepalive = _KeepAlive(self, period_s)
 
     def stop_keepalive(self) -> None:
@@ -422,7 +446,10 @@ class ArmClient:
         if keepalive is not None:
             keepalive.stop()
             self._take_keepalives()
+            self.stats.send_errors += keepalive.send_errors
             self._keepalive = None
+            self._send_lock = None
+            self.flush_log()  # the last ones too: the session's own flush may have run
 
     def _take_keepalives(self) -> None:
         """Count the keep-alives the thread sent and hand them to the log, in this thread."""
@@ -444,6 +471,8 @@ class _KeepAlive:
         self._client = client
         self._period_s = period_s
         self._halt = threading.Event()
+        self.sender = client.protocol.sender_id.to_bytes(4, "little")
+        """The first bytes of this host's keep-alives (Sender_Id): its echoes are dropped."""
         self._sent: queue.SimpleQueue[can.Message] = queue.SimpleQueue()
         self.send_errors = 0
         self._thread = threading.Thread(target=self._run, name="canarm keep-alive", daemon=True)
@@ -455,8 +484,13 @@ class _KeepAlive:
             cmsg = message_from_frame(client.protocol.host_alive_frame())
             cmsg.channel = client._channel_name
             cmsg.timestamp = time.time()
+            lock = client._send_lock
             try:
-                client.bus.send(cmsg)
+                if lock is None:
+                    client.bus.send(cmsg)
+                else:
+                    with lock:
+                        client.bus.send(cmsg)
             except (can.CanError, OSError):
                 self.send_errors += 1  # the main thread's own sends report a broken bus
                 continue

@@ -2,7 +2,7 @@
 
 The host knows the emulator only as a command line (``python -m drive_emulator``) and a bus:
 it never imports it. Each run gets a fresh interface-local multicast group and a port of
-its own, because runs that share a port hear each other (docs/local-bus.md).
+its own, because runs that share a port hear each other (docs/buses.md).
 """
 
 from __future__ import annotations

@@ -54,9 +54,12 @@ class RunSettings:
     """Real time: stop when the drives are silent this long (wall time). Default: 3
     heartbeat periods (0.3 s). A lockstep step has no such bound: it waits while the
     emulator lives (``peer_timeout_s``)."""
-    peer_timeout_s: float = 1.5
+    peer_timeout_s: float = 1.5  # host.drives.client.PEER_TIMEOUT_S
     """Lockstep, attached emulator: stop when it is silent this long, its keep-alives
     included (an emulator the host started is watched as a process instead)."""
+    max_step_wait_s: float | None = None
+    """Lockstep: give a step up after this long even while the emulator lives (None: wait
+    as long as it does; batch studies set a limit so that a wedged emulator ends its run)."""
     feedback_hold_s: float = 0.1
     """Run on extrapolated estimates for at most this long of missing encoder feedback, then
     stop (docs/faults.md: one heartbeat period, the drives' own watchdog timeout; at most
@@ -210,6 +213,7 @@ def run_loop(
     dt_us = settings.period_us
     lockstep = settings.mode == "lockstep"
     client.peer_timeout_s = settings.peer_timeout_s
+    client.max_step_wait_s = settings.max_step_wait_s
     q_meas = np.zeros(2)
     dq_meas = np.zeros(2)
     q_true = np.zeros(2)
@@ -321,7 +325,7 @@ def run_loop(
                 break
             if progress is not None:
                 progress(k + 1)
-            # The collector's turn (_gcpause.py): between steps in lockstep; in real time
+            # The collector's turn (dbc.transport.gcpause): between steps in lockstep; in real time
             # only with over half a period to spare before the next deadline.
             now = time.monotonic()
             if pause.due(now) and (lockstep or start + (k + 1) * dt - now > 0.5 * dt):

@@ -237,7 +237,7 @@ def run_session(
             bus = open_bus("udp_multicast", local.group, None, local.port)
             stack.callback(bus.shutdown)
         if settings.mode == "lockstep":
-            use_lockstep_spin(bus)  # udp: poll briefly before sleeping (_udpbus.py)
+            use_lockstep_spin(bus)  # udp: poll briefly before sleeping (dbc.transport.udp)
         channel_name = _log_channel(bus)
         log = None
         if log_bus:

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -18,7 +19,17 @@ from host.run.metrics import compute_metrics, hf_power_fraction
 from host.run.plan import plan_run
 from host.run.session import BusChoice, SessionResult, run_session
 
-__all__ = ["UNSTABLE_ERROR_M", "WINDOW_S", "record_metrics", "run_through_bench"]
+__all__ = [
+    "BATCH_STEP_WAIT_S",
+    "UNSTABLE_ERROR_M",
+    "WINDOW_S",
+    "record_metrics",
+    "run_through_bench",
+]
+
+BATCH_STEP_WAIT_S = 120.0
+"""A batch run's longest wait for one lockstep step (a step takes about a millisecond; a
+paused or starved emulator is waited for, one that is wedged ends its run as an error)."""
 
 WINDOW_S = (8.0, 10.0)
 """The paper's evaluation window (s): the windowed metrics are taken over it."""
@@ -98,6 +109,8 @@ def run_through_bench(
     with controller diagnostics recorded; ``work`` gets the emulator's log. Raises
     CanarmError when the run cannot start. Shared by ``compare`` and ``sweep``."""
     host = host or HostConfig()
+    if settings.max_step_wait_s is None:  # no worker waits for ever on a wedged emulator
+        settings = replace(settings, max_step_wait_s=BATCH_STEP_WAIT_S)
     plan = plan_run(host, settings, controller, preset, overrides, trajectory, model_error)
     work.mkdir(parents=True, exist_ok=True)
     return run_session(
