@@ -89,6 +89,9 @@ class RunnerConfig:
     """Pace every frame at its wire time on a bus of this bitrate (see pacing.py)."""
     truth_record_path: Path | None = None
     """Where the truth frames a host asks to keep off the bus go (host/run/truth.py)."""
+    keepalive: bool | None = None
+    """Send lockstep keep-alives (Sim_Emulator_Alive); None: when standalone (no
+    ``parent_pid``), as a host attached to it needs them."""
 
 
 _IDLE_WAIT_S = 0.01
@@ -137,7 +140,6 @@ class EmulatorRunner:
         """Host silence is no loss: a lockstep host this process was started by is there as
         long as it lives (``_parent_gone``)."""
         self.keepalive: KeepAlive | None = None
-        self._keepalive_wanted = lockstep and config.parent_pid is None
         self.send_lock: threading.Lock | None = None
         """Held around every send while the keep-alive thread sends too."""
 
@@ -188,7 +190,10 @@ class EmulatorRunner:
         try:
             self.announce()
             if self.core.mode == TimeMode.LOCKSTEP:
-                if self._keepalive_wanted:
+                wanted = self.config.keepalive
+                if wanted is None:
+                    wanted = self.config.parent_pid is None
+                if wanted:
                     self.send_lock = threading.Lock()
                     self.keepalive = KeepAlive(self.bus, self.core, self.send_lock)
                 return self._run_lockstep()

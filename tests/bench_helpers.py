@@ -65,7 +65,10 @@ def bench(
     faults: FaultSpec | None = None,
     pace_bitrate: int | None = None,
     truth_record: Path | None = None,
+    keepalive: bool = False,
 ) -> Iterator[Bench]:
+    """Host and emulator back to back on a virtual bus; the emulator sends no lockstep
+    keep-alives unless asked (frame counts stay those of the protocol alone)."""
     ebus: can.BusABC = can.Bus(interface="virtual", channel=channel)
     hbus: can.BusABC = can.Bus(interface="virtual", channel=channel)
     if drop_emulator_every:
@@ -82,6 +85,7 @@ def bench(
             faults=faults or FaultSpec(),
             pace_bitrate=pace_bitrate,
             truth_record_path=truth_record,
+            keepalive=keepalive,
         ),
     )
     thread = threading.Thread(target=runner.run, daemon=True)

@@ -68,8 +68,10 @@ def _play_in_process(pause: str) -> tuple[Any, Any]:
     cfg = HostConfig()
     settings = RunSettings(duration_s=0.2)
     plan = plan_run(cfg, settings, "ctpd")
-    with bench(load_scenario("default"), f"lockstep-time-{uuid.uuid4().hex}") as b:
-        b.runner.config = type(b.runner.config)(host_timeout_s=1.0, once=True)
+    with bench(
+        load_scenario("default"), f"lockstep-time-{uuid.uuid4().hex}", keepalive=True
+    ) as b:
+        b.runner.config = type(b.runner.config)(host_timeout_s=1.0, once=True, keepalive=True)
         if pause == "emulator":
             handle = b.core.handle
 

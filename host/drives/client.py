@@ -19,7 +19,6 @@ Rules it follows, from real setups:
 
 from __future__ import annotations
 
-import queue
 import threading
 import time
 from collections.abc import Callable, Sequence
@@ -28,11 +27,11 @@ import can
 import numpy as np
 
 from dbc import AxisState, Codec, EchoFilter, Frame, Message, SimResetAck, SimStepDone
-from dbc.ids import SIM_GLOBAL_NODE, SIM_KIND_HOST_ALIVE, sim_arbitration_id
 from dbc.transport.message import echoes_own_frames, frame_from_message, message_from_frame
 from host.config import JointConfig
 from host.drives import axes as _axes
 from host.drives.axes import AxisView, ClientStats
+from host.drives.keepalive import HOST_ALIVE_ID, KEEPALIVE_PERIOD_S, KeepAlive, notice_due
 from host.drives.presence import PresenceWait
 from host.drives.protocol import DriveProtocol, TorqueNotEncoded
 from host.errors import BusError, DriveNotFound
@@ -46,12 +45,6 @@ PEER_TIMEOUT_S = 1.5
 """An attached lockstep emulator silent this long (its 0.1 s keep-alives included) is gone."""
 LONG_WAIT_S = 1.0
 """A lockstep step answered later than this is a long wait: counted, and noticed."""
-_NOTICE_AFTER_S = (2.0, 5.0, 10.0)
-"""When a long wait is reported (s into it), then every ``_NOTICE_EVERY_S``."""
-_NOTICE_EVERY_S = 10.0
-_HOST_ALIVE_ID = sim_arbitration_id(SIM_GLOBAL_NODE, SIM_KIND_HOST_ALIVE)
-KEEPALIVE_PERIOD_S = 0.1
-"""How often a host attached to a lockstep emulator says it is there (Sim_Host_Alive)."""
 
 
 def _never() -> bool:
@@ -97,7 +90,7 @@ class ArmClient:
         may be silent, its keep-alives (Sim_Emulator_Alive) included, before it is gone."""
         self.notice: Callable[[str], None] | None = None
         """Where a long lockstep wait is reported (one line now and then); None: nowhere."""
-        self._keepalive: _KeepAlive | None = None
+        self._keepalive: KeepAlive | None = None
         self._send_lock: threading.Lock | None = None
         """Held around every send while the keep-alive thread sends too: not every
         python-can interface is safe to send on from two threads."""
@@ -179,7 +172,7 @@ class ArmClient:
         keepalive = self._keepalive
         if keepalive is not None:
             self._take_keepalives()  # logged in the order sent and received
-            if cmsg.arbitration_id == _HOST_ALIVE_ID and bytes(cmsg.data[:4]) == keepalive.sender:
+            if cmsg.arbitration_id == HOST_ALIVE_ID and bytes(cmsg.data[:4]) == keepalive.sender:
                 self.stats.echoes_dropped += 1  # our own keep-alive, back from the bus
                 return None
         echo = self._echo
@@ -410,14 +403,9 @@ class ArmClient:
             )
 
     def _maybe_notice(self, step_index: int, now: float, notices: int) -> int:
-        """Report a long wait at 2, 5 and 10 s into it, then every 10 s; the notices made."""
+        """Report a long wait now and then (``notice_due``); the notices made."""
         waited = now - self.protocol.step_began
-        due = (
-            _NOTICE_AFTER_S[notices]
-            if notices < len(_NOTICE_AFTER_S)
-            else _NOTICE_AFTER_S[-1] + _NOTICE_EVERY_S * (notices - len(_NOTICE_AFTER_S) + 1)
-        )
-        if waited < due:
+        if waited < notice_due(notices):
             return notices
         stopped = self.peer_stopped is not None and self.peer_stopped()
         why = " (its process is stopped: SIGSTOP or a debugger)" if stopped else ""
@@ -439,7 +427,7 @@ class ArmClient:
         main thread is busy or paused (a breakpoint), and only its silence is a lost host."""
         if self._keepalive is None:
             self._send_lock = threading.Lock()
-            self._keepalive = _KeepAlive(self, period_s)
+            self._keepalive = KeepAlive(self, period_s)
 
     def stop_keepalive(self) -> None:
         keepalive = self._keepalive
@@ -460,48 +448,3 @@ class ArmClient:
             self.stats.frames_sent += 1
             if self._log is not None:
                 self._to_log(cmsg)
-
-
-class _KeepAlive:
-    """The thread that sends a client's Sim_Host_Alive frames. It sends on the client's bus
-    directly (python-can's send is safe beside the main thread's) and leaves the frames it
-    sent for the main thread to log."""
-
-    def __init__(self, client: ArmClient, period_s: float) -> None:
-        self._client = client
-        self._period_s = period_s
-        self._halt = threading.Event()
-        self.sender = client.protocol.sender_id.to_bytes(4, "little")
-        """The first bytes of this host's keep-alives (Sender_Id): its echoes are dropped."""
-        self._sent: queue.SimpleQueue[can.Message] = queue.SimpleQueue()
-        self.send_errors = 0
-        self._thread = threading.Thread(target=self._run, name="canarm keep-alive", daemon=True)
-        self._thread.start()
-
-    def _run(self) -> None:
-        client = self._client
-        while not self._halt.wait(self._period_s):
-            cmsg = message_from_frame(client.protocol.host_alive_frame())
-            cmsg.channel = client._channel_name
-            cmsg.timestamp = time.time()
-            lock = client._send_lock
-            try:
-                if lock is None:
-                    client.bus.send(cmsg)
-                else:
-                    with lock:
-                        client.bus.send(cmsg)
-            except (can.CanError, OSError):
-                self.send_errors += 1  # the main thread's own sends report a broken bus
-                continue
-            self._sent.put(cmsg)
-
-    def take_sent(self) -> list[can.Message]:
-        sent = []
-        while not self._sent.empty():
-            sent.append(self._sent.get_nowait())
-        return sent
-
-    def stop(self) -> None:
-        self._halt.set()
-        self._thread.join(timeout=2.0)
