@@ -272,6 +272,8 @@ def main(
         world = load_scenario(scenario)
     except ScenarioError as exc:
         raise click.UsageError(str(exc)) from None
+    for line in world.warnings:
+        print(f"canarm-drive: warning: {line}", file=sys.stderr, flush=True)
     node_ids = _parse_nodes(nodes)
     if node_ids is not None:
         if len(node_ids) != len(world.drives):
@@ -395,10 +397,31 @@ def main(
         f"send errors {runner.send_errors}, overruns {runner.overruns}, "
         f"periods lost {runner.lost_periods}"
         + (f", faults injected {injected}" if core.faults.any else "")
-        + (_wire_summary(runner.pacer) if runner.pacer is not None else ""),
+        + (_wire_summary(runner.pacer) if runner.pacer is not None else "")
+        + _limits_summary(core),
         file=sys.stderr,
         flush=True,
     )
+
+
+def _limits_summary(core: EmulatorCore) -> str:
+    """``, torque limited: node 0 120 cycles (torque limit 120), ...`` or nothing."""
+    parts = []
+    for node, c in core.drive_limits().items():
+        if c["torque_limited_cycles"] or c["absurd_commands"]:
+            causes = ", ".join(
+                f"{name} {c[key]}"
+                for name, key in (
+                    ("velocity limiter", "vel_limiter_cycles"),
+                    ("torque limit", "torque_limit_cycles"),
+                    ("current limit", "current_limit_cycles"),
+                )
+                if c[key]
+            )
+            if c["absurd_commands"]:
+                causes += (", " if causes else "") + f"{c['absurd_commands']} absurd commands"
+            parts.append(f"node {node} {c['torque_limited_cycles']} cycles ({causes})")
+    return f", torque limited: {'; '.join(parts)}" if parts else ""
 
 
 BUS_CHECK_S = 0.2
@@ -463,6 +486,8 @@ def _write_summary(
             {"node": e.node_id, "t_s": e.time_us * 1e-6, "errors": e.errors, "reason": e.reason}
             for e in core.disarms
         ],
+        "drive_limits": core.drive_limits(),
+        "warnings": list(core.scenario.warnings),
     }
     try:
         fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)

@@ -40,7 +40,14 @@ from .arm import ArmState, PymunkArm
 from .faults import BusOffSchedule, DriveFaultPlan, FaultSpec, FeedbackDelay, new_counts
 from .records import DisarmEvent, EmulatorStats, TimeMode
 from .scenario import Scenario
-from .slots import COMMANDS, AxisSlot, apply_command, telemetry_frame, truth_frame
+from .slots import (
+    COMMANDS,
+    AxisSlot,
+    apply_command,
+    limit_counts,
+    telemetry_frame,
+    truth_frame,
+)
 
 if TYPE_CHECKING:
     from .fast_substeps import Substeps
@@ -174,6 +181,7 @@ class EmulatorCore:
         for slot in self._slot_list:
             slot.axis.reset()
             slot.armed = False
+            slot.limited = [0, 0, 0, 0]
             self._arm.set_brake(slot.joint_index, slot.spec.brake_torque_nm)  # idle: held
             # A zero-length tick primes the absolute encoder's estimator at the new position.
             slot.axis.step(SensorInputs(slot.spec.motor_angle_rad(joints[slot.joint_index])), 0.0)
@@ -239,6 +247,11 @@ class EmulatorCore:
             self._note_disarms()
         return []
 
+    def drive_limits(self) -> dict[str, dict[str, int]]:
+        """Per node (as a string, the JSON key): how often its drive limited the torque
+        (:func:`drive_emulator.slots.limit_counts`)."""
+        return {str(slot.spec.node_id): limit_counts(slot) for slot in self._slot_list}
+
     def announce(self) -> list[Frame]:
         """Frames to send at power-on: one heartbeat per axis."""
         return self._count_out(
@@ -258,8 +271,15 @@ class EmulatorCore:
             if armed != slot.armed:
                 slot.armed = armed
                 if not armed:
-                    errors = int(slot.axis.status.active_errors)
-                    self.disarms.append(DisarmEvent(slot.spec.node_id, self.time_us, errors))
+                    status = slot.axis.status
+                    self.disarms.append(
+                        DisarmEvent(
+                            slot.spec.node_id,
+                            self.time_us,
+                            int(status.active_errors),
+                            status.refused_since_accepted,
+                        )
+                    )
 
     def _count_out(self, frames: list[Frame]) -> list[Frame]:
         self.stats.frames_out += len(frames)
@@ -477,6 +497,10 @@ class EmulatorCore:
                     force = (fx, fy)
             joints[0], joints[1], _, _ = arm.advance(tau[0], tau[1], h, force)
         self.time_us += dt_us
+        for slot in slots:
+            cause = slot.axis.torque_limit_cause()
+            if cause:
+                slot.limited[cause] += 1
         self._note_disarms()
 
 

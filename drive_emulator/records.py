@@ -41,11 +41,18 @@ class DisarmEvent:
     node_id: int
     time_us: int
     errors: int
+    refused_commands: int = 0
+    """Commands the axis refused since it last accepted one: a watchdog that expired after
+    them was starved by refusals, not by a silent host."""
 
     @property
     def reason(self) -> str:
-        """The error names, or ``requested`` for a disarm without an error (IDLE asked for)."""
+        """The error names, or ``requested`` for a disarm without an error (IDLE asked for);
+        a watchdog expiry after refused commands says so."""
         if not self.errors:
             return "requested"
         names = [e.name or hex(e.value) for e in AxisError if e.value and self.errors & e.value]
-        return "|".join(names) or hex(self.errors)
+        text = "|".join(names) or hex(self.errors)
+        if self.refused_commands and self.errors & AxisError.WATCHDOG_TIMER_EXPIRED:
+            text += f" after {self.refused_commands} refused command(s)"
+        return text

@@ -111,6 +111,8 @@ class Scenario:
     encoder_period_s: float = 0.001
     heartbeat_period_s: float = 0.1
     faults: FaultSpec = FaultSpec()
+    warnings: tuple[str, ...] = ()
+    """What loading found worth a word but not an error (the emulator prints each line)."""
 
     def drive_for_node(self, node_id: int) -> DriveSpec | None:
         for drive in self.drives:
@@ -130,8 +132,9 @@ def load_scenario(spec: str | Path) -> Scenario:
     """Load a built-in scenario by name, or a scenario TOML file by path.
 
     A file may start from another scenario with ``base = "default"`` (a built-in name, or a
-    path relative to the file): its tables are merged key by key over the base's, and an
-    array of tables it gives (``[[drive]]``, ``[[disturbance]]``) replaces the base's.
+    path relative to the file): its tables are merged key by key over the base's; its n-th
+    ``[[drive]]`` is merged key by key (``[drive.firmware]`` too) over the base's n-th drive,
+    so a drive keeps every key the file does not set; ``[[disturbance]]`` replaces the base's.
     """
     data, source = _load_raw(spec, relative_to=None, seen=())
     return parse_scenario(data, source)
@@ -182,9 +185,49 @@ def _merge(base: dict[str, Any], over: Mapping[str, Any]) -> dict[str, Any]:
     for key, value in over.items():
         if isinstance(value, Mapping) and isinstance(out.get(key), Mapping):
             out[key] = _merge(dict(out[key]), value)
+        elif key == "drive" and isinstance(value, list) and isinstance(out.get(key), list):
+            out[key] = _merge_drives(out[key], value)
         else:
             out[key] = value
     return out
+
+
+def _merge_drives(base: list[Any], over: list[Any]) -> list[Any]:
+    """Drive by drive, in order: the file's n-th over the base's n-th (a table over a table,
+    key by key); the base's further drives stay, the file's further drives are new."""
+    merged = [
+        _merge(dict(b), o) if isinstance(b, Mapping) and isinstance(o, Mapping) else o
+        for b, o in zip(base, over, strict=False)
+    ]
+    return merged + list(over[len(base) :]) + list(base[len(over) :])
+
+
+FACTORY_LIMITS = {
+    "vel_limit_rad_s": "12.57 rad/s (2 turn/s)",
+    "enable_torque_mode_vel_limit": "true (torque capped at vel_gain*(vel_limit - vel))",
+    "current_limit_a": "10 A",
+}
+"""[drive.firmware] keys whose ODrive factory default limits motion: a drive that leaves one
+unset (no base drive gives it) is named in a load warning."""
+
+
+def _factory_limit_warning(raw_drives: list[Any], source: str) -> str | None:
+    """One line naming each drive's firmware keys left at limiting factory defaults (the
+    tables are the ones :func:`_drive` accepted)."""
+    parts = []
+    for i, table in enumerate(raw_drives):
+        firmware = table.get("firmware", {})
+        unset = [k for k in FACTORY_LIMITS if k not in firmware]
+        if unset:
+            keys = ", ".join(f"{k} = {FACTORY_LIMITS[k]}" for k in unset)
+            parts.append(f"drive[{i}] (node {table.get('node_id')}) {keys}")
+    if not parts:
+        return None
+    return (
+        f"{source}: [drive.firmware] left at ODrive's factory defaults, which limit motion: "
+        + "; ".join(parts)
+        + " (set them to silence this)"
+    )
 
 
 def _link(table: Mapping[str, Any], where: str) -> LinkSpec:
@@ -356,6 +399,7 @@ def parse_scenario(data: Mapping[str, Any], source: str = "scenario") -> Scenari
     if not isinstance(raw_drives, list) or not raw_drives:
         raise ScenarioError(f"{source}: needs at least one [[drive]] table")
     drives = tuple(_drive(d, f"{source}: drive[{i}]") for i, d in enumerate(raw_drives))
+    warning = _factory_limit_warning(raw_drives, source)
     nodes = [d.node_id for d in drives]
     if len(set(nodes)) != len(nodes):
         raise ScenarioError(f"{source}: two drives share a node_id ({nodes})")
@@ -410,4 +454,5 @@ def parse_scenario(data: Mapping[str, Any], source: str = "scenario") -> Scenari
         encoder_period_s=encoder_period,
         heartbeat_period_s=heartbeat_period,
         faults=faults,
+        warnings=(warning,) if warning is not None else (),
     )

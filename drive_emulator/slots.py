@@ -31,12 +31,24 @@ from dbc import (
     ids,
 )
 from firmware_model import Axis
+from firmware_model.axis import (
+    LIMITED_BY_CURRENT_LIMIT,
+    LIMITED_BY_TORQUE_LIMIT,
+    LIMITED_BY_VEL_LIMITER,
+)
 
 from .arm import ArmState
 from .faults import AxisFaults
 from .scenario import DriveSpec
 
-__all__ = ["COMMANDS", "AxisSlot", "apply_command", "telemetry_frame", "truth_frame"]
+__all__ = [
+    "COMMANDS",
+    "AxisSlot",
+    "apply_command",
+    "limit_counts",
+    "telemetry_frame",
+    "truth_frame",
+]
 
 
 COMMANDS: dict[type, Callable[[Axis, Any], None]] = {
@@ -66,7 +78,7 @@ def apply_command(axis: Axis, msg: object) -> bool:
 class AxisSlot:
     """One drive: its spec, its firmware, its place in the arm and its injected faults."""
 
-    __slots__ = ("spec", "axis", "joint_index", "faults", "armed")
+    __slots__ = ("spec", "axis", "joint_index", "faults", "armed", "limited")
 
     def __init__(self, spec: DriveSpec) -> None:
         self.spec = spec
@@ -74,6 +86,33 @@ class AxisSlot:
         self.joint_index = spec.joint - 1
         self.faults: AxisFaults | None = None
         self.armed = False
+        self.limited = [0, 0, 0, 0]
+        """Periods whose last tick limited the torque, by ``Axis.torque_limit_cause``."""
+
+
+def limit_counts(slot: AxisSlot) -> dict[str, int]:
+    """How often the slot's drive limited the torque since the last reset.
+
+    ``torque_limited_cycles`` counts the periods (a lockstep step, or a real-time encoder
+    period) whose last firmware tick limited the torque, split by cause
+    (``vel_limiter_cycles``: the torque-mode velocity limiter, ``torque_limit_cycles``,
+    ``current_limit_cycles``); ``current_limit_ticks`` counts every tick at the current
+    limit; the command counts are the firmware's (``over_limit_commands``: beyond the
+    effective torque limit, clamped; ``absurd_commands``: of those, beyond the absurd
+    threshold; ``rejected_commands``: refused).
+    """
+    s = slot.axis.status
+    by = slot.limited
+    return {
+        "torque_limited_cycles": by[1] + by[2] + by[3],
+        "vel_limiter_cycles": by[LIMITED_BY_VEL_LIMITER],
+        "torque_limit_cycles": by[LIMITED_BY_TORQUE_LIMIT],
+        "current_limit_cycles": by[LIMITED_BY_CURRENT_LIMIT],
+        "current_limit_ticks": s.current_limit_hits,
+        "over_limit_commands": s.over_limit_commands,
+        "absurd_commands": s.absurd_commands,
+        "rejected_commands": s.rejected_commands,
+    }
 
 
 def telemetry_frame(codec: Codec, slot: AxisSlot, cmd_id: int) -> Frame | None:

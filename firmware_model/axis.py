@@ -20,7 +20,15 @@ from .encoder import PllEstimator
 from .enums import AxisError, AxisState, ControlMode, InputMode, ProcedureResult
 from .states import Transition, transition
 
-__all__ = ["Axis", "SensorInputs", "AxisOutputs", "AxisStatus"]
+__all__ = [
+    "Axis",
+    "SensorInputs",
+    "AxisOutputs",
+    "AxisStatus",
+    "LIMITED_BY_VEL_LIMITER",
+    "LIMITED_BY_TORQUE_LIMIT",
+    "LIMITED_BY_CURRENT_LIMIT",
+]
 
 _TWO_PI = 2.0 * math.pi
 
@@ -46,6 +54,13 @@ _R_SUCCESS = int(ProcedureResult.SUCCESS)
 _R_BUSY = int(ProcedureResult.BUSY)
 _R_DISARMED = int(ProcedureResult.DISARMED)
 _R_INVALID_STATE = int(ProcedureResult.INVALID_STATE)
+
+LIMITED_BY_VEL_LIMITER = 1
+"""The torque-mode velocity limiter (``enable_torque_mode_vel_limit``) cut the torque."""
+LIMITED_BY_TORQUE_LIMIT = 2
+"""The torque was clamped at ``torque_limit_nm``."""
+LIMITED_BY_CURRENT_LIMIT = 3
+"""The current setpoint was clamped at the current limit."""
 
 _INTEGRATOR_DECAY_WHEN_LIMITED = 0.99
 """ODrive ``controller.cpp``: ``vel_integrator_torque_ *= 0.99f`` per tick while limited."""
@@ -99,6 +114,12 @@ class AxisStatus:
     current_limit_hits: int
     vel_limit_rad_s: float
     current_limit_a: float
+    over_limit_commands: int = 0
+    """Torque commands (or feed-forwards) beyond the effective torque limit: clamped."""
+    absurd_commands: int = 0
+    """Of those, the ones beyond the absurd threshold (clamped on receipt)."""
+    refused_since_accepted: int = 0
+    """Commands refused since the last one accepted (a starved watchdog's likely cause)."""
 
 
 _IDLE_OUTPUTS = AxisOutputs(motor_torque_nm=0.0, armed=False, current_limited=False)
@@ -124,12 +145,18 @@ class Axis:
        (ODrive's overspeed check).
 
     Command policy (what a bad value does). Each refused command leaves every setpoint, mode and
-    limit exactly as it was, adds one to ``status.rejected_commands`` and does NOT feed the
+    limit exactly as it was, adds one to ``status.rejected_commands`` (and to
+    ``refused_since_accepted``, which the next accepted command clears) and does NOT feed the
     watchdog, so a host that sends only garbage is disarmed by the watchdog:
 
-    * ``set_input_torque`` / any ``torque_ff_nm``: NaN, +-inf or ``|value| > absurd threshold``
-      (``AxisConfig.absurd_torque_threshold_nm``) is refused. In-range values above the limits
-      are accepted and clamped by the torque path, as on a real drive.
+    * ``set_input_torque`` / any ``torque_ff_nm``: NaN or +-inf is refused. Any finite value
+      is accepted and feeds the watchdog, as on ODrive (its CAN handler stores the float and
+      feeds the watchdog, ``Controller::update`` clamps the torque to its limit): a value
+      beyond the effective torque limit counts in ``over_limit_commands`` and is clamped by
+      the torque path; one beyond the absurd threshold
+      (``AxisConfig.absurd_torque_threshold_nm``) counts in ``absurd_commands`` too and is
+      stored clamped to +-the effective limit (which the torque path gives alike in torque
+      control, and keeps inf out of the ramp and feed-forward arithmetic).
     * ``set_input_vel`` / ``set_input_pos``: a non-finite position, velocity or feed-forward is
       refused (the whole frame: no field of a refused frame is applied).
     * ``set_limits``: a NaN or negative velocity limit (``+inf`` disables it, as in ODrive), or
@@ -191,6 +218,7 @@ class Axis:
         self._wd_limit = cfg.watchdog_timeout_s * (1.0 - _WATCHDOG_REL_TOL)
         self._vbus = cfg.bus_voltage_v
         self._absurd_torque = cfg.absurd_torque_threshold_nm
+        self._effective_limit = cfg.effective_torque_limit_nm
         self._pll = PllEstimator(cfg.encoder_cpr, cfg.encoder_pll_bandwidth_rad_s)
         self.reset()
 
@@ -222,6 +250,9 @@ class Axis:
         self._iq = 0.0
         self._wd_elapsed = 0.0
         self._rejected = 0
+        self._refused_run = 0
+        self._over_limit = 0
+        self._absurd = 0
         self._limit_hits = 0
         self._alpha_dt = -1.0
         self._alpha = 0.0
@@ -240,12 +271,12 @@ class Axis:
         """``Set_Axis_State``. Never raises; see :mod:`firmware_model.states`."""
         outcome = transition(self._state, state)
         if outcome is Transition.REFUSE:
-            self._rejected += 1
+            self._refuse()
             if self._state == _CLOSED_LOOP:
                 self._disarm()
             self._procedure = _R_INVALID_STATE
             return
-        self._wd_elapsed = 0.0
+        self._accept()
         if outcome is Transition.STAY:
             return
         if outcome is Transition.STARTUP:
@@ -262,10 +293,10 @@ class Axis:
     def set_controller_mode(self, control_mode: int, input_mode: int) -> None:
         """``Set_Controller_Mode``: unemulated modes are refused with BAD_CONFIG."""
         if control_mode not in SUPPORTED_CONTROL_MODES or input_mode not in SUPPORTED_INPUT_MODES:
-            self._rejected += 1
+            self._refuse()
             self._raise(_E_BAD_CONFIG)
             return
-        self._wd_elapsed = 0.0
+        self._accept()
         new_control = int(control_mode)
         new_input = int(input_mode)
         if (
@@ -284,34 +315,32 @@ class Axis:
 
     def set_input_torque(self, torque_nm: float) -> None:
         """``Set_Input_Torque``."""
-        if not self._torque_ok(torque_nm):
-            self._rejected += 1
+        if not _finite(torque_nm):
+            self._refuse()
             return
-        self._wd_elapsed = 0.0
-        self._input_torque = torque_nm
+        self._accept()
+        self._input_torque = self._torque_in(torque_nm)
 
     def set_input_vel(self, velocity_rad_s: float, torque_ff_nm: float) -> None:
         """``Set_Input_Vel``: velocity setpoint and torque feed-forward."""
-        if not (_finite(velocity_rad_s) and self._torque_ok(torque_ff_nm)):
-            self._rejected += 1
+        if not (_finite(velocity_rad_s) and _finite(torque_ff_nm)):
+            self._refuse()
             return
-        self._wd_elapsed = 0.0
+        self._accept()
         self._input_vel = velocity_rad_s
-        self._input_torque = torque_ff_nm
+        self._input_torque = self._torque_in(torque_ff_nm)
 
     def set_input_pos(
         self, position_rad: float, velocity_ff_rad_s: float, torque_ff_nm: float
     ) -> None:
         """``Set_Input_Pos``: position setpoint with velocity and torque feed-forward."""
-        if not (
-            _finite(position_rad) and _finite(velocity_ff_rad_s) and self._torque_ok(torque_ff_nm)
-        ):
-            self._rejected += 1
+        if not (_finite(position_rad) and _finite(velocity_ff_rad_s) and _finite(torque_ff_nm)):
+            self._refuse()
             return
-        self._wd_elapsed = 0.0
+        self._accept()
         self._input_pos = position_rad
         self._input_vel = velocity_ff_rad_s
-        self._input_torque = torque_ff_nm
+        self._input_torque = self._torque_in(torque_ff_nm)
 
     def set_limits(self, velocity_limit_rad_s: float, current_limit_a: float) -> None:
         """``Set_Limits``: the controller's velocity limit and the motor current limit."""
@@ -320,9 +349,9 @@ class Axis:
             and _finite(current_limit_a)
             and current_limit_a >= 0.0
         ):
-            self._rejected += 1
+            self._refuse()
             return
-        self._wd_elapsed = 0.0
+        self._accept()
         self._vel_limit = velocity_limit_rad_s
         # The configured current limit is the hardware's (ODrive's max_allowed_current): a
         # host may lower the limit at run time, never raise it past that.
@@ -339,7 +368,7 @@ class Axis:
         """
         self._errors = 0
         self._disarm_reason = 0
-        self._wd_elapsed = 0.0
+        self._accept()
 
     # --- the tick ----------------------------------------------------------------------------
 
@@ -542,7 +571,33 @@ class Axis:
             current_limit_hits=self._limit_hits,
             vel_limit_rad_s=self._vel_limit,
             current_limit_a=self._current_limit,
+            over_limit_commands=self._over_limit,
+            absurd_commands=self._absurd,
+            refused_since_accepted=self._refused_run,
         )
+
+    def torque_limit_cause(self) -> int:
+        """What limited the torque of the last tick: 0 nothing (or not armed),
+        :data:`LIMITED_BY_VEL_LIMITER`, :data:`LIMITED_BY_TORQUE_LIMIT` or
+        :data:`LIMITED_BY_CURRENT_LIMIT`.
+
+        Read from the state the tick leaves (the current setpoint against the torque
+        setpoint and the limits), so it holds after the compiled substeps as after
+        :meth:`tick`. In torque control the tick's Iq setpoint is ``torque_sp / Kt`` unless
+        something limited it; in velocity and position control only the torque and current
+        clamps are seen (their setpoint sits exactly at a limit).
+        """
+        if self._state != _CLOSED_LOOP:
+            return 0
+        iq_sp = self._iq_sp
+        magnitude = abs(iq_sp)
+        if magnitude == self._current_limit:
+            return LIMITED_BY_CURRENT_LIMIT
+        if magnitude == self._torque_limit / self._kt:
+            return LIMITED_BY_TORQUE_LIMIT
+        if self._control_mode < _VELOCITY and iq_sp != self._torque_sp / self._kt:
+            return LIMITED_BY_VEL_LIMITER
+        return 0
 
     @property
     def armed(self) -> bool:
@@ -640,8 +695,26 @@ class Axis:
 
     # --- internals ---------------------------------------------------------------------------
 
-    def _torque_ok(self, torque_nm: float) -> bool:
-        return _finite(torque_nm) and abs(torque_nm) <= self._absurd_torque
+    def _refuse(self) -> None:
+        self._rejected += 1
+        self._refused_run += 1
+
+    def _accept(self) -> None:
+        """An accepted command: it feeds the watchdog and ends a run of refusals."""
+        self._wd_elapsed = 0.0
+        self._refused_run = 0
+
+    def _torque_in(self, torque_nm: float) -> float:
+        """A finite torque command as stored: counted if beyond the limit, clamped on
+        receipt if beyond the absurd threshold."""
+        magnitude = abs(torque_nm)
+        if magnitude <= self._effective_limit:
+            return torque_nm
+        self._over_limit += 1
+        if magnitude <= self._absurd_torque:
+            return torque_nm
+        self._absurd += 1
+        return math.copysign(self._effective_limit, torque_nm)
 
     def _raise(self, bits: int) -> None:
         """Latch error bits; an armed axis disarms at once with them as the reason."""

@@ -16,7 +16,7 @@ __all__ = ["AxisConfig", "AxisConfigError", "ABSURD_TORQUE_FALLBACK_NM"]
 _TURN = 2.0 * math.pi
 
 ABSURD_TORQUE_FALLBACK_NM = 1.0e4
-"""Refusal threshold used when ten times the effective torque limit is not a finite number."""
+"""Absurd-command threshold used when ten times the effective torque limit is not finite."""
 
 
 class AxisConfigError(ValueError):
@@ -53,7 +53,8 @@ class AxisConfig:
     * ``absurd_torque_nm = None`` means "derive it": ten times the configured effective torque
       limit ``min(torque_limit_nm, Kt * current_limit_a)``, or 1e4 N*m if that is not a positive
       finite number. A torque command (or torque feed-forward) whose magnitude exceeds it is
-      refused as garbage rather than clamped.
+      counted as absurd and clamped to the effective limit on receipt (ODrive clamps every
+      torque to its limit; see :class:`firmware_model.axis.Axis`).
     """
 
     # motor and current loop

@@ -1,10 +1,21 @@
 """The host's own configuration: which drives move which joint, and what it believes the arm is.
 
 Nothing here is read from the emulator's scenario: a host configured for real drives must
-work unchanged when real drives replace the emulator. A host config is a small TOML file::
+work unchanged when real drives replace the emulator. The arm is described with the
+scenario's own vocabulary (the same tables, key names and units, parsed here: the host never
+imports the emulator), starting from a preset of the paper's arm. A host config is a small
+TOML file (docs/host-config.md)::
 
-    arm_preset = "rod"          # the host's model of the arm (rod, pm, com)
-    payload_kg = 0.0
+    arm_preset = "rod"          # where the arm starts from (rod, pm, com); tables override it
+    [arm]
+    payload_kg = 0.0            # a point mass at the tip
+    [arm.link1]                 # [arm.link2] alike; every key optional over the preset
+    mass_kg = 15.0
+    length_m = 1.0
+    com_m = 0.5                 # joint to centre of mass
+    inertia_com_kgm2 = 1.25     # about the centre of mass
+    viscous_friction_nm_s_per_rad = 0.0
+    coulomb_friction_nm = 0.0
     [[joint]]                   # one per joint, in joint order (joint 1 first)
     node_id = 0
     gear_ratio = 1.0            # motor revolutions per joint revolution
@@ -20,6 +31,7 @@ Conversions (per joint): ``q = (motor - zero_offset) / (direction * gear)``,
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import tomllib
 from collections.abc import Mapping
@@ -119,6 +131,80 @@ def _joint(table: Mapping[str, Any], where: str) -> JointConfig:
     return JointConfig(**values)
 
 
+_LINK_KEYS = {
+    "mass_kg": "m{n}_kg",
+    "length_m": "l{n}_m",
+    "com_m": "lc{n}_m",
+    "inertia_com_kgm2": "ic{n}_kgm2",
+    "viscous_friction_nm_s_per_rad": "fv{n}_nm_s_per_rad",
+    "coulomb_friction_nm": "fc{n}_nm",
+}
+"""A scenario's ``[arm.linkN]`` key -> the :class:`ArmParams` field of link N."""
+
+_ARM_KEYS = {"payload_kg", "gravity_m_s2", "link1", "link2"}
+
+
+def _number(value: Any, where: str, *, positive: bool = False) -> float:
+    """A finite number (>= 0, or > 0 with ``positive``), or ConfigError naming ``where``."""
+    ok = not isinstance(value, bool) and isinstance(value, int | float) and math.isfinite(value)
+    if not ok or value < 0 or (positive and value == 0):
+        want = "a positive number" if positive else "a non-negative number"
+        raise ConfigError(f"{where}: expected {want}, got {value!r}")
+    return float(value)
+
+
+def _arm(data: Mapping[str, Any], where: str) -> tuple[ArmParams, str]:
+    """The host's arm: the preset ``arm_preset`` (default rod), then the ``[arm]`` tables'
+    keys over it, then the top-level ``payload_kg``."""
+    preset = data.get("arm_preset", DEFAULT_ARM_PRESET)
+    if not isinstance(preset, str):
+        raise ConfigError(f"{where}: arm_preset must be a string")
+    arm = arm_preset(preset)
+    table = data.get("arm", {})
+    if not isinstance(table, Mapping):
+        raise ConfigError(f"{where}: 'arm' must be a table ([arm])")
+    values: dict[str, float] = {}
+    for key, value in table.items():
+        if key not in _ARM_KEYS:
+            allowed = ", ".join(sorted(_ARM_KEYS))
+            raise ConfigError(f"{where}: arm: unknown key '{key}' (allowed: {allowed})")
+        if key in ("link1", "link2"):
+            values.update(_link(value, key[-1], f"{where}: arm.{key}"))
+        elif key == "payload_kg":
+            values["payload_kg"] = _number(value, f"{where}: arm.payload_kg")
+        else:
+            ok = not isinstance(value, bool) and isinstance(value, int | float)
+            if not ok or not math.isfinite(value):
+                raise ConfigError(f"{where}: arm.gravity_m_s2: expected a number, got {value!r}")
+            values["g_m_s2"] = float(value)
+    if "payload_kg" in data:
+        if "payload_kg" in table:
+            raise ConfigError(f"{where}: payload_kg is given twice (top level and [arm])")
+        values["payload_kg"] = _number(data["payload_kg"], f"{where}: payload_kg")
+    for n in ("1", "2"):
+        com, length = (values.get(f"{k}{n}_m", getattr(arm, f"{k}{n}_m")) for k in ("lc", "l"))
+        if com > length:
+            raise ConfigError(
+                f"{where}: arm.link{n}: com_m = {com:g} m lies beyond the link's length_m = "
+                f"{length:g} m (keys not given keep preset '{preset}'s values)"
+            )
+    return (dataclasses.replace(arm, **values) if values else arm), preset
+
+
+def _link(table: Any, n: str, where: str) -> dict[str, float]:
+    if not isinstance(table, Mapping):
+        raise ConfigError(f"{where}: must be a table")
+    out: dict[str, float] = {}
+    for key, value in table.items():
+        field_name = _LINK_KEYS.get(key)
+        if field_name is None:
+            allowed = ", ".join(_LINK_KEYS)
+            raise ConfigError(f"{where}: unknown key '{key}' (allowed: {allowed})")
+        positive = key in ("mass_kg", "length_m")
+        out[field_name.format(n=n)] = _number(value, f"{where}.{key}", positive=positive)
+    return out
+
+
 def load_host_config(path: Path | None) -> HostConfig:
     """The default host config, or the one in ``path`` (strict: unknown keys are errors)."""
     if path is None:
@@ -131,21 +217,13 @@ def load_host_config(path: Path | None) -> HostConfig:
         raise ConfigError(f"cannot read host config {path}: {exc}") from exc
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"host config {path}: not valid TOML: {exc}") from exc
-    allowed = {"arm_preset", "payload_kg", "joint"}
+    allowed = {"arm_preset", "payload_kg", "arm", "joint"}
     for key in data:
         if key not in allowed:
             raise ConfigError(
                 f"host config {path}: unknown key '{key}' (allowed: {', '.join(sorted(allowed))})"
             )
-    preset = data.get("arm_preset", DEFAULT_ARM_PRESET)
-    if not isinstance(preset, str):
-        raise ConfigError(f"host config {path}: arm_preset must be a string")
-    arm = arm_preset(preset)
-    payload = data.get("payload_kg", 0.0)
-    if isinstance(payload, bool) or not isinstance(payload, int | float) or payload < 0:
-        raise ConfigError(f"host config {path}: payload_kg must be a non-negative number")
-    if payload:
-        arm = arm.with_payload(float(payload))
+    arm, preset = _arm(data, f"host config {path}")
     raw = data.get("joint")
     if raw is None:
         joints = HostConfig().joints

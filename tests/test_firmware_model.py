@@ -28,6 +28,11 @@ from firmware_model import (
     quantize_counts,
     transition,
 )
+from firmware_model.axis import (
+    LIMITED_BY_CURRENT_LIMIT,
+    LIMITED_BY_TORQUE_LIMIT,
+    LIMITED_BY_VEL_LIMITER,
+)
 
 DT = 1.0 / 8000.0
 TWO_PI = 2.0 * math.pi
@@ -575,7 +580,6 @@ def test_every_valid_command_feeds_the_watchdog(feed: object) -> None:
     [
         lambda a: a.set_input_torque(math.nan),
         lambda a: a.set_input_torque(math.inf),
-        lambda a: a.set_input_torque(1e9),
         lambda a: a.set_input_vel(math.nan, 0.0),
         lambda a: a.set_input_pos(0.0, 0.0, -math.inf),
         lambda a: a.set_limits(-1.0, 5.0),
@@ -587,7 +591,30 @@ def test_invalid_commands_do_not_feed_the_watchdog(garbage: object) -> None:
     axis.set_input_torque(0.2)
     assert _first_trip_tick(axis, 200, DT, each_tick=lambda: garbage(axis)) == 80  # type: ignore[operator]
     assert axis.status.rejected_commands == 80
+    assert axis.status.refused_since_accepted == 80  # the starved watchdog's cause
     assert axis.status.active_errors == AxisError.WATCHDOG_TIMER_EXPIRED
+
+
+def test_an_absurd_torque_is_clamped_and_feeds_the_watchdog_as_on_odrive() -> None:
+    """ODrive's CAN handler stores any float and feeds the watchdog; Controller::update
+    clamps the torque to its limit. So a host asking for 1e9 N*m gets the limit, not a trip."""
+    axis = make_axis(enable_watchdog=True, watchdog_timeout_s=0.01)
+    limit = axis.config.effective_torque_limit_nm
+    assert _first_trip_tick(axis, 200, DT, each_tick=lambda: axis.set_input_torque(-1e9)) == -1
+    status = axis.status
+    assert axis.armed and status.rejected_commands == 0
+    assert status.over_limit_commands == status.absurd_commands == 200
+    assert status.iq_setpoint_a * axis.config.torque_constant_nm_per_a == pytest.approx(-limit)
+    assert axis.torque_limit_cause() == LIMITED_BY_CURRENT_LIMIT
+
+
+def test_a_refusal_run_ends_at_the_next_accepted_command() -> None:
+    axis = make_axis()
+    axis.set_input_torque(math.nan)
+    axis.set_limits(-1.0, 1.0)
+    assert axis.status.refused_since_accepted == 2
+    axis.set_input_torque(0.0)
+    assert axis.status.refused_since_accepted == 0 and axis.status.rejected_commands == 2
 
 
 def test_watchdog_counts_only_while_armed_and_recovery() -> None:
@@ -652,9 +679,8 @@ def test_estop_while_idle_latches_the_error() -> None:
 # --- invalid commands ----------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf, 2.01, -1e30])
-def test_bad_torques_are_refused_counted_and_change_nothing(bad: float) -> None:
-    # absurd threshold derived: 10 * min(inf, 0.1 Nm/A * 2 A) = 2 N*m
+@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
+def test_non_finite_torques_are_refused_counted_and_change_nothing(bad: float) -> None:
     axis = make_axis(current_limit_a=2.0)
     axis.set_input_torque(0.1)
     axis.set_input_torque(bad)
@@ -663,6 +689,35 @@ def test_bad_torques_are_refused_counted_and_change_nothing(bad: float) -> None:
     out = run(axis, 1)
     assert out.motor_torque_nm == pytest.approx(0.1, abs=1e-12)
     assert axis.status.rejected_commands == 3
+
+
+@pytest.mark.parametrize(("command", "absurd"), [(0.25, 0), (2.0, 0), (2.01, 1), (-1e30, 1)])
+def test_torques_beyond_the_limit_are_counted_and_clamped(command: float, absurd: int) -> None:
+    # effective limit min(inf, 0.1 Nm/A * 2 A) = 0.2 N*m; absurd threshold ten times that
+    axis = make_axis(current_limit_a=2.0)
+    axis.set_input_torque(command)
+    out = run(axis, 1)
+    assert out.motor_torque_nm == pytest.approx(math.copysign(0.2, command), abs=1e-12)
+    status = axis.status
+    assert (status.rejected_commands, status.over_limit_commands) == (0, 1)
+    assert status.absurd_commands == absurd
+    assert axis.torque_limit_cause() == LIMITED_BY_CURRENT_LIMIT
+
+
+def test_torque_limit_cause_names_what_cut_the_torque() -> None:
+    axis = make_axis(torque_limit_nm=0.15, current_limit_a=2.0)
+    axis.set_input_torque(0.1)
+    run(axis, 1)
+    assert axis.torque_limit_cause() == 0
+    axis.set_input_torque(0.18)
+    run(axis, 1)
+    assert axis.torque_limit_cause() == LIMITED_BY_TORQUE_LIMIT
+    limiter = make_axis(enable_torque_mode_vel_limit=True, vel_limit_rad_s=0.0)
+    limiter.set_input_torque(0.1)  # at rest, a zero velocity limit caps torque at 0
+    run(limiter, 1)
+    assert limiter.torque_limit_cause() == LIMITED_BY_VEL_LIMITER
+    limiter.request_state(int(AxisState.IDLE))
+    assert limiter.torque_limit_cause() == 0  # not armed: nothing is limited
 
 
 def test_absurd_threshold_derivation() -> None:

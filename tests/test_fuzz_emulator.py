@@ -10,7 +10,7 @@ Every example builds a fresh :class:`EmulatorCore` (scenarios ``default``, ``ide
   RTR or not; data of 0..8 bytes (sometimes 9..64) with a ``dlc`` that may disagree;
 * structured payloads packed with ``struct`` that decode to valid commands carrying
   adversarial float32 values (NaN with any payload, +-inf, denormals, 5e-324, 3e38,
-  FLT_MAX, -0.0, huge negatives, the refusal threshold and its float32 neighbours, values
+  FLT_MAX, -0.0, huge negatives, the absurd threshold and its float32 neighbours, values
   around the torque limit) and valid enums mixed with invalid ones for Set_Axis_State and
   Set_Controller_Mode;
 * valid bring-up sequences (so that the armed torque path runs), Sim_Axis_Init/Sim_Reset,
@@ -619,7 +619,6 @@ class Harness:
         self.fed = 0
         self.cfg = {d.node_id: d.firmware for d in self.world.drives}
         self.limit = {n: c.effective_torque_limit_nm for n, c in self.cfg.items()}
-        self.threshold = {n: c.absurd_torque_threshold_nm for n, c in self.cfg.items()}
         for node in OUR_NODES:
             self._instrument(node)
         self.check_invariants()
@@ -911,11 +910,11 @@ class Harness:
             )
 
     def _refused(self, msg: Any) -> bool:
-        """The documented command policy (firmware_model/axis.py), written independently."""
-        threshold = self.threshold[msg.node_id]
+        """The documented command policy (firmware_model/axis.py), written independently:
+        any finite torque is accepted (beyond the absurd threshold it is clamped)."""
 
         def torque_ok(t: float) -> bool:
-            return math.isfinite(t) and abs(t) <= threshold
+            return math.isfinite(t)
 
         if isinstance(msg, SetInputTorque):
             return not torque_ok(msg.torque_nm)
@@ -1089,8 +1088,10 @@ def test_harness_flags_refusals_and_runs_armed_ticks() -> None:
     torque = _std(0, ids.CMD_SET_INPUT_TORQUE)
     for value in (math.nan, math.inf, -math.inf, 2400.0, _f32_neighbours(2400.0)[2], 1e6, 500.0):
         h.feed(Frame(torque, _pack_f(value) + bytes(4)))
-    # refused: NaN, +-inf, the float32 just above the 2400 N.m threshold, 1e6
-    assert h.core.axis(0).status.rejected_commands == 5
+    # refused: NaN, +-inf; the float32 just above the 2400 N.m threshold and 1e6 are
+    # accepted as absurd and clamped to the 240 N.m limit on receipt
+    status = h.core.axis(0).status
+    assert status.rejected_commands == 3 and status.absurd_commands == 2
     ticks = EXTRA["ticks armed"]
     h.step("next", 0, 1000, "have", 0, 0)
     assert EXTRA["ticks armed"] > ticks

@@ -177,7 +177,11 @@ def _setting(path: str, value: float) -> tuple[str, str]:
         if head == "drive":
             drive[key] = v
         else:
-            firmware = f"[drive.firmware]\n{key} = {v}\n"
+            # The base's drive 0 is merged under it: free its watchdog and envelope, which
+            # would otherwise bound watchdog_timeout_s and pos_*_rad by their cross checks.
+            free = {"enable_watchdog": "false", "pos_min_rad": "-inf", "pos_max_rad": "inf"}
+            free[key] = v
+            firmware = "[drive.firmware]\n" + "".join(f"{k} = {x}\n" for k, x in free.items())
         body = "".join(f"{k} = {x}\n" for k, x in drive.items())
         return text + "[[drive]]\n" + body + firmware, f"drive[0].{path[len('drive.') :]}"
     assert head == "disturbance", path

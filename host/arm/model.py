@@ -20,6 +20,7 @@ of shape (..., 2) so that a whole reference or trace is mapped in one call.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 
@@ -51,6 +52,9 @@ which bounds ‖J⁻¹‖ at about 16 for the outer boundary.
 """
 
 
+_FRICTION = ("fv1_nm_s_per_rad", "fv2_nm_s_per_rad", "fc1_nm", "fc2_nm")
+
+
 def _as_state(x: npt.ArrayLike, what: str) -> tuple[float, float]:
     a = np.asarray(x, dtype=np.float64)
     if a.shape != (2,):
@@ -64,7 +68,9 @@ class ArmParams:
 
     ``ic1_kgm2``/``ic2_kgm2`` are inertias about each link's centre of mass; ``lc*_m`` are the
     distances from a link's proximal joint to its centre of mass. ``payload_kg`` is a point
-    mass at the tip of link 2 (distance ``l2_m`` from joint 2).
+    mass at the tip of link 2 (distance ``l2_m`` from joint 2). ``fv*``/``fc*`` are each
+    joint's viscous and Coulomb friction as the host believes them: carried for controllers
+    that compensate friction, never part of M, C or g.
     """
 
     m1_kg: float
@@ -77,6 +83,10 @@ class ArmParams:
     ic2_kgm2: float
     g_m_s2: float = 9.81
     payload_kg: float = 0.0
+    fv1_nm_s_per_rad: float = 0.0
+    fv2_nm_s_per_rad: float = 0.0
+    fc1_nm: float = 0.0
+    fc2_nm: float = 0.0
     # Derived constants, computed once in __post_init__ (not part of equality or repr).
     _p1: float = field(init=False, repr=False, compare=False, default=0.0)
     _p2: float = field(init=False, repr=False, compare=False, default=0.0)
@@ -96,6 +106,10 @@ class ArmParams:
             "ic2_kgm2": self.ic2_kgm2,
             "g_m_s2": self.g_m_s2,
             "payload_kg": self.payload_kg,
+            "fv1_nm_s_per_rad": self.fv1_nm_s_per_rad,
+            "fv2_nm_s_per_rad": self.fv2_nm_s_per_rad,
+            "fc1_nm": self.fc1_nm,
+            "fc2_nm": self.fc2_nm,
         }
         for key, value in values.items():
             if not math.isfinite(value):
@@ -103,7 +117,7 @@ class ArmParams:
         for key in ("l1_m", "l2_m"):
             if values[key] <= 0.0:
                 raise ConfigError(f"arm parameter {key} must be > 0, got {values[key]!r}")
-        for key in ("m1_kg", "m2_kg", "ic1_kgm2", "ic2_kgm2", "payload_kg"):
+        for key in ("m1_kg", "m2_kg", "ic1_kgm2", "ic2_kgm2", "payload_kg", *_FRICTION):
             if values[key] < 0.0:
                 raise ConfigError(f"arm parameter {key} must be >= 0, got {values[key]!r}")
         m2e, lc2e, ic2e = self.effective_link2()
@@ -184,37 +198,22 @@ class ArmParams:
 
         Scaled: m1, m2, Ic1, Ic2 and the payload. Not scaled: lengths, COM distances and g.
         So p1, p2, p3 and both gravity coefficients scale by exactly ``factor``, and M, C, g
-        do too. A model error δ_m is ``scaled(1 − δ_m)``.
+        do too. A model error δ_m is ``scaled(1 − δ_m)``. Friction is not scaled.
         """
         if not math.isfinite(factor) or factor <= 0.0:
             raise ConfigError(f"model scale factor must be finite and > 0, got {factor!r}")
-        return ArmParams(
+        return dataclasses.replace(
+            self,
             m1_kg=self.m1_kg * factor,
             m2_kg=self.m2_kg * factor,
-            l1_m=self.l1_m,
-            l2_m=self.l2_m,
-            lc1_m=self.lc1_m,
-            lc2_m=self.lc2_m,
             ic1_kgm2=self.ic1_kgm2 * factor,
             ic2_kgm2=self.ic2_kgm2 * factor,
-            g_m_s2=self.g_m_s2,
             payload_kg=self.payload_kg * factor,
         )
 
     def with_payload(self, payload_kg: float) -> ArmParams:
         """These parameters with a different tip payload."""
-        return ArmParams(
-            m1_kg=self.m1_kg,
-            m2_kg=self.m2_kg,
-            l1_m=self.l1_m,
-            l2_m=self.l2_m,
-            lc1_m=self.lc1_m,
-            lc2_m=self.lc2_m,
-            ic1_kgm2=self.ic1_kgm2,
-            ic2_kgm2=self.ic2_kgm2,
-            g_m_s2=self.g_m_s2,
-            payload_kg=payload_kg,
-        )
+        return dataclasses.replace(self, payload_kg=payload_kg)
 
     # ------------------------------------------------------------------ dynamics (one state)
 

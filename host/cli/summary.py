@@ -5,7 +5,31 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-__all__ = ["print_summary"]
+__all__ = ["limited_text", "print_summary"]
+
+_CAUSES = (
+    ("velocity limiter", "vel_limiter_cycles"),
+    ("torque limit", "torque_limit_cycles"),
+    ("current limit", "current_limit_cycles"),
+)
+
+
+def limited_text(metrics: dict[str, Any]) -> str:
+    """``node 0: 120 (torque limit), node 1: 0``; ``n/a (...)`` where the drives keep no
+    counts the host can read (real drives, an attached emulator)."""
+    limits = metrics.get("drive_limits")
+    if not isinstance(limits, dict):
+        source = str(metrics.get("drive_limits_source") or "no counts")
+        return "n/a (real drives)" if source.startswith("real drives") else "n/a"
+    parts = []
+    for node, counts in limits.items():
+        causes = ", ".join(f"{name} {counts[k]}" for name, k in _CAUSES if counts.get(k))
+        absurd = counts.get("absurd_commands")
+        if absurd:
+            causes += (", " if causes else "") + f"{absurd} absurd commands"
+        total = counts.get("torque_limited_cycles", 0)
+        parts.append(f"node {node}: {total}" + (f" ({causes})" if causes else ""))
+    return ", ".join(parts)
 
 
 def print_summary(metrics: dict[str, Any], out: Path, bus_log: str = "bus.log") -> None:
@@ -41,6 +65,7 @@ def print_summary(metrics: dict[str, Any], out: Path, bus_log: str = "bus.log") 
             f"{metrics['deadline_misses']} / {metrics['step_retries']}",
         ),
         ("controller overruns", str(metrics.get("controller_overruns", 0))),
+        ("torque-limited cycles", limited_text(metrics)),
     ]
     if metrics.get("long_step_waits"):
         rows.append(
@@ -53,6 +78,8 @@ def print_summary(metrics: dict[str, Any], out: Path, bus_log: str = "bus.log") 
         table.add_row(k, v)
     console = Console(stderr=False)
     console.print(table)
+    for line in metrics.get("emulator_warnings") or []:
+        console.print(f"emulator warning: {line}", markup=False, highlight=False)
     names = ("metrics.json", "trace.csv", bus_log, "tracking.png")
     present = ", ".join(n for n in names if (out / n).exists())
     console.print(f"results in [bold]{out}[/bold]: {present}")

@@ -121,6 +121,43 @@ def run_metrics(
         m.update(
             faults=emu.get("faults", {}),
             faults_injected={k: v for k, v in counts.items() if v},
-            emulator={k: emu.get(k) for k in ("reason", "compiled", "stats", "disarms")},
+            emulator={
+                k: emu.get(k)
+                for k in ("reason", "compiled", "stats", "disarms", "drive_limits", "warnings")
+            },
         )
+    m.update(_drive_limits(emu, truth_source))
+    cause = _disarm_cause(emu) if rec.stop_kind == "drive-fault" else None
+    if cause is not None and cause[1] not in rec.stop_reason:  # it says more than the heartbeat
+        m["stop_reason"] = f"{rec.stop_reason} (the emulator: node {cause[0]}: {cause[1]})"
     return m
+
+
+NO_LIMIT_COUNTS_HARDWARE = (
+    "real drives: CANSimple carries no limit counters; the host sees only the heartbeats' "
+    "errors (in stop_reason) and Get_Torques' torque target beside its own command"
+)
+NO_LIMIT_COUNTS_ATTACHED = "an attached emulator: its counts are in its own --summary file"
+
+
+def _drive_limits(emu: dict[str, Any] | None, truth_source: str) -> dict[str, Any]:
+    """``drive_limits`` (per node: how often the drive limited the torque, and why),
+    ``torque_limited_cycles`` (per node, the total), and where they come from."""
+    limits = emu.get("drive_limits") if emu is not None else None
+    if not isinstance(limits, dict):
+        why = NO_LIMIT_COUNTS_HARDWARE if truth_source == "encoder" else NO_LIMIT_COUNTS_ATTACHED
+        return {"torque_limited_cycles": None, "drive_limits": None, "drive_limits_source": why}
+    return {
+        "torque_limited_cycles": {n: c.get("torque_limited_cycles") for n, c in limits.items()},
+        "drive_limits": limits,
+        "drive_limits_source": "emulator",
+        "emulator_warnings": list(emu.get("warnings") or []) if emu is not None else [],
+    }
+
+
+def _disarm_cause(emu: dict[str, Any] | None) -> tuple[Any, str] | None:
+    """The emulator's account of the first disarm with an error: (node, reason)."""
+    for event in (emu or {}).get("disarms") or []:
+        if event.get("errors"):
+            return event.get("node"), str(event.get("reason"))
+    return None

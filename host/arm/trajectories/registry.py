@@ -1,6 +1,10 @@
 """The built-in trajectories by name, their descriptions, ``load_trajectory`` (a built-in
 by name or a CSV file by path) and ``file_duration_s`` (how long a run of a file lasts by
 default).
+
+The built-in Cartesian paths are sized for the paper's arm (reach l1 + l2 = 2 m); on another
+arm their every length scales by its reach over 2 m (periods stay), so ``circle`` lies where
+it does on the paper's arm, in proportion, whatever the arm.
 """
 
 from __future__ import annotations
@@ -23,6 +27,8 @@ from host.errors import TrajectoryError
 __all__ = [
     "BUILTIN_TRAJECTORIES",
     "DEFAULT_TRAJECTORY",
+    "PAPER_REACH_M",
+    "reach_scale",
     "TrajectoryFactory",
     "describe",
     "file_duration_s",
@@ -32,11 +38,36 @@ __all__ = [
 
 TrajectoryFactory = Callable[[ArmParams, int], Trajectory]
 
+PAPER_REACH_M = 2.0
+"""The reach (l1 + l2) the built-in Cartesian paths are given for."""
+
+
+def reach_scale(arm: ArmParams) -> float:
+    """How much the built-in Cartesian paths are scaled by on ``arm``: its reach over 2 m."""
+    return (arm.l1_m + arm.l2_m) / PAPER_REACH_M
+
+
+def _circle(s: float) -> CirclePath:
+    return CirclePath() if s == 1.0 else CirclePath(centre_m=(1.2 * s, 0.3 * s), radius_m=0.3 * s)
+
+
+def _figure8(s: float) -> Figure8Path:
+    if s == 1.0:
+        return Figure8Path()
+    return Figure8Path(centre_m=(1.2 * s, 0.3 * s), half_width_m=0.3 * s, half_height_m=0.15 * s)
+
+
+def _weld(s: float) -> WeldSeamPath:
+    if s == 1.0:
+        return WeldSeamPath()
+    return WeldSeamPath(centre_m=(1.2 * s, 0.3 * s), width_m=0.6 * s, height_m=0.4 * s)
+
+
 BUILTIN_TRAJECTORIES: dict[str, TrajectoryFactory] = {
-    "circle": lambda arm, elbow: CartesianTrajectory(CirclePath(), arm, elbow),
-    "figure8": lambda arm, elbow: CartesianTrajectory(Figure8Path(), arm, elbow),
+    "circle": lambda arm, elbow: CartesianTrajectory(_circle(reach_scale(arm)), arm, elbow),
+    "figure8": lambda arm, elbow: CartesianTrajectory(_figure8(reach_scale(arm)), arm, elbow),
     "joint-sine": lambda arm, elbow: JointSineTrajectory(arm),
-    "weld": lambda arm, elbow: CartesianTrajectory(WeldSeamPath(), arm, elbow),
+    "weld": lambda arm, elbow: CartesianTrajectory(_weld(reach_scale(arm)), arm, elbow),
 }
 DEFAULT_TRAJECTORY = "circle"
 
@@ -59,6 +90,8 @@ def describe() -> str:
         mark = " (default)" if name == DEFAULT_TRAJECTORY else ""
         lines.append(f"  {name:<{width}}  {_DESCRIPTIONS[name]}{mark}")
     lines += [
+        "The Cartesian ones are sized for the paper's 2 m reach (l1 + l2); on another arm",
+        "every length scales by its reach over 2 m, the periods stay.",
         "",
         "Or a CSV file path: a header 't,q1,q2' (s, rad) or 't,x,y' (s, m), then at least two",
         "rows with increasing time; '#' lines are comments. Waypoints are joined, from rest to",
