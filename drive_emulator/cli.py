@@ -27,6 +27,7 @@ from .faults import parse_faults
 from .pacing import WirePacer
 from .runner import EmulatorRunner, RunnerConfig
 from .scenario import SEED_MAX, ScenarioError, load_scenario
+from .slots import LIMIT_CAUSES
 
 __all__ = ["main"]
 
@@ -405,22 +406,16 @@ def main(
 
 
 def _limits_summary(core: EmulatorCore) -> str:
-    """``, torque limited: node 0 120 cycles (torque limit 120), ...`` or nothing."""
-    parts = []
-    for node, c in core.drive_limits().items():
-        if c["torque_limited_cycles"] or c["absurd_commands"]:
-            causes = ", ".join(
-                f"{name} {c[key]}"
-                for name, key in (
-                    ("velocity limiter", "vel_limiter_cycles"),
-                    ("torque limit", "torque_limit_cycles"),
-                    ("current limit", "current_limit_cycles"),
-                )
-                if c[key]
-            )
-            if c["absurd_commands"]:
-                causes += (", " if causes else "") + f"{c['absurd_commands']} absurd commands"
-            parts.append(f"node {node} {c['torque_limited_cycles']} cycles ({causes})")
+    """``, torque limited: node 0 120 cycles (torque limit 120, ...)`` or nothing."""
+    parts = [
+        f"node {node} {c['torque_limited_cycles']} cycles ("
+        + ", ".join(
+            f"{k.removesuffix('_cycles').replace('_', ' ')} {c[k]}" for k in LIMIT_CAUSES if c[k]
+        )
+        + ")"
+        for node, c in core.drive_limits().items()
+        if c["torque_limited_cycles"]
+    ]
     return f", torque limited: {'; '.join(parts)}" if parts else ""
 
 

@@ -40,14 +40,7 @@ from .arm import ArmState, PymunkArm
 from .faults import BusOffSchedule, DriveFaultPlan, FaultSpec, FeedbackDelay, new_counts
 from .records import DisarmEvent, EmulatorStats, TimeMode
 from .scenario import Scenario
-from .slots import (
-    COMMANDS,
-    AxisSlot,
-    apply_command,
-    limit_counts,
-    telemetry_frame,
-    truth_frame,
-)
+from .slots import COMMANDS, AxisSlot, apply_command, limit_counts, telemetry_frame, truth_frame
 
 if TYPE_CHECKING:
     from .fast_substeps import Substeps
@@ -179,9 +172,7 @@ class EmulatorCore:
             for slot in self._slot_list:
                 slot.faults = self._drive_faults.axes[slot.spec.node_id]
         for slot in self._slot_list:
-            slot.axis.reset()
-            slot.armed = False
-            slot.limited = [0, 0, 0, 0]
+            slot.reset()
             self._arm.set_brake(slot.joint_index, slot.spec.brake_torque_nm)  # idle: held
             # A zero-length tick primes the absolute encoder's estimator at the new position.
             slot.axis.step(SensorInputs(slot.spec.motor_angle_rad(joints[slot.joint_index])), 0.0)
@@ -248,8 +239,7 @@ class EmulatorCore:
         return []
 
     def drive_limits(self) -> dict[str, dict[str, int]]:
-        """Per node (as a string, the JSON key): how often its drive limited the torque
-        (:func:`drive_emulator.slots.limit_counts`)."""
+        """Per node (a string: the JSON key), how often its drive limited the torque."""
         return {str(slot.spec.node_id): limit_counts(slot) for slot in self._slot_list}
 
     def announce(self) -> list[Frame]:
@@ -271,15 +261,7 @@ class EmulatorCore:
             if armed != slot.armed:
                 slot.armed = armed
                 if not armed:
-                    status = slot.axis.status
-                    self.disarms.append(
-                        DisarmEvent(
-                            slot.spec.node_id,
-                            self.time_us,
-                            int(status.active_errors),
-                            status.refused_since_accepted,
-                        )
-                    )
+                    self.disarms.append(slot.disarm_event(self.time_us))
 
     def _count_out(self, frames: list[Frame]) -> list[Frame]:
         self.stats.frames_out += len(frames)
@@ -498,9 +480,7 @@ class EmulatorCore:
             joints[0], joints[1], _, _ = arm.advance(tau[0], tau[1], h, force)
         self.time_us += dt_us
         for slot in slots:
-            cause = slot.axis.torque_limit_cause()
-            if cause:
-                slot.limited[cause] += 1
+            slot.count_limit()
         self._note_disarms()
 
 

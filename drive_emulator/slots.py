@@ -39,10 +39,12 @@ from firmware_model.axis import (
 
 from .arm import ArmState
 from .faults import AxisFaults
+from .records import DisarmEvent
 from .scenario import DriveSpec
 
 __all__ = [
     "COMMANDS",
+    "LIMIT_CAUSES",
     "AxisSlot",
     "apply_command",
     "limit_counts",
@@ -88,6 +90,30 @@ class AxisSlot:
         self.armed = False
         self.limited = [0, 0, 0, 0]
         """Periods whose last tick limited the torque, by ``Axis.torque_limit_cause``."""
+
+    def reset(self) -> None:
+        """Power-on: the firmware reset, disarmed, no limit counted."""
+        self.axis.reset()
+        self.armed = False
+        self.limited = [0, 0, 0, 0]
+
+    def count_limit(self) -> None:
+        """At a period's end: count it if its last tick limited the torque, by cause."""
+        cause = self.axis.torque_limit_cause()
+        if cause:
+            self.limited[cause] += 1
+
+    def disarm_event(self, time_us: int) -> DisarmEvent:
+        """The record of this axis leaving closed loop now, with its errors and the
+        commands it refused since it last accepted one."""
+        status = self.axis.status
+        return DisarmEvent(
+            self.spec.node_id, time_us, int(status.active_errors), status.refused_since_accepted
+        )
+
+
+LIMIT_CAUSES = ("vel_limiter_cycles", "torque_limit_cycles", "current_limit_cycles")
+"""The causes :func:`limit_counts` splits ``torque_limited_cycles`` into."""
 
 
 def limit_counts(slot: AxisSlot) -> dict[str, int]:

@@ -591,10 +591,10 @@ class Axis:
             return 0
         iq_sp = self._iq_sp
         magnitude = abs(iq_sp)
-        if magnitude == self._current_limit:
-            return LIMITED_BY_CURRENT_LIMIT
         if magnitude == self._torque_limit / self._kt:
             return LIMITED_BY_TORQUE_LIMIT
+        if magnitude == self._current_limit:
+            return LIMITED_BY_CURRENT_LIMIT
         if self._control_mode < _VELOCITY and iq_sp != self._torque_sp / self._kt:
             return LIMITED_BY_VEL_LIMITER
         return 0

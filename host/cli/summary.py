@@ -79,7 +79,7 @@ def print_summary(metrics: dict[str, Any], out: Path, bus_log: str = "bus.log") 
     console = Console(stderr=False)
     console.print(table)
     for line in metrics.get("emulator_warnings") or []:
-        console.print(f"emulator warning: {line}", markup=False, highlight=False)
+        console.print(f"emulator warning: {line}", markup=False, highlight=False, soft_wrap=True)
     names = ("metrics.json", "trace.csv", bus_log, "tracking.png")
     present = ", ".join(n for n in names if (out / n).exists())
     console.print(f"results in [bold]{out}[/bold]: {present}")
