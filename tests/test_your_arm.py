@@ -12,6 +12,7 @@ import math
 import subprocess
 import sys
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -27,7 +28,10 @@ from host.arm.trajectories import load_trajectory
 from host.arm.trajectories.cartesian import CirclePath
 from host.cli.summary import limited_text
 from host.config import load_host_config
+from host.drives.client import ClientStats
 from host.errors import ConfigError
+from host.run.loop import RunRecord, RunSettings
+from host.run.summary import run_metrics
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLE = ROOT / "docs" / "examples" / "small_arm"
@@ -402,3 +406,69 @@ def test_play_shows_the_emulators_load_warning(tmp_path: Path) -> None:
     (warning,) = json.loads((out / "metrics.json").read_text())["emulator_warnings"]
     assert "vel_limit_rad_s" in warning
     assert f"emulator warning: {warning}" in res.stdout.splitlines()  # one line, unwrapped
+
+
+def test_the_compiled_substeps_count_the_same_limits() -> None:
+    """The count reads the state a period leaves, so the compiled kernel's periods count
+    exactly as the Python loop's."""
+    counts = []
+    for compiled in (False, True):
+        core = EmulatorCore(load_scenario("default"), CODEC, TimeMode.LOCKSTEP, compiled=compiled)
+        for node in core.node_ids:
+            core.handle(CODEC.encode(SetControllerMode(node, 1, 1)))
+            core.handle(CODEC.encode(SetAxisState(node, AxisState.CLOSED_LOOP_CONTROL)))
+        for k in range(1, 201):
+            asked = (300.0 if k % 40 < 20 else -100.0, 20.0 if k % 3 else 90.0)
+            for node, torque in zip(core.node_ids, asked, strict=True):
+                core.handle(CODEC.encode(SetInputTorque(node, torque)))
+            core.handle(CODEC.encode(SimStep(k, 1000, 2, 0)))
+        counts.append(core.drive_limits())
+        assert core.compiled == compiled or pytest.importorskip("numba") is None
+    assert counts[0] == counts[1]
+    assert counts[0]["0"]["torque_limit_cycles"] == 100  # 300 N.m asked of a 240 N.m drive
+    assert counts[0]["1"]["torque_limit_cycles"] == 66  # 90 N.m of 75, every third step
+
+
+def _metrics(
+    emulator: dict[str, object] | None, stop: tuple[str, str], source: str
+) -> dict[str, Any]:
+    rec = RunRecord.empty(0)
+    if stop[0]:
+        rec.stop(*stop)
+    rec.emulator = emulator
+    settings = RunSettings(duration_s=0.01)
+    return run_metrics(
+        rec,
+        ROD,
+        controller="ctpd",
+        preset="tuned",
+        trajectory="circle",
+        scenario="default",
+        mode="lockstep",
+        settings=settings,
+        stats=ClientStats(),
+        model_error=0.0,
+        wall_total_s=0.0,
+        truth_source=source,
+    )
+
+
+def test_the_stop_reason_quotes_the_emulators_cause_when_it_says_more() -> None:
+    heartbeat = "drive fault at t = 0.100 s: node 0: state IDLE, errors WATCHDOG_TIMER_EXPIRED"
+    starved = "WATCHDOG_TIMER_EXPIRED after 97 refused command(s)"
+    emulator = {
+        "disarms": [{"node": 0, "t_s": 0.1, "errors": 0x800000, "reason": starved}],
+        "drive_limits": {"0": {"torque_limited_cycles": 0}},
+    }
+    m = _metrics(emulator, ("drive-fault", heartbeat), "simulation")
+    assert m["stop_reason"] == f"{heartbeat} (the emulator: node 0: {starved})"
+    assert m["torque_limited_cycles"] == {"0": 0} and m["drive_limits_source"] == "emulator"
+    plain = {"disarms": [{"node": 0, "t_s": 0.1, "errors": 1, "reason": "WATCHDOG_TIMER_EXPIRED"}]}
+    assert _metrics(plain, ("drive-fault", heartbeat), "simulation")["stop_reason"] == heartbeat
+
+
+def test_real_drives_report_no_limit_counts_and_say_so() -> None:
+    m = _metrics(None, ("", ""), "encoder")
+    assert m["drive_limits"] is None and m["torque_limited_cycles"] is None
+    assert m["drive_limits_source"].startswith("real drives: CANSimple carries no limit counters")
+    assert _metrics(None, ("", ""), "simulation")["drive_limits_source"].startswith("an attached")
