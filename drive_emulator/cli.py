@@ -3,14 +3,13 @@
 from __future__ import annotations
 
 import contextlib
-import json
 import math
 import os
 import stat
 import sys
 import tempfile
 import time
-from dataclasses import asdict, replace
+from dataclasses import replace
 from pathlib import Path
 from typing import Any, NoReturn
 
@@ -24,10 +23,9 @@ from dbc.transport.udp import BenchUdpBus
 from .babble import Babbler
 from .core import EmulatorCore, TimeMode
 from .faults import parse_faults
-from .pacing import WirePacer
 from .runner import EmulatorRunner, RunnerConfig
 from .scenario import SEED_MAX, ScenarioError, load_scenario
-from .slots import LIMIT_CAUSES
+from .summary import limits_summary, wire_summary, write_summary
 
 __all__ = ["main"]
 
@@ -42,14 +40,6 @@ def _parse_nodes(text: str | None) -> list[int] | None:
     if not nodes or any(not 0 <= n <= 0x3F for n in nodes) or len(set(nodes)) != len(nodes):
         raise click.BadParameter(f"{text!r}: node IDs must be distinct, in 0..63")
     return nodes
-
-
-def _wire_summary(pacer: WirePacer) -> str:
-    w = pacer.stats
-    return (
-        f", wire at {pacer.bitrate} bit/s: {w.frames} frames, {w.bits} bits, "
-        f"busy {w.busy_s:.3f} s, frames held {w.waited_s:.3f} s"
-    )
 
 
 class _FiniteFloatRange(click.FloatRange):
@@ -389,7 +379,7 @@ def main(
         if babbler is not None:
             core.fault_counts["babble"] = babbler.sent
         if summary is not None:
-            _write_summary(summary, reason, world.name, mode, core, runner)
+            write_summary(summary, reason, world.name, mode, core, runner)
     s = core.stats
     injected = {k: v for k, v in core.fault_counts.items() if v}
     print(
@@ -398,25 +388,11 @@ def main(
         f"send errors {runner.send_errors}, overruns {runner.overruns}, "
         f"periods lost {runner.lost_periods}"
         + (f", faults injected {injected}" if core.faults.any else "")
-        + (_wire_summary(runner.pacer) if runner.pacer is not None else "")
-        + _limits_summary(core),
+        + (wire_summary(runner.pacer) if runner.pacer is not None else "")
+        + limits_summary(core),
         file=sys.stderr,
         flush=True,
     )
-
-
-def _limits_summary(core: EmulatorCore) -> str:
-    """``, torque limited: node 0 120 cycles (torque limit 120, ...)`` or nothing."""
-    parts = [
-        f"node {node} {c['torque_limited_cycles']} cycles ("
-        + ", ".join(
-            f"{k.removesuffix('_cycles').replace('_', ' ')} {c[k]}" for k in LIMIT_CAUSES if c[k]
-        )
-        + ")"
-        for node, c in core.drive_limits().items()
-        if c["torque_limited_cycles"]
-    ]
-    return f", torque limited: {'; '.join(parts)}" if parts else ""
 
 
 BUS_CHECK_S = 0.2
@@ -455,47 +431,3 @@ def _nodes_answering(bus: can.BusABC, nodes: list[int]) -> list[int]:
             if other is not None:
                 taken.add(other)
     return sorted(taken)
-
-
-def _write_summary(
-    path: Path, reason: str, scenario: str, mode: str, core: EmulatorCore, runner: EmulatorRunner
-) -> None:
-    """The run's counts as JSON, written whole or not at all (a reader never sees half)."""
-    data = {
-        "reason": reason,
-        "scenario": scenario,
-        "mode": mode,
-        "seed": core.seed,
-        "nodes": list(core.node_ids),
-        "compiled": core.compiled,
-        "stats": {
-            **asdict(core.stats),
-            "send_errors": runner.send_errors,
-            "overruns": runner.overruns,
-            "lost_periods": runner.lost_periods,
-            "keepalives_sent": runner.keepalive.sent if runner.keepalive is not None else 0,
-            "keepalive_send_errors": (
-                runner.keepalive.send_errors if runner.keepalive is not None else 0
-            ),
-        },
-        "faults": core.faults.as_dict(),
-        "fault_counts": core.fault_counts,
-        "disarms": [
-            {"node": e.node_id, "t_s": e.time_us * 1e-6, "errors": e.errors, "reason": e.reason}
-            for e in core.disarms
-        ],
-        "drive_limits": core.drive_limits(),
-        "warnings": list(core.scenario.warnings),
-    }
-    try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-        try:
-            with os.fdopen(fd, "w", encoding="utf-8") as fh:
-                fh.write(json.dumps(data, indent=2) + "\n")
-            os.replace(tmp, path)
-        except BaseException:
-            with contextlib.suppress(OSError):
-                os.unlink(tmp)
-            raise
-    except OSError as exc:
-        print(f"canarm-drive: cannot write {path}: {exc}", file=sys.stderr, flush=True)
