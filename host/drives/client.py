@@ -363,7 +363,7 @@ class ArmClient:
             # Wait for the step's own feedback, not merely a count: a duplicated frame must
             # not stand in for a lost one, and a reordered one may still be on its way.
             try:
-                self._pump_until_time(proto.step_answered, proto.retry_deadline(time.monotonic()))
+                self._pump_until_time(proto.step_answered, self._retry_deadline(time.monotonic()))
             finally:
                 proto.stop_awaiting()
             now = time.monotonic()
@@ -381,6 +381,15 @@ class ArmClient:
             self._check_peer(step_index, now)
             notices = self._maybe_notice(step_index, now, notices)
             frame = proto.next_attempt(now)
+
+    def _retry_deadline(self, now: float) -> float:
+        """When to ask again: the protocol's backed-off wait, but an attached emulator's
+        silence is looked at four times per ``peer_timeout_s`` at least, so that a dead one
+        is noticed within a quarter of it after the timeout."""
+        deadline = self.protocol.retry_deadline(now)
+        if self.peer_alive is None:
+            deadline = min(deadline, now + 0.25 * self.peer_timeout_s)
+        return deadline
 
     def _check_peer(self, step_index: int, now: float) -> None:
         """BusError if the emulator this step waits for is gone (or, where a limit is set,
