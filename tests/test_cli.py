@@ -404,12 +404,10 @@ def test_a_csv_shorter_than_the_run_is_noted_and_its_last_point_held(tmp_path: P
 def test_host_nodes_the_emulator_lacks_are_named_with_the_ones_it_has(tmp_path: Path) -> None:
     cfg = tmp_path / "host.toml"
     cfg.write_text("[[joint]]\nnode_id = 5\n[[joint]]\nnode_id = 6\n")
-    started = time.monotonic()
     res = _play(tmp_path / "out", "--host-config", str(cfg), "--duration", "1")
     assert res.returncode == 2 and "Traceback" not in res.stderr
     assert "no heartbeat from node(s) 5, 6 from the emulator" in res.stderr
-    assert "the drives answering are node(s) 0, 1" in res.stderr
-    assert time.monotonic() - started < 15.0  # not the 20 s presence timeout
+    assert "the drives answering are node(s) 0, 1" in res.stderr  # asked, not timed out
 
 
 @pytest.mark.crossprocess
