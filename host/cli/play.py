@@ -35,11 +35,10 @@ from host.controllers.overrides import parse_assignments
 from host.drives.client import PEER_TIMEOUT_S
 from host.errors import CanarmError
 from host.run.loop import RunSettings
-from host.run.output import plot_tracking, write_metrics, write_trace
 from host.run.plan import plan_run
+from host.run.results import write_run_results
 from host.run.rtsched import use_fifo
 from host.run.session import LOG_FORMATS, BusChoice, SessionResult, run_session
-from host.run.summary import run_metrics
 
 __all__ = ["PlayOptions", "play_cmd"]
 
@@ -387,25 +386,19 @@ def _write_results(
     config: HostConfig,
 ) -> int:
     rec = result.record
-    metrics = run_metrics(
-        rec,
+    metrics = write_run_results(
+        result,
+        o.out,
         config.arm,
         controller=controller,
         preset=preset,
         trajectory=trajectory,
         scenario=o.scenario if not o.attach else "attached",
         mode=o.mode,
-        settings=result.settings,
-        stats=result.stats,
         model_error=o.model_error,
-        wall_total_s=result.wall_total_s,
         truth_source="encoder" if o.hardware else "simulation",
         seed=o.seed,
     )
-    write_trace(o.out / "trace.csv", rec)
-    write_metrics(o.out / "metrics.json", metrics)
-    title = f"{controller} ({preset}) on '{trajectory}', scenario '{metrics['scenario']}', {o.mode}"
-    plot_tracking(o.out / "tracking.png", rec, config.arm, title)
     if not o.quiet:
         print_summary(metrics, o.out, LOG_FORMATS[o.log_format])
     if rec.partial:
