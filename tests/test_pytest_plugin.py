@@ -77,6 +77,11 @@ def test_gains_are_given_as_set_gives_them() -> None:
     }
 
 
+def test_the_docs_show_the_example_as_it_is() -> None:
+    doc = (ROOT / "docs" / "testing.md").read_text(encoding="utf-8")
+    assert f"```python\n{EXAMPLE.read_text(encoding='utf-8')}```" in doc
+
+
 def test_real_drives_need_their_flag(pytester: pytest.Pytester) -> None:
     pytester.makepyfile(test_x="def test_x(canarm_bench):\n    pass\n")
     result = pytester.runpytest(*PLUGIN, "--canarm-target", "attach:socketcan:can0")

@@ -99,7 +99,7 @@ def read_trace(path: Path) -> dict[str, np.ndarray]:
     return {name: data[:, i].copy() for i, name in enumerate(header)}
 
 
-@dataclass(slots=True)
+@dataclass(slots=True, repr=False)
 class Bench:
     """What ``canarm_bench`` is. ``new_dir`` makes each play's empty directory;
     ``record_property`` receives its headline metrics (pytest's ``record_property``)."""
@@ -108,6 +108,9 @@ class Bench:
     new_dir: Callable[[], Path]
     record_property: Callable[[str, object], None] = lambda name, value: None
     plays: list[PlayAttempt] = field(default_factory=list)
+
+    def __repr__(self) -> str:  # short: pytest shows it in a failed test's traceback
+        return f"<canarm_bench: target {self.target.text}, {len(self.plays)} play(s)>"
 
     def play(
         self,

@@ -51,7 +51,7 @@ class Drives:
         return can.Bus(**self.bus_kwargs)
 
 
-@dataclass(slots=True)
+@dataclass(slots=True, repr=False)
 class DrivesFactory:
     """What ``canarm_drives`` is: call it for drives. ``defaults`` (a
     ``@pytest.mark.canarm_drives(...)``'s keywords) fill the arguments a call leaves out."""
@@ -62,6 +62,9 @@ class DrivesFactory:
     started: list[StandaloneEmulator] = field(default_factory=list)
     _held: list[Any] = field(default_factory=list)
     _count: itertools.count[int] = field(default_factory=itertools.count)
+
+    def __repr__(self) -> str:  # short: pytest shows it in a failed test's traceback
+        return f"<canarm_drives: target {self.target.text}, {len(self.started)} started>"
 
     def __call__(
         self,
