@@ -68,6 +68,17 @@ def test_targets_parse() -> None:
             parse_target(bad)
 
 
+def test_a_shared_bus_turn_is_reentrant_in_a_process() -> None:
+    from host.testing import target as target_module
+
+    shared = Target("socketcan", "socketcan", "vcan-canarm-turn-test")
+    with shared.turn():
+        with shared.turn():  # a test's drives and its plays: no deadlock on its own lock
+            assert [n for _, n in target_module._HELD.values()] == [2]
+        assert [n for _, n in target_module._HELD.values()] == [1]
+    assert target_module._HELD == {}
+
+
 def test_gains_are_given_as_set_gives_them() -> None:
     assert gains_as_set({"kd_per_s": 40, "kv_per_s": (20, 10.5), "on": True, "k": 0.1}) == {
         "kd_per_s": "40",

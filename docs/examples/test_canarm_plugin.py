@@ -9,7 +9,6 @@ one's own (raw python-can) reading the drives' heartbeats and encoder estimates.
 from __future__ import annotations
 
 import struct
-import time
 
 import can
 import numpy as np
@@ -43,7 +42,7 @@ class GravityPD:
 def test_computed_torque_tracks_the_circle(canarm_bench):
     result = canarm_bench.play("ctpd", trajectory="circle", duration_s=2.0)
     assert not result.metrics["partial"], result.metrics["stop_reason"]
-    assert result.metrics["rms_cartesian_error_m"] < 1e-3  # 1 mm
+    assert result.metrics["rms_cartesian_error_m"] < 1e-3  # 1 mm (it gives 0.13 mm)
     assert len(result.trace["t"]) == 2000  # 2 s at 1 kHz
     assert (result.out_dir / "metrics.json").is_file()
 
@@ -56,8 +55,8 @@ def test_own_controller_object(canarm_bench):
     assert controller.steps == result.metrics["cycles"]
     error = np.hypot(result.trace["q1"] - result.trace["q1_ref"],
                      result.trace["q2"] - result.trace["q2_ref"])  # fmt: skip
-    assert error.max() < 0.05  # rad
-    assert result.metrics["rms_cartesian_error_m"] < 0.01  # 1 cm
+    assert error.max() < 0.01  # rad (it gives 3.2 mrad)
+    assert result.metrics["rms_cartesian_error_m"] < 5e-3  # 5 mm (it gives 3.2 mm)
 
 
 def test_own_host_hears_the_drives(canarm_drives):
@@ -65,10 +64,12 @@ def test_own_host_hears_the_drives(canarm_drives):
     wanted = {(n, cmd) for n in drives.node_ids for cmd in (HEARTBEAT, ENCODER_ESTIMATES)}
     heard: dict[tuple[int, int], bytes] = {}
     with can.Bus(**drives.bus_kwargs) as bus:
-        give_up = time.monotonic() + 10.0  # the drives send every 1 ms (estimates), 0.1 s
-        while not wanted <= heard.keys() and time.monotonic() < give_up:
-            msg = bus.recv(0.5)
-            if msg is not None and not msg.is_extended_id and not msg.is_remote_frame:
+        # Estimates come every 1 ms, heartbeats every 0.1 s: all are in the first thousands.
+        for _ in range(10_000):
+            msg = bus.recv(2.0)
+            if msg is None or wanted <= heard.keys():
+                break
+            if not msg.is_extended_id and not msg.is_remote_frame:
                 heard[(msg.arbitration_id >> 5, msg.arbitration_id & 0x1F)] = bytes(msg.data)
     assert wanted <= heard.keys(), f"heard only {sorted(heard)}"
     for node in drives.node_ids:

@@ -17,10 +17,14 @@ import tempfile
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 __all__ = ["TARGET_FORMS", "Target", "parse_target"]
 
 TARGET_FORMS = "emulator, socketcan:CHANNEL or attach:INTERFACE:CHANNEL"
+
+_HELD: dict[Path, list[Any]] = {}
+"""The shared buses this process holds: the lock file and how many blocks hold it."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -66,18 +70,31 @@ class Target:
     @contextlib.contextmanager
     def turn(self) -> Iterator[None]:
         """Hold this target's bus for the block: at once on a private bus, else after every
-        other holder of the same bus on this machine (an flock on a file in the temp dir)."""
+        other process holding the same bus on this machine (an flock on a file in the temp
+        dir). Re-entrant within a process: a test's drives and its plays share the turn."""
         if not self.shared:
             yield
             return
         name = re.sub(r"[^A-Za-z0-9_.-]", "_", f"{self.interface}-{self.channel}")
         path = Path(tempfile.gettempdir()) / f"canarm-pytest-{name}.lock"
-        with open(path, "a+b") as fh:
-            fcntl.flock(fh, fcntl.LOCK_EX)
+        if path in _HELD:
+            _HELD[path][1] += 1
+        else:
+            fh = open(path, "a+b")
             try:
-                yield
-            finally:
-                fcntl.flock(fh, fcntl.LOCK_UN)
+                fcntl.flock(fh, fcntl.LOCK_EX)
+            except BaseException:
+                fh.close()
+                raise
+            _HELD[path] = [fh, 1]
+        try:
+            yield
+        finally:
+            held = _HELD[path]
+            held[1] -= 1
+            if held[1] == 0:
+                del _HELD[path]
+                held[0].close()  # (closing the file releases the lock)
 
 
 def parse_target(text: str) -> Target:
