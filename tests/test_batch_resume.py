@@ -40,6 +40,7 @@ from host.controllers import _REGISTRY
 from host.run.loop import RunSettings
 from host.studies.campaign import CampaignRun, run_campaign
 from host.studies.compare import BatchInterrupted, RunSpec, run_compare, run_in_workers
+from host.studies.inputs import StudyInputs
 
 # --- the stand-in runs ---------------------------------------------------------------------
 
@@ -336,6 +337,7 @@ def test_a_run_that_would_resolve_differently_under_the_same_spec_runs_again(
     _compare(out, FEW)
     assert _executions(out) == Counter(FEW_IDS)
     rerun = FEW_IDS
+    again = FEW
     if change == "gains":
         _retuned(monkeypatch, "smc", "tuned", kv_per_s=(6.0, 6.0))
         rerun = FEW_IDS[:1]  # the ctpd run's gains are what they were
@@ -353,13 +355,13 @@ def test_a_run_that_would_resolve_differently_under_the_same_spec_runs_again(
         _edited_default(monkeypatch, tmp_path)
     elif change == "host config":
         host_config = HostConfig(joints=(JointConfig(0, torque_limit_nm=50.0), JointConfig(1)))
-        monkeypatch.setattr(host.studies.compare.execution, "HostConfig", lambda: host_config)
+        again = [dataclasses.replace(s, inputs=StudyInputs(host=host_config)) for s in FEW]
     else:
         code = {**host.studies.identity.code_identity(), "source_sha256": "another tree"}
         monkeypatch.setattr(host.studies.compare.execution, "code_identity", lambda: code)
-    _compare(out, FEW)
+    _compare(out, again)
     assert _executions(out) == Counter(FEW_IDS) + Counter(rerun)
-    _compare(out, FEW)
+    _compare(out, again)
     assert _executions(out) == Counter(FEW_IDS) + Counter(rerun)
 
 

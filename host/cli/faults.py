@@ -17,12 +17,13 @@ import click
 
 from host.cli.options import CliError
 from host.cli.progress import BatchLines
-from host.config import HostConfig
+from host.cli.study_options import study_inputs, study_options
 from host.errors import CanarmError
 from host.run.rtsched import use_fifo
 
 if TYPE_CHECKING:
     from host.studies.campaign import CampaignRun
+    from host.studies.inputs import StudyInputs
 
 __all__ = ["faults_cmd", "faults_command"]
 
@@ -52,6 +53,7 @@ __all__ = ["faults_cmd", "faults_command"]
     "or MODULE:NAME.",
 )
 @click.option("--preset", default=None, help="Its gain preset (default: the controller's first).")
+@study_options("the campaign's circle (the runs keep their durations)")
 def faults_cmd(
     out: Path,
     quick: bool,
@@ -59,11 +61,18 @@ def faults_cmd(
     rt_priority: int | None,
     controller: str,
     preset: str | None,
+    scenario: str | None,
+    trajectory: str | None,
+    interpolation: str | None,
+    host_config: Path | None,
 ) -> None:
     """Run a fault campaign through the bench (one run per fault type and level); write
     faults.csv and report.md to OUT. Exit 1 if any run crashed."""
+    inputs = study_inputs(scenario, trajectory, interpolation, host_config)
     try:
-        code = faults_command(out, quick, workers, rt_priority, controller=(controller, preset))
+        code = faults_command(
+            out, quick, workers, rt_priority, controller=(controller, preset), inputs=inputs
+        )
     except CanarmError as exc:
         raise CliError(str(exc)) from None
     sys.exit(code)
@@ -78,21 +87,28 @@ def faults_command(
     runs: Sequence[CampaignRun] | None = None,
     run: Callable[[CampaignRun, Path, int | None], dict[str, Any]] | None = None,
     controller: tuple[str, str | None] | None = None,
+    inputs: StudyInputs | None = None,
 ) -> int:
     """``canarm faults``: run (what ``out`` does not hold yet), report, and the exit code (0,
     1 if any run crashed, 130 if interrupted: faults.csv and report.md then hold the runs
     that finished). ``run`` executes one run (default: through the bench). ``controller``:
-    (name, preset or None for its first) of every run (default: the campaign's, ctpd)."""
+    (name, preset or None for its first) of every run (default: the campaign's, ctpd).
+    ``inputs``: the user's world, trajectory and arm of every run (default: the runs' own,
+    the paper's)."""
     from host.controllers import make_controller, resolve_controller
     from host.studies.campaign import STATUSES, campaign, execute, run_campaign, write_report
     from host.studies.campaign.runs import CONTROLLER
     from host.studies.compare import BatchInterrupted
+    from host.studies.inputs import PAPER
 
+    if inputs is not None:
+        runs = [replace(r, inputs=inputs) for r in (runs if runs is not None else campaign(quick))]
+    chosen_inputs = inputs or (runs[0].inputs if runs else PAPER)
     chosen = CONTROLLER
     if controller is not None:
         name, preset = controller
         preset = preset or resolve_controller(name).default_preset
-        make_controller(name, preset, HostConfig().arm)  # one line now if it cannot be built
+        make_controller(name, preset, chosen_inputs.host.arm)  # one line now if it fails
         chosen = (name, preset)
         runs = [
             replace(r, controller=name, preset=preset)
@@ -123,7 +139,13 @@ def faults_command(
         )
     except BatchInterrupted as exc:
         report = write_report(
-            out, exc.rows, quick, machine, interrupted_of=exc.total, controller=chosen
+            out,
+            exc.rows,
+            quick,
+            machine,
+            interrupted_of=exc.total,
+            controller=chosen,
+            inputs=chosen_inputs,
         )
         click.echo(
             f"canarm: fault campaign interrupted: {len(exc.rows)} of {exc.total} runs "
@@ -135,7 +157,7 @@ def faults_command(
     except KeyboardInterrupt:
         click.echo("canarm: fault campaign interrupted before any run", err=True)
         return 130
-    report = write_report(out, rows, quick, machine, controller=chosen)
+    report = write_report(out, rows, quick, machine, controller=chosen, inputs=chosen_inputs)
     crashed = [r["run_id"] for r in rows if r["status"] == "crashed"]
     counts = {s: sum(r["status"] == s for r in rows) for s in STATUSES}
     click.echo(

@@ -1,6 +1,7 @@
 """What a study's run resolves to, recorded with its row so a resumed batch reuses a row only
 for the very same run: the code (canarm's version, a digest of the source, the libraries),
-the world (a scenario and the text of every base it starts from) and the controller's gains.
+the world (a scenario and the text of every base it starts from), the controller's gains and
+the user's own files (a host config, a CSV trajectory) by their contents.
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ __all__ = [
     "builtin_scenarios_dir",
     "code_identity",
     "controller_config",
+    "file_identity",
     "resolved_scenario",
     "source_commit",
 ]
@@ -164,3 +166,15 @@ def controller_config(
     if isinstance(config, Mapping):
         return {"type": "gains", **dict(config), **origin}
     return {"type": type(config).__qualname__, "repr": repr(config), **origin}
+
+
+def file_identity(path: str | Path | None) -> dict[str, Any] | None:
+    """A user's file by its contents: size and SHA-256 (None: no file; one that cannot be
+    read: the error, which the run itself then reports), so an edited file is another run."""
+    if path is None:
+        return None
+    try:
+        data = Path(path).read_bytes()
+    except OSError as exc:
+        return {"error": str(exc)}
+    return {"size": len(data), "sha256": hashlib.sha256(data).hexdigest()}

@@ -1,7 +1,9 @@
 """``report.md`` of ``canarm compare``, from its rows (the figures: host.studies.report_figures).
 
 Every number in the report comes from the rows just measured; the statements of where each
-controller wins and loses are computed from them, not written in advance.
+controller wins and loses are computed from them, not written in advance. What it says of
+the world, the reference and the arm comes from the study's inputs (the paper's, or the
+user's scenario, trajectory and host config).
 """
 
 from __future__ import annotations
@@ -19,8 +21,11 @@ from host.studies.compare.matrix import (
     HEADLINE,
     cell_rows,
     row_label,
+    tracking_run,
 )
-from host.studies.report_figures import figures
+from host.studies.inputs import PAPER, StudyInputs
+from host.studies.report_figures import figures, window_text
+from host.studies.runner import UNSTABLE_ERROR_M, WINDOW_S
 
 __all__ = ["write_report", "PAPER_REPORTED_M"]
 
@@ -33,7 +38,8 @@ PAPER_REPORTED_M = {
 """[P]'s reported tracking errors; [P] never says which statistic they are (spec §10)."""
 
 TRACKING_M = 0.005
-"""'Tracks' in the verdicts: RMS Cartesian error on 8-10 s at most 5 mm."""
+"""'Tracks' in the verdicts: RMS Cartesian error on 8-10 s at most 5 mm (on the paper's 2 m
+arm; on another, scaled by its reach)."""
 
 
 def _f(value: Any, scale: float = 1.0, digits: int = 3) -> str:
@@ -73,7 +79,11 @@ def _ok(rows: Sequence[dict[str, Any]], key: str) -> list[dict[str, Any]]:
     ]
 
 
-def _verdicts(rows: Sequence[dict[str, Any]]) -> list[str]:
+def _verdicts(
+    rows: Sequence[dict[str, Any]],
+    window: tuple[float, float] = WINDOW_S,
+    tracking_m: float = TRACKING_M,
+) -> list[str]:
     """Where each controller wins and loses, over all cells, computed from the rows."""
     out = []
     cells = [(c, a, m) for c in CASES for a in AMPLITUDES for m in (0.0, 0.1)]
@@ -101,18 +111,21 @@ def _verdicts(rows: Sequence[dict[str, Any]]) -> list[str]:
         if tv:
             best = min(tv, key=lambda r: float(r["torque_tv_rate_nm_s"]))
             wins_tv[row_label(best)] = wins_tv.get(row_label(best), 0) + 1
-        tracking = [r for r in tv if float(r["rms_cartesian_error_m"]) <= TRACKING_M]
+        tracking = [r for r in tv if float(r["rms_cartesian_error_m"]) <= tracking_m]
         if tracking:
             best = min(tracking, key=lambda r: float(r["torque_tv_rate_nm_s"]))
             wins_smooth_tracking[row_label(best)] = wins_smooth_tracking.get(row_label(best), 0) + 1
     n = len(cells)
     for name, count in sorted(wins_acc.items(), key=lambda kv: -kv[1]):
-        out.append(f"- Most accurate (RMS e_x on 8–10 s) in {count} of {n} cells: **{name}**.")
+        out.append(
+            f"- Most accurate (RMS e_x on {window_text(window)}) in {count} of {n} cells: "
+            f"**{name}**."
+        )
     for name, count in sorted(wins_tv.items(), key=lambda kv: -kv[1]):
         out.append(f"- Smoothest torque (lowest TV rate) in {count} of {n} cells: **{name}**.")
     for name, count in sorted(wins_smooth_tracking.items(), key=lambda kv: -kv[1]):
         out.append(
-            f"- Smoothest torque among the runs that track to {TRACKING_M * 1e3:g} mm RMS or "
+            f"- Smoothest torque among the runs that track to {tracking_m * 1e3:g} mm RMS or "
             f"better, in {count} of {n} cells: **{name}**."
         )
     if at2_beaten:
@@ -129,23 +142,71 @@ def _verdicts(rows: Sequence[dict[str, Any]]) -> list[str]:
     return out
 
 
+def _world(inputs: StudyInputs) -> str:
+    """The scenario, as the report's first paragraph names it."""
+    if inputs.scenario == "default":
+        return (
+            "the `default` scenario: direct drives with 16-bit absolute encoders and a PLL, 1 kHz "
+            "current loops, 240/75 N·m torque limits, viscous and Coulomb friction the host does "
+            "not model"
+        )
+    if "/" not in inputs.scenario:
+        return f"the built-in `{inputs.scenario}` scenario, its own disturbances replaced"
+    return f"the scenario `{inputs.scenario}`, its own `[[disturbance]]` replaced by each cell's"
+
+
+def _reference(inputs: StudyInputs) -> str:
+    """The matrix's reference, as the report's first paragraph names it."""
+    trajectory, duration, _ = tracking_run(inputs)
+    if trajectory == "circle":
+        s = inputs.reach_scale
+        centre = f"({1.2 * s:g}, {0.3 * s:g}) m"
+        return f"the circle reference (centre {centre}, radius {0.3 * s:g} m, 4 s)"
+    if inputs.trajectory_duration_s() is None:
+        return f"the `{trajectory}` reference"
+    return f"the reference of `{trajectory}` ({duration:g} s)"
+
+
+def _arm(inputs: StudyInputs, arm: ArmParams) -> str:
+    """The host's arm, if it is the user's: one sentence (else none)."""
+    if inputs.host_config is None:
+        return ""
+    s = inputs.reach_scale
+    return (
+        f" The host's arm and joints are those of `{inputs.host_config}` (links of "
+        f"{arm.l1_m:g} m and {arm.l2_m:g} m, {arm.m1_kg:g} kg and {arm.m2_kg:g} kg); the "
+        f"bounds in metres scale with its reach ('unstable' past {UNSTABLE_ERROR_M * s:g} m, "
+        f"'tracks' within {TRACKING_M * s * 1e3:g} mm), the paper's disturbance amplitudes "
+        "do not."
+    )
+
+
 def write_report(
-    out: Path, rows: Sequence[dict[str, Any]], arm: ArmParams, quick: bool, machine: str
+    out: Path,
+    rows: Sequence[dict[str, Any]],
+    arm: ArmParams,
+    quick: bool,
+    machine: str,
+    inputs: StudyInputs = PAPER,
 ) -> Path:
+    """``report.md`` and its figures in ``out``, from ``rows``; ``arm``: the host's arm (the
+    figures' kinematics); ``inputs``: what the runs were on."""
+    _, _, window = tracking_run(inputs)
+    paper_window = "the paper's 8–10 s window" if window == WINDOW_S else None
     lines = [
         "# canarm compare: the AT2FSMC and its baselines through the bench",
         "",
         f"Measured on {machine}. {'Quick subset (`--quick`).' if quick else 'Full matrix.'}",
         "",
-        "Every run is a full bench session: the drive emulator as its own process (the "
-        "`default` scenario: direct drives with 16-bit absolute encoders and a PLL, 1 kHz "
-        "current loops, 240/75 N·m torque limits, viscous and Coulomb friction the host does "
-        "not model), CAN frames over udp_multicast, lockstep at 1 kHz, the circle reference "
-        "(centre (1.2, 0.3) m, radius 0.3 m, 4 s), the paper's initial error (+0.05, −0.05) rad, "
+        "Every run is a full bench session: the drive emulator as its own process "
+        f"({_world(inputs)}), CAN frames over udp_multicast, lockstep at 1 kHz, "
+        f"{_reference(inputs)}, the paper's initial error (+0.05, −0.05) rad, "
         "and the paper's disturbance on top (case 1: a·sin(πt) N·m on both joints; case 2: tip "
         "force [a·sin(πt), a·sin(2πt)] N). The controllers see only the encoders; errors are of "
-        "the arm's true state. Model error 0.1 scales the host's masses and inertias by 0.9. "
-        "Metrics are on the paper's 8–10 s window unless marked full; TV rate is the torque "
+        f"the arm's true state.{_arm(inputs, arm)} Model error 0.1 scales the host's masses "
+        "and inertias by 0.9. Metrics are on "
+        f"{paper_window or f'the {window_text(window)} window (the trajectory’s last 2 s)'} "
+        "unless marked full; TV rate is the torque "
         "total variation per second summed over joints; HF is the share of torque power above "
         "10 Hz (Welch); 'in layer' is the share of cycles with |s| ≤ ψ; 'step' is the median "
         "time of the host's measurement read-out plus controller step, measured under the "
@@ -162,28 +223,10 @@ def write_report(
     ]
     smc_tv = float(smc[0]["torque_tv_rate_nm_s"]) if smc else None
     lines += _table(head, smc_tv)
-    lines += [
-        "",
-        "## Against the paper's reported errors",
-        "",
-        "[P] reports one error per method without saying which statistic or which case. Ours, "
-        "case 2, a2, model error 0.1, 8–10 s:",
-        "",
-        "| method | [P] (m) | ours: preset | max e_x (m) | RMS e_x (m) |",
-        "|---|---|---|---|---|",
-    ]
-    for key, (desc, value) in PAPER_REPORTED_M.items():
-        mine = [r for r in head if r["controller"] == key]
-        if not mine:
-            lines.append(f"| {desc} | {value} | not run | – | – |")
-        for r in mine:
-            lines.append(
-                f"| {desc} | {value} | {r['preset']} ({r['status']}) | "
-                f"{_f(r.get('max_cartesian_error_m'), 1.0, 4)} | "
-                f"{_f(r.get('rms_cartesian_error_m'), 1.0, 4)} |"
-            )
+    if inputs.is_paper:  # the paper's numbers are of its own world, path and arm only
+        lines += _against_paper(head)
     lines += ["", "## Where each controller wins and loses", ""]
-    lines += _verdicts(rows)
+    lines += _verdicts(rows, window, TRACKING_M * inputs.reach_scale)
     closed = [r for r in rows if r.get("kind") == "closed"]
     if closed:
         lines += [
@@ -231,8 +274,33 @@ def write_report(
                 lines += _table(cell)
                 lines.append("")
     lines += ["## Figures", ""]
-    for name, caption in figures(out, rows, arm):
+    for name, caption in figures(out, rows, arm, window):
         lines += [f"![{caption}]({name})", "", f"*{caption}*", ""]
     path = out / "report.md"
     path.write_text("\n".join(lines) + "\n", encoding="utf-8")
     return path
+
+
+def _against_paper(head: Sequence[dict[str, Any]]) -> list[str]:
+    """The headline cell against [P]'s reported errors."""
+    lines = [
+        "",
+        "## Against the paper's reported errors",
+        "",
+        "[P] reports one error per method without saying which statistic or which case. Ours, "
+        "case 2, a2, model error 0.1, 8–10 s:",
+        "",
+        "| method | [P] (m) | ours: preset | max e_x (m) | RMS e_x (m) |",
+        "|---|---|---|---|---|",
+    ]
+    for key, (desc, value) in PAPER_REPORTED_M.items():
+        mine = [r for r in head if r["controller"] == key]
+        if not mine:
+            lines.append(f"| {desc} | {value} | not run | – | – |")
+        for r in mine:
+            lines.append(
+                f"| {desc} | {value} | {r['preset']} ({r['status']}) | "
+                f"{_f(r.get('max_cartesian_error_m'), 1.0, 4)} | "
+                f"{_f(r.get('rms_cartesian_error_m'), 1.0, 4)} |"
+            )
+    return lines

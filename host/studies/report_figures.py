@@ -22,7 +22,12 @@ from host.studies.compare.matrix import (
 from host.studies.runner import WINDOW_S
 from host.studies.store import RUNS_DIR
 
-__all__ = ["figures"]
+__all__ = ["figures", "window_text"]
+
+
+def window_text(window: tuple[float, float]) -> str:
+    """A metric window as the report writes it: ``8–10 s``."""
+    return f"{window[0]:g}–{window[1]:g} s"
 
 
 def _load(runs: Path, run_id: str) -> dict[str, np.ndarray] | None:
@@ -33,8 +38,14 @@ def _load(runs: Path, run_id: str) -> dict[str, np.ndarray] | None:
         return {k: z[k] for k in z.files}
 
 
-def figures(out: Path, rows: Sequence[dict[str, Any]], arm: ArmParams) -> list[tuple[str, str]]:
-    """Draw the figures into ``out``; their file names and captions, in order."""
+def figures(
+    out: Path,
+    rows: Sequence[dict[str, Any]],
+    arm: ArmParams,
+    window: tuple[float, float] = WINDOW_S,
+) -> list[tuple[str, str]]:
+    """Draw the figures into ``out``; their file names and captions, in order. ``arm``: the
+    host's (the closed curves' kinematics); ``window``: the tracking runs' metric window."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -81,12 +92,12 @@ def figures(out: Path, rows: Sequence[dict[str, Any]], arm: ArmParams) -> list[t
         ax1.set(ylabel="q2 [rad]", title=f"End joint tracking, case {case}, a2, model error 0.1")
         ax1.legend(fontsize=7, ncol=2)
         ax2.set(xlabel="t [s]", ylabel="e2 [mrad]", ylim=(-20, 20))
-        ax2.axvspan(*WINDOW_S, color="0.9")
+        ax2.axvspan(*window, color="0.9")
         save(
             fig,
             f"fig_tracking_case{case}.png",
             f"End joint (q2) tracking and error, case {case} (cf. [P] Figs. 8–13); "
-            "shaded: the 8–10 s window.",
+            f"shaded: the {window_text(window)} window.",
         )
 
     # Torque signals: chattering.
@@ -103,7 +114,7 @@ def figures(out: Path, rows: Sequence[dict[str, Any]], arm: ArmParams) -> list[t
         z = _load(runs, r["run_id"])
         if z is None:
             continue
-        mask = (z["t"] >= WINDOW_S[0]) & (z["t"] <= WINDOW_S[1])
+        mask = (z["t"] >= window[0]) & (z["t"] <= window[1])
         ax.plot(z["t"][mask], z["tau"][mask, 0], lw=0.6, label="τ1")
         ax.plot(z["t"][mask], z["tau"][mask, 1], lw=0.6, label="τ2")
         ax.set_ylabel("N·m", fontsize=7)
@@ -112,7 +123,8 @@ def figures(out: Path, rows: Sequence[dict[str, Any]], arm: ArmParams) -> list[t
     save(
         fig,
         "fig_torque.png",
-        "Joint torques on 8–10 s, case 2, a2, model error 0.1: chattering shows as fast switching.",
+        f"Joint torques on {window_text(window)}, case 2, a2, model error 0.1: chattering shows "
+        "as fast switching.",
     )
 
     # psi(t) and the adapted switching gain.

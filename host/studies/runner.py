@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 
 from host.arm.model import ArmParams
-from host.config import HostConfig
+from host.config import HostConfig, check_joint_limits
 from host.run.loop import RunRecord, RunSettings
 from host.run.metrics import compute_metrics, hf_power_fraction
 from host.run.plan import plan_run
@@ -34,7 +34,8 @@ paused or starved emulator is waited for, one that is wedged ends its run as an 
 WINDOW_S = (8.0, 10.0)
 """The paper's evaluation window (s): the windowed metrics are taken over it."""
 UNSTABLE_ERROR_M = 0.5
-"""A run whose Cartesian error passes this is called unstable (the arm is 2 m long)."""
+"""A run whose Cartesian error passes this is called unstable (the paper's arm is 2 m long;
+on another arm the studies scale it by its reach over 2 m)."""
 
 
 def _combined_hf(tau: np.ndarray, fs: float) -> float:
@@ -47,10 +48,15 @@ def _combined_hf(tau: np.ndarray, fs: float) -> float:
 
 
 def record_metrics(
-    rec: RunRecord, arm: ArmParams, wall: float, window: tuple[float, float] = WINDOW_S
+    rec: RunRecord,
+    arm: ArmParams,
+    wall: float,
+    window: tuple[float, float] = WINDOW_S,
+    unstable_error_m: float = UNSTABLE_ERROR_M,
 ) -> dict[str, Any]:
     """A run's status and metric columns: over the whole run (``*_full_m``) and, when the run
-    covered all of it, over ``window`` (s). Shared by ``compare`` and ``sweep``."""
+    covered all of it, over ``window`` (s); unstable past ``unstable_error_m``. Shared by
+    ``compare`` and ``sweep``."""
     row: dict[str, Any] = {
         "cycles": rec.cycles,
         "wall_time_s": round(wall, 3),
@@ -85,7 +91,7 @@ def record_metrics(
         row["status"] = "drive-fault"
     elif rec.partial:
         row["status"] = "stopped"
-    elif not finite or row.get("max_cartesian_error_full_m", math.inf) > UNSTABLE_ERROR_M:
+    elif not finite or row.get("max_cartesian_error_full_m", math.inf) > unstable_error_m:
         row["status"] = "unstable"
     else:
         row["status"] = "ok"
@@ -104,14 +110,27 @@ def run_through_bench(
     initial_error: tuple[float, float],
     seed: int = 0,
     host: HostConfig | None = None,
+    interpolation: str | None = None,
 ) -> SessionResult:
     """One full bench session (emulator process on a private udp_multicast bus, lockstep)
-    with controller diagnostics recorded; ``work`` gets the emulator's log. Raises
-    CanarmError when the run cannot start. Shared by ``compare`` and ``sweep``."""
+    with controller diagnostics recorded; ``work`` gets the emulator's log. ``host``: the
+    arm and joints (default: the default host config), whose joint limits the reference
+    (plus ``initial_error``) must keep, as ``canarm play``'s. Raises CanarmError when the
+    run cannot start. Shared by ``compare``, ``faults`` and ``sweep``."""
     host = host or HostConfig()
     if settings.max_step_wait_s is None:  # no worker waits for ever on a wedged emulator
         settings = replace(settings, max_step_wait_s=BATCH_STEP_WAIT_S)
-    plan = plan_run(host, settings, controller, preset, overrides, trajectory, model_error)
+    plan = plan_run(
+        host,
+        settings,
+        controller,
+        preset,
+        overrides,
+        trajectory,
+        model_error,
+        interpolation=interpolation,
+    )
+    check_joint_limits(host, plan.ref.t, plan.ref.q + np.asarray(initial_error))
     work.mkdir(parents=True, exist_ok=True)
     return run_session(
         plan.controller,

@@ -2,8 +2,10 @@
 host supervises as the campaign asks (the feedback hold and a following-error limit), its
 status from what the run and the emulator recorded, its error against the fault-free run.
 
-Resumable as ``compare`` is (host.studies.batch, host.studies.store): a row is reused only for
-the same resolved run and trace; a ``crashed`` run always runs again, so a re-run never
+Every run is on its spec's inputs (host.studies.inputs: the user's scenario, host config and
+trajectory, or the paper's). Resumable as ``compare`` is (host.studies.batch,
+host.studies.store): a row is reused only for the same resolved run (the user's files by
+their contents) and trace; a ``crashed`` run always runs again, so a re-run never
 reports an old crash as the code's answer now. The lockstep runs share a pool of workers; the
 real-time ones run one at a time.
 """
@@ -21,7 +23,6 @@ import numpy as np
 
 from dbc.transport.udp import no_spin_in_this_process_tree
 from host.arm.model import ArmParams
-from host.config import HostConfig
 from host.errors import CanarmError
 from host.run.loop import RunRecord, RunSettings
 from host.run.metrics import cartesian_error_m
@@ -31,12 +32,14 @@ from host.studies.campaign.runs import (
     FOLLOWING_ERROR_RAD,
     INITIAL_ERROR_RAD,
     SURVIVE_ERROR_M,
-    TRAJECTORY,
     CampaignRun,
     campaign,
     scenario_text,
+    survive_error_m,
+    trajectory_of,
 )
 from host.studies.identity import code_identity, controller_config, resolved_scenario
+from host.studies.inputs import PAPER
 from host.studies.runner import run_through_bench
 from host.studies.store import RUNS_DIR, save_trace, store_row, stored_row, write_csv
 
@@ -75,15 +78,20 @@ def _onset_index(rec: RunRecord, onset_s: float) -> int:
 
 
 def classify(
-    rec: RunRecord, emulator: dict[str, Any] | None, onset_s: float, error_m: np.ndarray
+    rec: RunRecord,
+    emulator: dict[str, Any] | None,
+    onset_s: float,
+    error_m: np.ndarray,
+    survive_m: float = SURVIVE_ERROR_M,
 ) -> tuple[str, float | None, float | None]:
     """(status, detect_s, safe_s) of one run.
 
-    ``survived``: completed, the true Cartesian error within :data:`SURVIVE_ERROR_M` all the
-    way; ``safe-stopped``: stopped early by a detection (missing feedback, a drive error, the
-    following error) with every axis disarmed; ``degraded``: completed outside the bound,
-    nothing noticing (a finding, not a crash); ``crashed``: anything else (the emulator died
-    or left an axis armed, or the run stopped for no detection); a crash fails the campaign.
+    ``survived``: completed, the true Cartesian error within ``survive_m`` (default
+    :data:`SURVIVE_ERROR_M`) all the way; ``safe-stopped``: stopped early by a detection
+    (missing feedback, a drive error, the following error) with every axis disarmed;
+    ``degraded``: completed outside the bound, nothing noticing (a finding, not a crash);
+    ``crashed``: anything else (the emulator died or left an axis armed, or the run stopped
+    for no detection); a crash fails the campaign.
     ``detect_s``: simulated seconds from the onset to the host's first reaction (a cycle on
     held feedback, or the stop); ``safe_s``: to the last axis disarmed (the emulator's own
     record)."""
@@ -121,7 +129,7 @@ def classify(
             return "safe-stopped", detect, safe
         return "crashed", detect, safe
     worst = float(np.max(error_m)) if error_m.size else math.inf
-    return ("survived" if worst <= SURVIVE_ERROR_M else "degraded"), detect, None
+    return ("survived" if worst <= survive_m else "degraded"), detect, None
 
 
 def _settings(spec: CampaignRun) -> RunSettings:
@@ -142,7 +150,7 @@ def execute(spec: CampaignRun, out: Path, rt_priority: int | None = None) -> dic
     """One campaign run (in a worker process); never raises for a run that fails."""
     if rt_priority is not None and spec.mode == "realtime":
         use_fifo(rt_priority)  # the emulator this run starts inherits it
-    host = HostConfig()
+    host = spec.inputs.host
     work = out / RUNS_DIR / spec.run_id
     scenario = _scenario_path(out, spec)
     row: dict[str, Any] = {
@@ -159,12 +167,13 @@ def execute(spec: CampaignRun, out: Path, rt_priority: int | None = None) -> dic
             spec.preset,
             {},
             0.0,
-            TRAJECTORY,
+            trajectory_of(spec),
             _settings(spec),
             str(scenario),
             work,
             INITIAL_ERROR_RAD,
             host=host,
+            interpolation=spec.inputs.interpolation,
         )
     except CanarmError as exc:
         return {**row, "status": "crashed", "stop_reason": f"could not run: {exc}"}
@@ -176,7 +185,7 @@ def execute(spec: CampaignRun, out: Path, rt_priority: int | None = None) -> dic
         {"t": rec.t, "q_ref": rec.q_ref, "q": rec.q, "held": rec.held},
     )
     error = cartesian_error_m(host.arm, rec.q_ref, rec.q) if rec.cycles else np.zeros(0)
-    status, detect, safe = classify(rec, rec.emulator, spec.onset_s, error)
+    status, detect, safe = classify(rec, rec.emulator, spec.onset_s, error, survive_error_m(spec))
     counts = (rec.emulator or {}).get("fault_counts", {})
     row.update(
         status=status,
@@ -219,20 +228,21 @@ def _with_baseline(rows: list[dict[str, Any]], out: Path, arm: ArmParams) -> Non
 def _recorded_spec(spec: CampaignRun, out: Path, rt_priority: int | None) -> dict[str, Any]:
     """What a run ran, as recorded with its row: a row is reused only for the same. Not only
     the spec: what it resolves to (gains, world, settings, host, code), which can change
-    under the same spec (a re-tuned preset, an edited built-in scenario, a new version)."""
+    under the same spec (a re-tuned preset, an edited scenario, host config or trajectory
+    file, a new version)."""
     return {
-        **asdict(spec),
+        **{k: v for k, v in asdict(spec).items() if k != "inputs"},
+        "inputs": spec.inputs.identity(trajectory_of(spec)),
         "scenario": resolved_scenario(scenario_text(spec), _scenario_path(out, spec).parent),
         "controller": [spec.controller, spec.preset],
         "gains": controller_config(spec.controller, spec.preset, {}),
-        "trajectory": TRAJECTORY,
+        "trajectory": trajectory_of(spec),
         "settings": asdict(_settings(spec)),
         "initial_error_rad": INITIAL_ERROR_RAD,
         "seed": 0,
-        "host": asdict(HostConfig()),
         "rt_priority": rt_priority if spec.mode == "realtime" else None,
         "following_error_rad": FOLLOWING_ERROR_RAD,
-        "survive_error_m": SURVIVE_ERROR_M,
+        "survive_error_m": survive_error_m(spec),
         "code": code_identity(),
     }
 
@@ -246,10 +256,10 @@ def _reusable(runs: Path, spec: CampaignRun, recorded: dict[str, Any]) -> dict[s
     return row
 
 
-def _assemble(out: Path, rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
-    """The rows with their baseline columns (from the traces); faults.csv of them."""
+def _assemble(out: Path, rows: list[dict[str, Any]], arm: ArmParams) -> list[dict[str, Any]]:
+    """The rows with their baseline columns (from the traces, on ``arm``); faults.csv."""
     rows = [dict(r) for r in rows]  # the stored rows stay as stored
-    _with_baseline(rows, out, HostConfig().arm)
+    _with_baseline(rows, out, arm)
     write_csv(out / "faults.csv", rows, FAULTS_COLUMNS)
     return rows
 
@@ -274,6 +284,9 @@ def run_campaign(
     reused)`` before. Interrupted: faults.csv of the finished runs, then
     :class:`~host.studies.batch.BatchInterrupted` (a KeyboardInterrupt) carrying their rows."""
     specs = list(runs) if runs is not None else campaign(quick)
+    arm = specs[0].inputs.host.arm if specs else PAPER.host.arm
+    if any(s.inputs.host != specs[0].inputs.host for s in specs):
+        raise CanarmError("one fault campaign, one host config: the runs name several")
     (out / "scenarios").mkdir(parents=True, exist_ok=True)
     store = out / RUNS_DIR
     store.mkdir(parents=True, exist_ok=True)
@@ -319,9 +332,9 @@ def run_campaign(
                 broken,
             )
     except KeyboardInterrupt as exc:
-        rows = _assemble(out, [done[i] for i in sorted(done)])
+        rows = _assemble(out, [done[i] for i in sorted(done)], arm)
         raise BatchInterrupted(rows, len(specs)) from exc
-    return _assemble(out, [done[i] for i in sorted(done)])
+    return _assemble(out, [done[i] for i in sorted(done)], arm)
 
 
 def _crash_row(spec: CampaignRun, exc: Exception) -> dict[str, Any]:

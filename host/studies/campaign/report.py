@@ -10,6 +10,7 @@ from pathlib import Path
 from typing import Any
 
 from host.studies.campaign.runs import CONTROLLER, FOLLOWING_ERROR_RAD, SURVIVE_ERROR_M, TRAJECTORY
+from host.studies.inputs import PAPER, StudyInputs
 
 __all__ = ["write_report"]
 
@@ -33,10 +34,13 @@ def write_report(
     machine: str,
     interrupted_of: int | None = None,
     controller: tuple[str, str] = CONTROLLER,
+    inputs: StudyInputs = PAPER,
 ) -> Path:
     """``report.md``: the table, what the statuses mean, and the crashes if any.
     ``interrupted_of``: the campaign was interrupted, and had this many runs in all.
-    ``controller``: the runs' controller and preset."""
+    ``controller``: the runs' controller and preset; ``inputs``: what they ran on."""
+    survive_m = SURVIVE_ERROR_M * inputs.reach_scale
+    host = "" if inputs.host_config is None else f", the host config `{inputs.host_config}`"
     counts: dict[str, int] = {}
     for r in rows:
         counts[r["status"]] = counts.get(r["status"], 0) + 1
@@ -52,11 +56,12 @@ def write_report(
         ]
     lines += [
         f"{len(rows)} runs through the bench ({controller[0]} ({controller[1]}) on "
-        f"'{TRAJECTORY}', scenario 'default' plus each run's faults; {machine}). "
+        f"'{inputs.trajectory or TRAJECTORY}', scenario '{inputs.scenario}' plus each run's "
+        f"faults{host}; {machine}). "
         + ", ".join(f"{n} {s}" for s, n in sorted(counts.items()))
         + ".",
         "",
-        f"survived: completed within {SURVIVE_ERROR_M * 1e3:g} mm of the reference; "
+        f"survived: completed within {survive_m * 1e3:g} mm of the reference; "
         "safe-stopped: a fault was detected (held feedback ran out, a drive error, a "
         f"following error over {FOLLOWING_ERROR_RAD:g} rad) and every axis was disarmed; "
         "degraded: completed outside the bound with nothing noticing; crashed: anything "

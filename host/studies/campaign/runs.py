@@ -1,12 +1,17 @@
 """Which runs a fault campaign makes: every fault type at its levels, in lockstep and (the
-timing and bus faults) in real time, each on ``default`` plus a ``[faults]`` table, and the
-supervision and bounds its runs are judged by.
+timing and bus faults) in real time, each on ``default`` (or the user's scenario) plus a
+``[faults]`` table, and the supervision and bounds its runs are judged by. A user's
+trajectory replaces the circle; the runs keep the campaign's durations and onsets.
 """
 
 from __future__ import annotations
 
+import json
 import re
 from dataclasses import dataclass
+from pathlib import Path
+
+from host.studies.inputs import PAPER, StudyInputs
 
 __all__ = [
     "CONTROLLER",
@@ -18,6 +23,8 @@ __all__ = [
     "CampaignRun",
     "campaign",
     "scenario_text",
+    "survive_error_m",
+    "trajectory_of",
 ]
 
 SURVIVE_ERROR_M = 0.01
@@ -49,6 +56,8 @@ class CampaignRun:
     onset_s: float = 0.0
     controller: str = CONTROLLER[0]
     preset: str = CONTROLLER[1]
+    inputs: StudyInputs = PAPER
+    """The world, arm and trajectory the run is on (the paper's by default)."""
 
     @property
     def run_id(self) -> str:
@@ -129,9 +138,21 @@ def campaign(quick: bool = False) -> list[CampaignRun]:
     return runs
 
 
-def scenario_text(spec: CampaignRun, base: str = "default") -> str:
-    """The run's world: the base scenario plus its faults as a ``[faults]`` table."""
-    lines = [f'base = "{base}"', f'name = "{base}+{spec.run_id}"']
+def trajectory_of(spec: CampaignRun) -> str:
+    """The run's trajectory: the user's, else the campaign's circle."""
+    return spec.inputs.trajectory or TRAJECTORY
+
+
+def survive_error_m(spec: CampaignRun) -> float:
+    """The run's survival bound: :data:`SURVIVE_ERROR_M` scaled by the arm's reach."""
+    return SURVIVE_ERROR_M * spec.inputs.reach_scale
+
+
+def scenario_text(spec: CampaignRun, base: str | None = None) -> str:
+    """The run's world: the base scenario (default: the run's inputs') plus its faults as a
+    ``[faults]`` table, merged key by key over the base's own."""
+    base = spec.inputs.scenario if base is None else base
+    lines = [f"base = {json.dumps(base)}", f'name = "{Path(base).stem}+{spec.run_id}"']
     if spec.faults:
         lines.append("[faults]")
         for item in spec.faults.split(","):

@@ -2,9 +2,11 @@
 over udp_multicast, lockstep, the cell's world written to ``OUT/scenarios/`` so any run can be
 repeated with ``canarm play --scenario``), in a pool of worker processes.
 
-Resumable (host.studies.batch, host.studies.store): a run's row is reused only if what it ran
-(the spec and what it resolves to: gains, world, settings, initial error, host config, code)
-is the same and its trace is the one recorded; ``error`` rows run again. An interrupt keeps
+Every run is on its spec's inputs (host.studies.inputs: the user's scenario, host config and
+trajectory, or the paper's). Resumable (host.studies.batch, host.studies.store): a run's row
+is reused only if what it ran (the spec and what it resolves to: gains, world, settings,
+initial error, host config and trajectory file by their contents, code) is the same and its
+trace is the one recorded; ``error`` rows run again. An interrupt keeps
 the finished rows, writes results.csv and closed_curve.csv and raises BatchInterrupted.
 """
 
@@ -19,7 +21,6 @@ from typing import Any
 import numpy as np
 
 from host.arm.model import ArmParams
-from host.config import HostConfig
 from host.errors import CanarmError
 from host.run.loop import RunRecord, RunSettings
 from host.run.metrics import compute_metrics
@@ -35,7 +36,8 @@ from host.studies.compare.matrix import (
     scenario_toml,
 )
 from host.studies.identity import code_identity, controller_config, resolved_scenario
-from host.studies.runner import UNSTABLE_ERROR_M, WINDOW_S, record_metrics, run_through_bench
+from host.studies.inputs import PAPER, StudyInputs
+from host.studies.runner import UNSTABLE_ERROR_M, record_metrics, run_through_bench
 from host.studies.store import RUNS_DIR, save_trace, store_row, stored_row, write_csv
 
 __all__ = ["execute", "run_compare", "summarise", "write_results"]
@@ -51,8 +53,17 @@ def summarise(spec: RunSpec, rec: RunRecord, arm: ArmParams, wall: float) -> dic
         "amplitude_value": AMPLITUDES[spec.amplitude],
         "model_error": spec.model_error,
         "run_id": spec.run_id,
-        **record_metrics(rec, arm, wall),
+        **record_metrics(rec, arm, wall, spec.window_s, _unstable_error_m(spec)),
     }
+
+
+def _unstable_error_m(spec: RunSpec) -> float:
+    return UNSTABLE_ERROR_M * spec.inputs.reach_scale
+
+
+def _fields(spec: RunSpec) -> dict[str, Any]:
+    """The spec's own fields (its inputs are recorded apart, by what they read)."""
+    return {k: v for k, v in asdict(spec).items() if k != "inputs"}
 
 
 def _settings(spec: RunSpec) -> RunSettings:
@@ -71,7 +82,7 @@ def _scenario_path(out: Path, spec: RunSpec) -> Path:
 
 def execute(spec: RunSpec, out: Path) -> dict[str, Any]:
     """Run one cell through the bench (in a worker process); never raises for run failures."""
-    host = HostConfig()
+    host = spec.inputs.host
     runs = out / RUNS_DIR
     try:
         result = run_through_bench(
@@ -85,10 +96,11 @@ def execute(spec: RunSpec, out: Path) -> dict[str, Any]:
             runs / spec.run_id,
             _initial_error(spec),
             host=host,
+            interpolation=spec.inputs.interpolation,
         )
     except CanarmError as exc:
         return {
-            **asdict(spec),
+            **_fields(spec),
             "run_id": spec.run_id,
             "status": "error",
             "stop_reason": str(exc),
@@ -120,18 +132,19 @@ def execute(spec: RunSpec, out: Path) -> dict[str, Any]:
 def _recorded_spec(spec: RunSpec, out: Path) -> dict[str, Any]:
     """What a run ran, as recorded with its row: a row is reused only for the same. Not only
     the spec: what it resolves to (gains, world, settings, host, code), which can change
-    under the same spec (a re-tuned preset, an edited built-in scenario, a new version)."""
-    scenario = scenario_toml(spec.case, AMPLITUDES[spec.amplitude])
+    under the same spec (a re-tuned preset, an edited scenario, host config or trajectory
+    file, a new version)."""
+    scenario = scenario_toml(spec.case, AMPLITUDES[spec.amplitude], spec.inputs.scenario)
     return {
-        **asdict(spec),
+        **_fields(spec),
+        "inputs": spec.inputs.identity(spec.trajectory),
         "gains": controller_config(spec.controller, spec.preset, spec.overrides),
         "scenario": resolved_scenario(scenario, _scenario_path(out, spec).parent),
         "settings": asdict(_settings(spec)),
         "initial_error_rad": _initial_error(spec),
         "seed": 0,
-        "host": asdict(HostConfig()),
-        "window_s": WINDOW_S,
-        "unstable_error_m": UNSTABLE_ERROR_M,
+        "window_s": spec.window_s,
+        "unstable_error_m": _unstable_error_m(spec),
         "closed_curve_period_s": CLOSED_CURVE_PERIOD_S,
         "code": code_identity(),
     }
@@ -139,7 +152,7 @@ def _recorded_spec(spec: RunSpec, out: Path) -> dict[str, Any]:
 
 def _error_row(spec: RunSpec, exc: Exception) -> dict[str, Any]:
     return {
-        **asdict(spec),
+        **_fields(spec),
         "run_id": spec.run_id,
         "status": "error",
         "stop_reason": f"{type(exc).__name__}: {exc}",
@@ -197,17 +210,23 @@ def run_compare(
     specs: Sequence[RunSpec] | None = None,
     run: Callable[[RunSpec, Path], dict[str, Any]] = execute,
     on_start: Callable[[int, int], None] | None = None,
+    inputs: StudyInputs = PAPER,
 ) -> list[dict[str, Any]]:
-    """Run the matrix (or ``specs``), except the runs already finished in ``out``; write
-    results.csv and closed_curve.csv; return every run's row, in matrix order.
+    """Run the matrix on ``inputs`` (or ``specs``, on their own), except the runs already
+    finished in ``out``; write results.csv and closed_curve.csv; return every run's row, in
+    matrix order.
 
     ``progress(done, total, row)`` after each run, the reused ones first; ``on_start(total,
     reused)`` before. Interrupted: :class:`BatchInterrupted` (see the module docstring)."""
-    specs = list(specs) if specs is not None else matrix(quick, controllers)
+    specs = list(specs) if specs is not None else matrix(quick, controllers, inputs)
+    bases = list(dict.fromkeys(s.inputs.scenario for s in specs)) or [inputs.scenario]
+    if len(bases) > 1:
+        raise CanarmError(f"one compare, one scenario: the runs name {', '.join(bases)}")
     (out / "scenarios").mkdir(parents=True, exist_ok=True)
     for case in CASES:
         for name, value in AMPLITUDES.items():
-            (out / "scenarios" / f"case{case}-{name}.toml").write_text(scenario_toml(case, value))
+            text = scenario_toml(case, value, bases[0])
+            (out / "scenarios" / f"case{case}-{name}.toml").write_text(text)
     runs = out / RUNS_DIR
     runs.mkdir(exist_ok=True)
     recorded = [_recorded_spec(spec, out) for spec in specs]

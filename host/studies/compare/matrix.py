@@ -1,6 +1,8 @@
 """The paper's experiments as runs: the matrix of controller x preset x disturbance case x
 amplitude x model error (Table 3), the closed-curve laps and the AT2FSMC ablations, and the
-emulator world of each cell (``base = "default"`` plus the disturbance).
+emulator world of each cell (``base = "default"``, or the user's scenario, plus the
+disturbance). A user's trajectory replaces the matrix's circle (a CSV: its runs last as
+long as the file, measured on its last 2 s); the closed curves stay the figure-eight.
 """
 
 from __future__ import annotations
@@ -14,6 +16,8 @@ from typing import Any
 
 from host.controllers import CONTROLLERS, resolve_controller
 from host.errors import CanarmError
+from host.studies.inputs import PAPER, StudyInputs
+from host.studies.runner import WINDOW_S
 
 __all__ = [
     "ABLATIONS",
@@ -29,6 +33,7 @@ __all__ = [
     "matrix",
     "row_label",
     "scenario_toml",
+    "tracking_run",
 ]
 
 AMPLITUDES = {"a1": 0.363, "a2": 2.285, "a3": 1.702}
@@ -92,6 +97,10 @@ class RunSpec:
     duration_s: float = 10.0
     kind: str = "matrix"
     overrides: tuple[tuple[str, str], ...] = ()
+    window_s: tuple[float, float] = WINDOW_S
+    """The windowed metrics' span, s."""
+    inputs: StudyInputs = PAPER
+    """The world, arm and trajectory file the run is on (the paper's by default)."""
 
     @property
     def run_id(self) -> str:
@@ -118,17 +127,38 @@ def _entries(names: Sequence[str] | None) -> list[tuple[str, str]]:
     return out
 
 
-def matrix(quick: bool = False, controllers: Sequence[str] | None = None) -> list[RunSpec]:
+def tracking_run(inputs: StudyInputs) -> tuple[str, float, tuple[float, float]]:
+    """The trajectory, duration (s) and window (s) of the matrix's tracking runs: the
+    circle, 10 s, 8-10 s; a built-in the user names, the same; a user's CSV file, as long
+    as the file, measured on its last 2 s (all of it if it is shorter)."""
+    trajectory = inputs.trajectory or "circle"
+    ends = inputs.trajectory_duration_s()
+    if ends is None:
+        return trajectory, 10.0, WINDOW_S
+    return trajectory, ends, (max(0.0, ends - 2.0), ends)
+
+
+def matrix(
+    quick: bool = False, controllers: Sequence[str] | None = None, inputs: StudyInputs = PAPER
+) -> list[RunSpec]:
     """Every controller x preset x case x amplitude x model error (0, 0.1), and the
-    closed-curve runs; ``quick``: the headline cell (case 2, a2, error 0.1), tuned presets."""
+    closed-curve runs; ``quick``: the headline cell (case 2, a2, error 0.1), tuned presets.
+    ``inputs``: the user's world, arm and trajectory (:func:`tracking_run`) every run is on."""
     specs: list[RunSpec] = []
     entries = _entries(controllers)
+    trajectory, duration, window = tracking_run(inputs)
+
+    def cell(name: str, preset: str, case: int, amp: str, me: float, **kw: Any) -> RunSpec:
+        return RunSpec(
+            name, preset, case, amp, me, trajectory, duration, window_s=window, inputs=inputs, **kw
+        )
+
     if quick:
         by_name: dict[str, str] = {}
         for name, preset in entries:
             by_name[name] = preset  # the last one: tuned where there is one
         entries = list(by_name.items())
-        specs = [RunSpec(n, p, 2, "a2", 0.1) for n, p in entries]
+        specs = [cell(n, p, 2, "a2", 0.1) for n, p in entries]
         specs.append(
             RunSpec(
                 "at2fsmc" if "at2fsmc" in by_name else entries[0][0],
@@ -139,6 +169,7 @@ def matrix(quick: bool = False, controllers: Sequence[str] | None = None) -> lis
                 CLOSED_CURVE_TRAJECTORY,
                 CLOSED_CURVE_PERIOD_S * 2,
                 "closed",
+                inputs=inputs,
             )
         )
         return specs
@@ -146,7 +177,7 @@ def matrix(quick: bool = False, controllers: Sequence[str] | None = None) -> lis
         for case in CASES:
             for amp in AMPLITUDES:
                 for me in (0.0, 0.1):
-                    specs.append(RunSpec(name, preset, case, amp, me))
+                    specs.append(cell(name, preset, case, amp, me))
         specs.append(
             RunSpec(
                 name,
@@ -157,20 +188,22 @@ def matrix(quick: bool = False, controllers: Sequence[str] | None = None) -> lis
                 CLOSED_CURVE_TRAJECTORY,
                 CLOSED_CURVE_PERIOD_S * CLOSED_CURVE_LAPS,
                 "closed",
+                inputs=inputs,
             )
         )
     at2 = [p for n, p in entries if n == "at2fsmc"]
     if at2:
         specs += [
-            RunSpec("at2fsmc", at2[-1], 2, "a2", 0.1, kind="ablation", overrides=o)
+            cell("at2fsmc", at2[-1], 2, "a2", 0.1, kind="ablation", overrides=o)
             for _, o in ABLATIONS
         ]
     return specs
 
 
 def scenario_toml(case: int, amplitude: float, base: str = "default") -> str:
-    """The emulator world for one cell: the base drives plus the paper's disturbance (case 0:
-    the base scenario's own disturbances, unchanged)."""
+    """The emulator world for one cell: the base scenario (a built-in's name or a file's
+    path, as the emulator reads ``base``) with the paper's disturbance replacing its own
+    ``[[disturbance]]`` array (case 0: the base scenario's own disturbances, unchanged)."""
     stem = Path(base).stem
     lines = [f"base = {json.dumps(base)}"]  # a JSON string is a TOML one
     if case == 0:
