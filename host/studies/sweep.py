@@ -5,8 +5,10 @@ cluster of worker processes by default (one per core, one thread each, loopback 
 dashboard), or an existing one (``scheduler``, docs/sweeps.md). Resumable: each finished
 run's row goes to ``OUT/runs/<key>.json`` atomically the moment its task completes, and the
 next invocation skips every run whose row is there (``error`` rows run again), so an
-interruption loses only the runs still going. ``sweep.csv`` (and ``sweep.parquet`` where
-pyarrow is importable) and the plots are assembled from the run files, in spec order.
+interruption loses only the runs still going; a row is not reused once a file of the user's
+that its run read (host config, CSV trajectory, scenario) has changed. ``sweep.csv`` (and
+``sweep.parquet`` where pyarrow is importable) and the plots are assembled from the run
+files, in spec order.
 """
 
 from __future__ import annotations
@@ -26,25 +28,36 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from host.arm.trajectories.registry import reach_scale
 from host.config import HostConfig
 from host.errors import CanarmError
 from host.run.loop import RunSettings
 from host.run.output import jsonable, write_json
 from host.run.rtsched import throughput_worker
-from host.studies.runner import record_metrics, run_through_bench
-from host.studies.store import RUNS_DIR, write_csv
+from host.studies.runner import UNSTABLE_ERROR_M, record_metrics, run_through_bench
+from host.studies.store import RUNS_DIR, as_stored, write_csv
 from host.studies.sweep_check import check_runs
 from host.studies.sweep_runs import (
     controller_spec,
     expand,
     gain_overrides,
+    host_of,
     resolve_path,
+    run_inputs,
     varied_columns,
     world_toml,
 )
 from host.studies.sweep_spec import METRIC_COLUMNS, SweepRun, SweepSpec
 
-__all__ = ["RunTask", "SweepResult", "execute_task", "run_sweep", "finished_rows", "plan"]
+__all__ = [
+    "RunTask",
+    "SweepResult",
+    "execute_task",
+    "finished_rows",
+    "inputs_of",
+    "plan",
+    "run_sweep",
+]
 
 
 @dataclass(frozen=True, slots=True)
@@ -57,6 +70,8 @@ class RunTask:
     trajectory: str
     controller: str = ""
     """The controller as resolved (a file's path made absolute); "": ``params``' own."""
+    host: HostConfig | None = None
+    """The host config of ``params``' ``host_config`` (None: the defaults)."""
 
 
 @dataclass(slots=True)
@@ -80,6 +95,7 @@ class SweepResult:
 def execute_task(task: RunTask) -> dict[str, Any]:
     """One run through the bench, in a Dask worker; never raises for a run that fails."""
     p = task.params
+    host = task.host or HostConfig()
     started = time.monotonic()
     # Throughput, not latency: the other workers' runs need the CPU (rtsched.py).
     throughput_worker()
@@ -99,6 +115,7 @@ def execute_task(task: RunTask) -> dict[str, Any]:
                 work,
                 (p["initial_error_rad"][0], p["initial_error_rad"][1]),
                 seed=p["seed"],
+                host=host,
             )
         except CanarmError as exc:
             row: dict[str, Any] = {
@@ -108,8 +125,8 @@ def execute_task(task: RunTask) -> dict[str, Any]:
             }
         else:
             window = (p["window_s"][0], p["window_s"][1])
-            arm = HostConfig().arm
-            row = record_metrics(result.record, arm, result.wall_total_s, window)
+            unstable_m = UNSTABLE_ERROR_M * reach_scale(host.arm)
+            row = record_metrics(result.record, host.arm, result.wall_total_s, window, unstable_m)
             row["step_retries"] = result.stats.step_retries
     row["worker_host"] = platform.node()
     return row
@@ -118,15 +135,36 @@ def execute_task(task: RunTask) -> dict[str, Any]:
 # --- results on disk ---------------------------------------------------------------------
 
 
-def _store(out: Path, run: SweepRun, row: Mapping[str, Any]) -> dict[str, Any]:
-    """Record a finished run: its key, parameters and row (NaN as null: an empty CSV cell)."""
-    record: dict[str, Any] = jsonable({"key": run.key, **run.params, **row}, keep_infinity=True)
+def _store(
+    out: Path, run: SweepRun, row: Mapping[str, Any], inputs: Mapping[str, Any]
+) -> dict[str, Any]:
+    """Record a finished run: its key, parameters and row (NaN as null: an empty CSV cell),
+    and the user's files it read (``inputs``, if any)."""
+    extra = {"inputs": dict(inputs)} if inputs else {}
+    record: dict[str, Any] = jsonable(
+        {"key": run.key, **run.params, **row, **extra}, keep_infinity=True
+    )
     write_json(out / RUNS_DIR / f"{run.key}.json", record, indent=1, keep_infinity=True)
     return record
 
 
-def finished_rows(out: Path, runs: Sequence[SweepRun]) -> dict[str, dict[str, Any]]:
-    """The stored row of every run of ``runs`` that finished (status other than ``error``)."""
+def inputs_of(spec: SweepSpec, runs: Sequence[SweepRun]) -> dict[str, dict[str, Any]]:
+    """Each run's :func:`~host.studies.sweep_runs.run_inputs`, by key (each file read once)."""
+    seen: dict[str, dict[str, Any]] = {}
+    out: dict[str, dict[str, Any]] = {}
+    for run in runs:
+        which = json.dumps([run.params.get(k) for k in ("host_config", "trajectory", "scenario")])
+        if which not in seen:
+            seen[which] = as_stored(run_inputs(run.params, spec.folder))
+        out[run.key] = seen[which]
+    return out
+
+
+def finished_rows(
+    out: Path, runs: Sequence[SweepRun], inputs: Mapping[str, Mapping[str, Any]] | None = None
+) -> dict[str, dict[str, Any]]:
+    """The stored row of every run of ``runs`` that finished (status other than ``error``)
+    on the same user's files (``inputs`` by key, :func:`inputs_of`; None: built-ins only)."""
     done: dict[str, dict[str, Any]] = {}
     for run in runs:
         path = out / RUNS_DIR / f"{run.key}.json"
@@ -134,7 +172,9 @@ def finished_rows(out: Path, runs: Sequence[SweepRun]) -> dict[str, dict[str, An
             row = json.loads(path.read_text(encoding="utf-8"))
         except (OSError, ValueError):
             continue  # missing (or unreadable): the run is run again
-        if isinstance(row, dict) and row.get("key") == run.key and row.get("status") != "error":
+        if not isinstance(row, dict) or row.get("key") != run.key or row.get("status") == "error":
+            continue
+        if row.get("inputs", {}) == (inputs or {}).get(run.key, {}):
             done[run.key] = row
     return done
 
@@ -142,7 +182,7 @@ def finished_rows(out: Path, runs: Sequence[SweepRun]) -> dict[str, dict[str, An
 def plan(spec: SweepSpec, out: Path, check: bool = True) -> tuple[list[SweepRun], list[SweepRun]]:
     """All runs of the spec and those not finished yet in ``out``; the spec is checked first."""
     runs = expand(spec)
-    done = finished_rows(out, runs)
+    done = finished_rows(out, runs, inputs_of(spec, runs))
     pending = [r for r in runs if r.key not in done]
     if check:
         check_runs(spec, pending or runs, world=bool(pending))
@@ -207,6 +247,8 @@ def _execute(
     token = uuid.uuid4().hex[:8]
     by_key = {}
     futures = []
+    hosts: dict[Path | None, HostConfig] = {}
+    inputs = inputs_of(spec, pending)
     for run in pending:
         task = RunTask(
             run.key,
@@ -214,6 +256,7 @@ def _execute(
             world_toml(run.params, spec.folder),
             resolve_path(run.params["trajectory"], spec.folder, ".csv"),
             controller_spec(run.params, spec.folder),
+            host_of(run.params, spec.folder, hosts) if "host_config" in run.params else None,
         )
         (out / "scenarios" / f"{run.key}.toml").write_text(task.scenario_text, encoding="utf-8")
         future = client.submit(execute_task, task, key=f"canarm-{run.key}-{token}", pure=False)
@@ -226,7 +269,7 @@ def _execute(
                 row = future.result()
             except Exception as exc:  # a worker died or the task itself broke: an error row
                 row = {"status": "error", "stop_reason": f"{type(exc).__name__}: {exc}"}
-            on_row(run, _store(out, run, row))
+            on_row(run, _store(out, run, row, inputs[run.key]))
             future.release()
     finally:
         client.cancel([f for f in futures if not f.done()])

@@ -19,7 +19,13 @@ from host.arm.trajectories import load_trajectory
 from host.config import HostConfig
 from host.controllers import make_controller
 from host.errors import CanarmError
-from host.studies.sweep_runs import controller_spec, gain_overrides, resolve_path, world_toml
+from host.studies.sweep_runs import (
+    controller_spec,
+    gain_overrides,
+    host_of,
+    resolve_path,
+    world_toml,
+)
 from host.studies.sweep_spec import SweepRun, SweepSpec, SweepSpecError
 
 __all__ = ["check_runs", "emulator_check", "worlds_to_check"]
@@ -77,16 +83,21 @@ def emulator_check(scenario_text: str) -> str | None:
 
 
 def check_runs(spec: SweepSpec, runs: Sequence[SweepRun], world: bool = True) -> None:
-    """Build every distinct controller and trajectory and (``world``) have the emulator read
-    the worlds of :func:`worlds_to_check`, so a bad spec fails before anything runs."""
+    """Build every distinct controller and trajectory on each run's host config and
+    (``world``) have the emulator read the worlds of :func:`worlds_to_check`, so a bad spec
+    fails before anything runs."""
     if not runs:
         raise SweepSpecError(f"{spec.source}: the spec makes no runs")
-    host = HostConfig()
+    hosts: dict[Path | None, HostConfig] = {}
     checked: set[str] = set()
     for run in runs:
         p = run.params
+        try:
+            host = host_of(p, spec.folder, hosts)
+        except SweepSpecError as exc:
+            raise SweepSpecError(f"{spec.source}: run {run.index}: {exc}") from None
         gains = gain_overrides(p)
-        combo = json.dumps([p["controller"], p["preset"], gains])
+        combo = json.dumps([p["controller"], p["preset"], gains, p.get("host_config")])
         if combo not in checked:
             checked.add(combo)
             try:
@@ -94,8 +105,9 @@ def check_runs(spec: SweepSpec, runs: Sequence[SweepRun], world: bool = True) ->
             except CanarmError as exc:
                 raise SweepSpecError(f"{spec.source}: run {run.index}: {exc}") from None
         traj = resolve_path(p["trajectory"], spec.folder, ".csv")
-        if "traj:" + traj not in checked:
-            checked.add("traj:" + traj)
+        which = json.dumps(["traj", traj, p.get("host_config")])
+        if which not in checked:
+            checked.add(which)
             try:
                 load_trajectory(traj, host.arm)
             except CanarmError as exc:

@@ -4,7 +4,9 @@ resolved, each with a stable key, and the emulator world written for each.
 Draws are a function of ``(random_seed, seed, parameter name)`` only, so the same seed sees
 the same draws at every grid point (worlds compared like for like) and a spec that grows
 keeps the runs it had. A run's key is a hash of its resolved parameters: the same run in
-another spec, or after an interruption, has the same key.
+another spec, or after an interruption, has the same key. The user's files a run reads (a
+host config, a CSV trajectory, a scenario file and its bases) are recorded by their
+contents beside it (:func:`run_inputs`), so an edited file runs its runs again.
 """
 
 from __future__ import annotations
@@ -21,11 +23,15 @@ from typing import Any
 
 import numpy as np
 
+from host.arm.trajectories import BUILTIN_TRAJECTORIES, file_duration_s
+from host.config import HostConfig, load_host_config
 from host.controllers import resolve_controller
 from host.controllers.plugins import anchored
 from host.errors import CanarmError
 from host.studies.compare.matrix import AMPLITUDES, scenario_toml
+from host.studies.identity import file_identity, resolved_scenario
 from host.studies.sweep_spec import (
+    OPTIONAL_PARAMS,
     PARAMS,
     WORLD_PARAMS,
     SweepRun,
@@ -38,7 +44,10 @@ __all__ = [
     "controller_spec",
     "expand",
     "gain_overrides",
+    "host_config_path",
+    "host_of",
     "resolve_path",
+    "run_inputs",
     "run_key",
     "varied_columns",
     "world_toml",
@@ -73,9 +82,33 @@ def controller_spec(params: Mapping[str, Any], folder: Path) -> str:
     return anchored(str(params["controller"]), folder)
 
 
-def _resolve(params: dict[str, Any], where: str, folder: Path) -> dict[str, Any]:
+def _duration_s(params: Mapping[str, Any], where: str, folder: Path) -> float:
+    """A run's default duration: a CSV trajectory's (its last waypoint's time), else 10 s."""
+    trajectory = resolve_path(params["trajectory"], folder, ".csv")
+    try:
+        ends = file_duration_s(trajectory)
+    except CanarmError as exc:
+        raise SweepSpecError(f"{where}: trajectory: {exc}") from None
+    if ends is None:
+        return float(PARAMS["duration_s"].default)
+    if not 0.01 <= ends <= 3600.0:
+        raise SweepSpecError(
+            f"{where}: {params['trajectory']} ends at t = {ends:g} s: give duration_s (0.01-3600)"
+        )
+    return ends
+
+
+def _resolve(
+    params: dict[str, Any], where: str, folder: Path, durations: dict[str, float]
+) -> dict[str, Any]:
+    if "duration_s" not in params:
+        trajectory = params.get("trajectory", PARAMS["trajectory"].default)
+        if trajectory not in durations:  # a file read once per spec, not once per run
+            durations[trajectory] = _duration_s({"trajectory": trajectory}, where, folder)
+        params["duration_s"] = durations[trajectory]
     for name, p in PARAMS.items():
-        params.setdefault(name, p.default)
+        if name not in OPTIONAL_PARAMS:
+            params.setdefault(name, p.default)
     try:
         entry = resolve_controller(controller_spec(params, folder))
     except CanarmError as exc:
@@ -110,13 +143,14 @@ def expand(spec: SweepSpec) -> list[SweepRun]:
     """Every run of the spec, in order (grid axes vary last-fastest), with its key."""
     runs: list[SweepRun] = []
     seen: dict[str, int] = {}
+    durations: dict[str, float] = {}
     names = [n for n, _ in spec.grid]
     for i, point in enumerate(itertools.product(*(v for _, v in spec.grid))):
         params = {**spec.fixed, **dict(zip(names, point, strict=True))}
         seed = int(params.get("seed", 0))
         for name, kind, args in spec.random:
             params[name] = _draw(spec, name, kind, args, seed)
-        params = _resolve(params, f"{spec.source}: run {i}", spec.folder)
+        params = _resolve(params, f"{spec.source}: run {i}", spec.folder, durations)
         key = run_key(params)
         if key in seen:
             raise SweepSpecError(
@@ -126,6 +160,46 @@ def expand(spec: SweepSpec) -> list[SweepRun]:
         seen[key] = i
         runs.append(SweepRun(i, key, params))
     return runs
+
+
+def host_config_path(params: Mapping[str, Any], folder: Path) -> Path | None:
+    """The run's host config file (relative to the spec's folder), None: the defaults."""
+    value = params.get("host_config")
+    return None if value is None else (folder / str(value)).resolve()
+
+
+def host_of(
+    params: Mapping[str, Any], folder: Path, cache: dict[Path | None, HostConfig] | None = None
+) -> HostConfig:
+    """The run's host config, loaded (once per file with ``cache``); SweepSpecError if it
+    cannot be."""
+    path = host_config_path(params, folder)
+    if cache is not None and path in cache:
+        return cache[path]
+    try:
+        host = load_host_config(path)
+    except CanarmError as exc:
+        raise SweepSpecError(f"host_config: {exc}") from None
+    if cache is not None:
+        cache[path] = host
+    return host
+
+
+def run_inputs(params: Mapping[str, Any], folder: Path) -> dict[str, Any]:
+    """The user's files the run reads, by their contents: the host config, a CSV trajectory,
+    a scenario file and the bases it starts from ({} for a run of built-ins only)."""
+    out: dict[str, Any] = {}
+    host = host_config_path(params, folder)
+    if host is not None:
+        out["host_config"] = file_identity(host)
+    trajectory = resolve_path(params["trajectory"], folder, ".csv")
+    if trajectory not in BUILTIN_TRAJECTORIES:
+        out["trajectory"] = file_identity(trajectory)
+    scenario = resolve_path(params["scenario"], folder, ".toml")
+    if Path(scenario).is_absolute():
+        text = f"base = {json.dumps(scenario)}\n"
+        out["scenario"] = resolved_scenario(text, Path(scenario).parent)["bases"]
+    return out
 
 
 def gain_overrides(params: Mapping[str, Any]) -> dict[str, str]:

@@ -9,9 +9,11 @@ A spec is a TOML file of four tables (see docs/sweeps.md for a worked example)::
     [random]  parameter = { uniform = [lo, hi] } | { loguniform = [lo, hi] }
                         | { integers = [lo, hi] } | { choice = [a, b, ...] }
 
-A run's parameters are :data:`PARAMS` (anything not given takes its default) and the open
-families ``gain.NAME`` (a gain override, as ``--set``), ``fault.NAME`` and
-``scenario.TABLE.KEY`` (the emulator's world, written per run on top of ``scenario``).
+A run's parameters are :data:`PARAMS` (anything not given takes its default; a CSV
+trajectory's run lasts as long as the file; ``host_config``, the host's arm and joints, is
+no parameter of a run that does not give it) and the open families ``gain.NAME`` (a gain
+override, as ``--set``), ``fault.NAME`` and ``scenario.TABLE.KEY`` (the emulator's world,
+written per run on top of ``scenario``).
 
 Bad input is a :class:`SweepSpecError` naming the key. The runs a spec makes are
 :mod:`host.studies.sweep_runs`'s; :mod:`host.studies.sweep_check` checks them before they run.
@@ -32,6 +34,7 @@ from host.studies.compare.matrix import AMPLITUDES, RESULT_COLUMNS
 
 __all__ = [
     "METRIC_COLUMNS",
+    "OPTIONAL_PARAMS",
     "PARAMS",
     "Param",
     "SweepRun",
@@ -66,11 +69,12 @@ PARAMS: Mapping[str, Param] = {
     ),
     "preset": Param("str", "", "gain preset (default: the controller's first)"),
     "trajectory": Param("str", "circle", "built-in trajectory or CSV path"),
-    "duration_s": Param("float", 10.0, "run length, s", 0.01, 3600.0),
+    "duration_s": Param("float", 10.0, "run length, s (default: a CSV's, else 10)", 0.01, 3600.0),
     "rate_hz": Param("float", 1000.0, "control rate, Hz", 100.0, 2000.0),
     "initial_error_rad": Param("pair", [0.0, 0.0], "initial joint offset, rad"),
     "window_s": Param("pair", None, "metric window [t0, t1], s (default: the last 2 s)"),
     "model_error": Param("float", 0.0, "host model masses scaled by 1 - this", 0.0, 0.9),
+    "host_config": Param("str", None, "host config TOML path: the host's arm and joints"),
     "scenario": Param("str", "default", "the world the run's scenario builds on"),
     "case": Param("int", 0, "disturbance case (0: the scenario's own)", choices=(0, 1, 2)),
     "amplitude": Param("amplitude", "a2", "disturbance amplitude (N.m, N, or a1/a2/a3)", 0.0),
@@ -80,6 +84,10 @@ PARAMS: Mapping[str, Param] = {
     "seed": Param("int", 0, "emulator seed (0: the scenario's)", 0, 2**32 - 1),
 }
 """Named run parameters; ``gain.*``, ``fault.*`` and ``scenario.*`` are open families."""
+
+OPTIONAL_PARAMS = ("host_config",)
+"""Parameters a run holds (and its key covers) only when the spec gives them: runs without
+them keep the keys they had before these parameters existed."""
 
 PREFIXES = ("gain.", "fault.", "scenario.")
 WORLD_PARAMS = ("payload_kg", "viscous_friction_nm_s_per_rad", "coulomb_friction_nm")
