@@ -90,9 +90,14 @@ def scenario_base(value: str) -> str:
 
 
 def trajectory_spec(value: str) -> str:
-    """A ``--trajectory`` as the runs load it: a built-in's name unchanged, a file's path
-    made absolute."""
-    return value if value in BUILTIN_TRAJECTORIES else str(Path(value).resolve())
+    """A ``--trajectory`` as the runs load it: a file's path (a ``.csv``, an existing file,
+    a path with a folder) made absolute; anything else unchanged (a built-in's name, or a
+    name ``load_trajectory`` then refuses as no built-in)."""
+    path = Path(value)
+    looks_like_file = path.suffix.lower() == ".csv" or "/" in value or "\\" in value
+    if value in BUILTIN_TRAJECTORIES or not (looks_like_file or path.is_file()):
+        return value
+    return str(path.resolve())
 
 
 def load_inputs(

@@ -91,6 +91,7 @@ def _verdicts(
     wins_tv: dict[str, int] = {}
     wins_smooth_tracking: dict[str, int] = {}
     at2_beaten: list[str] = []
+    at2_run = False
     for c, a, m in cells:
         cell = cell_rows(rows, c, a, m)
         acc = _ok(cell, "rms_cartesian_error_m")
@@ -99,6 +100,7 @@ def _verdicts(
             best = min(acc, key=lambda r: float(r["rms_cartesian_error_m"]))
             wins_acc[row_label(best)] = wins_acc.get(row_label(best), 0) + 1
             at2 = [r for r in acc if r["controller"] == "at2fsmc" and r["preset"] == "tuned"]
+            at2_run = at2_run or bool(at2)
             if at2:
                 better = [
                     row_label(r)
@@ -131,7 +133,7 @@ def _verdicts(
     if at2_beaten:
         out.append("- Cells where a baseline is more accurate than the tuned AT2FSMC:")
         out.extend(f"  - {line}" for line in at2_beaten)
-    else:
+    elif at2_run:
         out.append("- No baseline is more accurate than the tuned AT2FSMC in any cell.")
     bad = [r for r in rows if r["status"] != "ok"]
     if bad:
@@ -165,6 +167,12 @@ def _reference(inputs: StudyInputs) -> str:
     if inputs.trajectory_duration_s() is None:
         return f"the `{trajectory}` reference"
     return f"the reference of `{trajectory}` ({duration:g} s)"
+
+
+def _window(window: tuple[float, float]) -> str:
+    """A user's trajectory's metric window, as the first paragraph names it."""
+    span = "all of the run" if window[0] == 0.0 else "the run's last 2 s"
+    return f"the {window_text(window)} window ({span})"
 
 
 def _arm(inputs: StudyInputs, arm: ArmParams) -> str:
@@ -205,7 +213,7 @@ def write_report(
         "force [a·sin(πt), a·sin(2πt)] N). The controllers see only the encoders; errors are of "
         f"the arm's true state.{_arm(inputs, arm)} Model error 0.1 scales the host's masses "
         "and inertias by 0.9. Metrics are on "
-        f"{paper_window or f'the {window_text(window)} window (the trajectory’s last 2 s)'} "
+        f"{paper_window or _window(window)} "
         "unless marked full; TV rate is the torque "
         "total variation per second summed over joints; HF is the share of torque power above "
         "10 Hz (Welch); 'in layer' is the share of cycles with |s| ≤ ψ; 'step' is the median "
