@@ -402,7 +402,7 @@ def _write_results(
     if not o.quiet:
         print_summary(metrics, o.out, LOG_FORMATS[o.log_format])
     if rec.partial:
-        click.echo(f"canarm: run stopped early ({rec.stop_reason}); results kept", err=True)
+        click.echo(f"canarm: run stopped early ({metrics['stop_reason']}); results kept", err=True)
         return EXIT_PARTIAL
     return 0
 
