@@ -79,7 +79,7 @@ def test_a_bus_on_another_group_with_the_same_port_hears_nothing() -> None:
 @pytest.mark.parametrize(
     ("channel", "why"),
     [
-        ("ff15::1", "is not interface-local"),
+        ("ff0e::1", "is not interface-local"),
         ("ff02::1", "is not interface-local"),
         ("10.0.0.1", "is not a multicast group"),
         ("vcan0", "is not an IP address"),
