@@ -79,10 +79,10 @@ def gains_as_set(gains: Mapping[str, object]) -> dict[str, str]:
     (``kd_per_s=40``, ``kv_per_s=20,10``): parsed against the config's fields the same way."""
 
     def text(value: object) -> str:
-        if isinstance(value, bool):
+        if isinstance(value, bool | np.bool_):
             return "true" if value else "false"
         if isinstance(value, float):
-            return repr(value)  # round-trips exactly
+            return repr(float(value))  # round-trips exactly (np.float64's repr would not parse)
         if isinstance(value, list | tuple | np.ndarray):
             return ",".join(text(v) for v in value)
         return str(value)

@@ -10,7 +10,7 @@ physical or vcan bus (pytest-xdist workers) take turns on it through a lock file
 from __future__ import annotations
 
 import contextlib
-import fcntl
+import os
 import re
 import socket
 import tempfile
@@ -80,7 +80,12 @@ class Target:
         if path in _HELD:
             _HELD[path][1] += 1
         else:
-            fh = open(path, "a+b")
+            import fcntl  # here: the plugin loads on every platform, fcntl is POSIX's
+
+            fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o666)  # shared by every user's tests
+            with contextlib.suppress(OSError):  # past the umask, where the file is ours
+                os.fchmod(fd, 0o666)
+            fh = os.fdopen(fd, "a+b")
             try:
                 fcntl.flock(fh, fcntl.LOCK_EX)
             except BaseException:
