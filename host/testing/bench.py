@@ -240,7 +240,8 @@ class Bench:
             finally:
                 if emulator is not None:
                     emulator.stop()
-                    emulator.check_gone()
+            if emulator is not None:  # after a run that raised, its own error is the one shown
+                emulator.check_gone()
         write_run_results(
             result,
             out,
