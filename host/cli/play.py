@@ -36,7 +36,7 @@ from host.drives.client import PEER_TIMEOUT_S
 from host.errors import CanarmError
 from host.run.loop import RunSettings
 from host.run.plan import plan_run
-from host.run.results import write_run_results
+from host.run.results import load_result_modules, write_run_results
 from host.run.rtsched import use_fifo
 from host.run.session import LOG_FORMATS, BusChoice, SessionResult, run_session
 
@@ -355,7 +355,7 @@ def _play(o: PlayOptions) -> int:
                     o.initial_error,
                     progress=tick,
                     log_format=o.log_format,
-                    meanwhile=_load_result_modules,
+                    meanwhile=load_result_modules,
                     loop_ended=shield.closing,
                 )
         except KeyboardInterrupt:  # only the first interrupt raises, and only before the loop
@@ -405,16 +405,6 @@ def _write_results(
         click.echo(f"canarm: run stopped early ({metrics['stop_reason']}); results kept", err=True)
         return EXIT_PARTIAL
     return 0
-
-
-def _load_result_modules() -> None:
-    """Load what the results need (scipy.signal for the metrics, matplotlib for the figure)
-    while the emulator starts up, instead of after the run."""
-    import matplotlib
-    import scipy.signal  # noqa: F401
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot  # noqa: F401
 
 
 @contextlib.contextmanager
