@@ -148,7 +148,27 @@ def read_csv(path: Path) -> CsvFile:
     return CsvFile(header, data, mode, blend)
 
 
-class CsvJointTrajectory:
+class _WaypointTrajectory:
+    """What every waypoint file's trajectory is: named by its file, as long as its last
+    waypoint's time, never periodic."""
+
+    _name: str
+    _duration_s: float
+
+    @property
+    def name(self) -> str:
+        return self._name
+
+    @property
+    def duration_s(self) -> float | None:
+        return self._duration_s
+
+    @property
+    def period_s(self) -> float | None:
+        return None
+
+
+class CsvJointTrajectory(_WaypointTrajectory):
     """Joint waypoints ``t,q1,q2`` (s, rad) joined in joint space by ``interpolation``."""
 
     __slots__ = ("_name", "_arm", "_play", "_duration_s", "waypoints", "interpolation")
@@ -168,18 +188,6 @@ class CsvJointTrajectory:
         self._play = make_playback(interpolation, waypoints[:, 0], waypoints[:, 1:3], blend_s)
         self._duration_s = float(waypoints[-1, 0])
 
-    @property
-    def name(self) -> str:
-        return self._name
-
-    @property
-    def duration_s(self) -> float | None:
-        return self._duration_s
-
-    @property
-    def period_s(self) -> float | None:
-        return None
-
     def sample(self, t: npt.ArrayLike) -> ReferenceSamples:
         ta = _times(t)
         q, dq, ddq = self._play(ta)
@@ -193,7 +201,7 @@ _CURVE_NAMES: dict[Interpolation, str] = {
 }
 
 
-class CsvCartesianTrajectory:
+class CsvCartesianTrajectory(_WaypointTrajectory):
     """Cartesian waypoints ``t,x,y`` (s, m): joined in Cartesian space by ``interpolation``,
     then mapped through IK on one elbow branch per sample."""
 
@@ -251,18 +259,6 @@ class CsvCartesianTrajectory:
                 f"at t = {tc[i]:.6g} s, point ({pc[i, 0]:.6g}, {pc[i, 1]:.6g}) m; add "
                 "waypoints or move them inwards"
             )
-
-    @property
-    def name(self) -> str:
-        return self._name
-
-    @property
-    def duration_s(self) -> float | None:
-        return self._duration_s
-
-    @property
-    def period_s(self) -> float | None:
-        return None
 
     def sample(self, t: npt.ArrayLike) -> ReferenceSamples:
         ta = _times(t)
