@@ -282,3 +282,18 @@ def test_a_real_time_canarm_drive_is_verified_and_takes_the_rates(
     assert dict(report.drives[0].values)[TORQUE_SOFT_MAX] == 240.0
     assert [d.changes for d in again.drives] == [(), ()]
     assert math.isclose(float(dict(again.drives[1].values)[WATCHDOG_TIMEOUT]), 0.1, rel_tol=1e-7)
+
+
+def test_a_value_the_drive_does_not_take_is_refused_after_the_retries(
+    drives: can.BusABC, table_path: Path
+) -> None:
+    refused = DriveTargets(encoder_rate_ms=None, heartbeat_rate_ms=None, watchdog_timeout_s=-1.0)
+    log = Recorder()
+    with pytest.raises(DriveParameterRefused) as err:
+        check_drive_parameters(drives, JOINTS, _tables(table_path), refused, log=log)
+    assert str(err.value) == (
+        "node 0: wrote axis0.config.watchdog_timeout = -1 (it was 0.1), it reads 0.1 (3 tries): "
+        "the drive does not take the value the host needs: refused"
+    )
+    writes = [m for m in log.cmds(CMD_RX_SDO) if m.data[0] == 1]
+    assert len(writes) == 3 and all(m.arbitration_id == CMD_RX_SDO for m in writes)  # node 0
