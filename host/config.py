@@ -44,7 +44,13 @@ import numpy as np
 from host.arm.model import DEFAULT_ARM_PRESET, ArmParams, arm_preset
 from host.errors import ConfigError, TrajectoryError
 
-__all__ = ["JointConfig", "HostConfig", "load_host_config", "check_joint_limits"]
+__all__ = [
+    "JointConfig",
+    "HostConfig",
+    "load_host_config",
+    "check_joint_limits",
+    "check_hardware_config",
+]
 
 
 @dataclass(frozen=True, slots=True)
@@ -84,6 +90,11 @@ class JointConfig:
 
     def motor_torque_nm(self, joint_torque_nm: float) -> float:
         return joint_torque_nm / self._k
+
+    def motor_angle_rad(self, joint_rad: float) -> float:
+        """The motor shaft angle at joint angle ``joint_rad`` (the inverse of
+        :meth:`joint_angle_rad`)."""
+        return joint_rad * self._k + self.zero_offset_rad
 
 
 @dataclass(frozen=True, slots=True)
@@ -232,6 +243,19 @@ def load_host_config(path: Path | None) -> HostConfig:
     else:
         joints = tuple(_joint(t, f"host config {path}: joint[{i}]") for i, t in enumerate(raw))
     return HostConfig(joints=joints, arm=arm, arm_preset=preset)
+
+
+def check_hardware_config(config: HostConfig) -> None:
+    """Refuse, for real drives, a host config whose joints have no finite torque limit: the
+    host clips every torque it commands (gravity holds included) to ``torque_limit_nm``, and
+    with none a wrong mapping or a diverging controller commands what the drive's own
+    limit allows, whatever that is."""
+    for j, joint in enumerate(config.joints):
+        if not math.isfinite(joint.torque_limit_nm):
+            raise ConfigError(
+                f"joint {j + 1} (node {joint.node_id}) has no finite torque_limit_nm: real "
+                "drives need one in the host config (joint side, N.m)"
+            )
 
 
 def check_joint_limits(config: HostConfig, t: np.ndarray, q: np.ndarray) -> None:

@@ -31,7 +31,7 @@ from host.cli.options import (
 )
 from host.cli.progress import bar, on_terminal
 from host.cli.summary import print_summary
-from host.config import HostConfig, check_joint_limits, load_host_config
+from host.config import HostConfig, check_hardware_config, check_joint_limits, load_host_config
 from host.controllers.overrides import parse_assignments
 from host.drives.client import PEER_TIMEOUT_S
 from host.errors import CanarmError
@@ -287,6 +287,11 @@ def _play(o: PlayOptions) -> int:
         raise CanarmError("--hardware talks to real drives: it needs --attach")
     if o.hardware and o.mode != "realtime":
         raise CanarmError("real drives run in real time: use --mode realtime with --hardware")
+    if o.hardware and o.host_config is None:
+        raise CanarmError(
+            "--hardware needs --host-config: real drives' gear ratios, directions, zero "
+            "offsets and torque limits are never assumed (docs/host-config.md)"
+        )
     if o.fault and o.attach:
         raise CanarmError("--fault is injected by the emulator canarm starts: drop --attach")
     if o.pace_bitrate and o.attach:
@@ -317,6 +322,8 @@ def _play(o: PlayOptions) -> int:
             "--interface/--channel/--bitrate/--port pick an existing bus: add --attach"
         )
     config = load_host_config(o.host_config)
+    if o.hardware:
+        check_hardware_config(config)  # every joint's torque limit finite
     duration_s = _duration_s(o)
     settings = RunSettings(
         rate_hz=o.rate,

@@ -59,6 +59,7 @@ class AxisView:
         "encoder_time",
         "truth_pos_rad",
         "truth_vel_rad_s",
+        "hold_pos_rad",
     )
 
     def __init__(self, joint: JointConfig) -> None:
@@ -72,6 +73,8 @@ class AxisView:
         self.encoder_time = 0.0
         self.truth_pos_rad = float("nan")
         self.truth_vel_rad_s = float("nan")
+        self.hold_pos_rad = float("nan")
+        """The motor angle a position hold keeps the axis at (NaN: none asked for)."""
 
     @property
     def node_id(self) -> int:

@@ -94,6 +94,7 @@ class ArmClient:
         self._send_lock: threading.Lock | None = None
         """Held around every send while the keep-alive thread sends too: not every
         python-can interface is safe to send on from two threads."""
+        self.armed_at = 0.0  # when the last bring-up asked for closed loop (monotonic)
         self.max_step_wait_s: float | None = None
         """Give a lockstep step up after this long even while the emulator lives (None:
         never); batch studies set it, so that a wedged emulator cannot hold a worker for ever."""
@@ -237,21 +238,32 @@ class ArmClient:
             self.refresh_heartbeats(0.3)
             _axes.refuse_estopped(self.axes)
 
-    def bring_up(self, timeout: float = 2.0) -> None:
+    def bring_up(
+        self,
+        timeout: float = 2.0,
+        hold_joint_nm: Sequence[float] | np.ndarray | None = None,
+        resend_s: float | None = None,
+    ) -> None:
         """Torque mode, passthrough, closed loop: confirmed by every axis's heartbeat.
 
-        Errors a drive latched earlier (a watchdog that expired when the last host went
-        away, a limit violation) are cleared first, except a latched Estop: that refuses
-        (``refuse_if_estopped``)."""
+        The first torque each armed drive applies is ``hold_joint_nm`` (joint side: the
+        gravity hold of the arm's pose; default zero), sent before and right after the
+        closed-loop request (``DriveProtocol.bring_up_frames``); with ``resend_s`` (real
+        time) the heartbeats are asked for that often and the hold sent again each time
+        until they confirm. Errors a drive latched earlier are cleared first, except a
+        latched Estop: that refuses (``refuse_if_estopped``)."""
         self.refuse_if_estopped()
-        self._send_frames(self.protocol.bring_up_frames())
-        deadline = time.monotonic() + timeout
+        self._send_frames(self.protocol.bring_up_frames(hold_joint_nm))
+        self.armed_at = time.monotonic()
+        hold = None if resend_s is None or hold_joint_nm is None else np.asarray(hold_joint_nm)
         while True:
-            self._request_heartbeats(0.1)
+            self._request_heartbeats(0.1 if hold is None else min(0.1, resend_s or 0.1))
             if _axes.all_in_state(self.axes, AxisState.CLOSED_LOOP_CONTROL):
                 return
-            if time.monotonic() > deadline:
+            if time.monotonic() > self.armed_at + timeout:
                 raise _axes.not_closed_loop(self.axes)
+            if hold is not None:
+                self.send_torques(hold)
 
     def stale_feedback(self, timeout_s: float) -> str | None:
         """A description of the first axis silent (no encoder frame, no heartbeat) for longer

@@ -36,6 +36,7 @@ from dbc import (
     RemoteRequest,
     SetAxisState,
     SetControllerMode,
+    SetInputPos,
     SetInputTorque,
     SimAxisInit,
     SimAxisTruth,
@@ -235,18 +236,44 @@ class DriveProtocol:
         """Whether every axis sent a heartbeat since ``heartbeat_counts`` gave ``counts``."""
         return all(a.heartbeats > c for a, c in zip(self.axes, counts, strict=True))
 
-    def bring_up_frames(self) -> list[Frame]:
+    def bring_up_frames(
+        self, hold_joint_nm: Sequence[float] | np.ndarray | None = None
+    ) -> list[Frame]:
         """Per axis: Clear_Errors if its heartbeat shows errors, torque mode in passthrough,
-        a zero torque, closed loop."""
+        a torque, closed loop. Without ``hold_joint_nm`` the torque is zero; with it (joint
+        torques, clipped to the joints' limits: what holds the arm where it is) it is that
+        torque's motor torque, sent again right after the closed-loop request, since an
+        ODrive resets its input torque on entering closed loop (0.6.10+: to
+        ``axis.config.init_torque``): the first torque the armed drive applies holds."""
         msgs: list[Message] = []
-        for axis in self.axes:
+        hold = None if hold_joint_nm is None else self.clip_torques(np.asarray(hold_joint_nm))
+        for i, axis in enumerate(self.axes):
             hb = axis.heartbeat
             if hb is not None and hb.axis_error:
                 msgs.append(ClearErrors(axis.node_id, 0))
             msgs.append(SetControllerMode(axis.node_id, ControlMode.TORQUE, InputMode.PASSTHROUGH))
-            msgs.append(SetInputTorque(axis.node_id, 0.0))
+            torque = 0.0 if hold is None else axis.joint.motor_torque_nm(float(hold[i]))
+            msgs.append(SetInputTorque(axis.node_id, torque))
             msgs.append(SetAxisState(axis.node_id, AxisState.CLOSED_LOOP_CONTROL))
+            if hold is not None:
+                msgs.append(SetInputTorque(axis.node_id, torque))
         return self._frames(msgs)
+
+    def position_hold(self) -> list[Message]:
+        """Per axis, the drive's own position control holding the motor where its last
+        estimate put it (Set_Controller_Mode POSITION_CONTROL / PASSTHROUGH, Set_Input_Pos
+        at that motor angle): a hold that needs none of the host's joint mapping. Sending
+        :meth:`input_pos_again` feeds the watchdogs. (Messages: the client sends them.)"""
+        msgs: list[Message] = []
+        for axis in self.axes:
+            axis.hold_pos_rad = axis.motor_pos_rad
+            mode = SetControllerMode(axis.node_id, ControlMode.POSITION, InputMode.PASSTHROUGH)
+            msgs += [mode, SetInputPos(axis.node_id, axis.hold_pos_rad)]
+        return msgs
+
+    def input_pos_again(self) -> list[Message]:
+        """The position holds of :meth:`position_hold`, again."""
+        return [SetInputPos(a.node_id, a.hold_pos_rad) for a in self.axes]
 
     def idle_frames(self) -> list[Frame]:
         return self._frames(SetAxisState(a.node_id, AxisState.IDLE) for a in self.axes)

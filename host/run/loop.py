@@ -121,7 +121,7 @@ class RunRecord:
     stop_reason: str = ""
     stop_kind: str = ""
     """Why a partial run stopped: feedback, drive-fault, following-error, controller, bus,
-    interrupted ("" for a complete run)."""
+    interrupted, implausible (the arming check on real drives) ("" for a complete run)."""
     implausible_estimates: int = 0
     """Encoder estimates not believed (see ``RunSettings.max_feedback_speed_rad_s``)."""
     controller_overruns: int = 0
@@ -139,6 +139,8 @@ class RunRecord:
     """The session's PM QoS CPU latency request: held, or why not (rtsched.py)."""
     script: dict[str, Any] | None = None
     """The script's actions as sent and its verdicts (``script_summary``), if it had one."""
+    arming: dict[str, Any] | None = None
+    """Real drives: the arming check's figures (``host.run.plausibility``)."""
 
     def stop(self, kind: str, reason: str) -> None:
         self.partial = True
@@ -187,6 +189,7 @@ class RunRecord:
             emulator=self.emulator,
             cpu_wakeup_latency=self.cpu_wakeup_latency,
             script=self.script,
+            arming=self.arming,
         )
 
 

@@ -34,6 +34,7 @@ from host.drives.client import ArmClient, ClientStats
 from host.drives.spawn import EmulatorProcess, fresh_local_bus
 from host.errors import BusError, CanarmError
 from host.run.loop import RunRecord, RunSettings, run_loop
+from host.run.plausibility import arming_check
 from host.run.rtsched import CpuWakeupLatency
 from host.run.truth import fill_truth, read_truth_record
 
@@ -277,20 +278,31 @@ def run_session(
             client.refuse_if_estopped()  # before a reset could restart the firmware
             if sim:  # reset first (it restarts the drives' firmware too), then bring up
                 client.sim_reset(ref.q[0] + np.asarray(initial_error), ref.dq[0], seed=0)
-            client.bring_up()
-            if not sim:
-                ref = with_approach(host.arm, client.wait_measured(1.0), ref, b.approach_s)
-                settings = replace(settings, duration_s=len(ref.t) / settings.rate_hz)
-            rec = run_loop(
-                client,
-                controller,
-                ref,
-                settings,
-                sim=sim,
-                progress=progress,
-                record_diagnostics=record_diagnostics,
-                truth_on_bus=truth_record is None,
-            )
+            q_arm, hold = _gravity_hold(client, host, sim)
+            realtime = settings.mode == "realtime"
+            client.bring_up(hold_joint_nm=hold, resend_s=settings.period_s if realtime else None)
+            check = None
+            if not sim:  # real drives: is the mapping plausible? (host.run.plausibility)
+                check = arming_check(client, host.arm, q_arm, hold, settings.rate_hz)
+            if check is not None and not check.passed:
+                rec = RunRecord.empty(0)
+                rec.stop("implausible", check.reason)
+            else:
+                if not sim:
+                    ref = with_approach(host.arm, client.wait_measured(1.0), ref, b.approach_s)
+                    settings = replace(settings, duration_s=len(ref.t) / settings.rate_hz)
+                rec = run_loop(
+                    client,
+                    controller,
+                    ref,
+                    settings,
+                    sim=sim,
+                    progress=progress,
+                    record_diagnostics=record_diagnostics,
+                    truth_on_bus=truth_record is None,
+                )
+            if check is not None:
+                rec.arming = check.summary()
             if loop_ended is not None:
                 loop_ended()
         except CanarmError as exc:
@@ -311,6 +323,19 @@ def run_session(
             truth_record.unlink(missing_ok=True)  # all of it is in the record now
         # else it stays, next to a trace whose true state is NaN where the record ends
     return SessionResult(rec, settings, client.stats, time.monotonic() - started)
+
+
+def _gravity_hold(client: ArmClient, host: HostConfig, sim: bool) -> tuple[np.ndarray, np.ndarray]:
+    """The pose the arm is in before arming (the reset's estimates in a simulation, fresh ones
+    asked for from real drives) and the host model's gravity torque holding it there: the
+    first torque the armed drives get (zero for a joint whose estimate is missing)."""
+    q, dq = np.zeros(2), np.zeros(2)
+    if sim:
+        client.measured(q, dq)
+    else:
+        q = client.wait_measured(1.0)
+    hold = host.arm.gravity(np.nan_to_num(q)) if np.isfinite(q).all() else np.zeros(2)
+    return q, hold
 
 
 def read_emulator_summary(path: Path) -> dict[str, Any] | None:

@@ -120,6 +120,8 @@ def run_metrics(
         machine=f"{platform.machine()}, {platform.python_implementation()} "
         f"{platform.python_version()}",
     )
+    if rec.arming is not None:  # real drives: the arming check (host.run.plausibility)
+        m["arming"] = rec.arming
     emu = rec.emulator
     if emu is not None:
         counts = emu.get("fault_counts", {})
