@@ -107,6 +107,8 @@ def arming_check(
     t_pred = 0.0
     q, dq = np.zeros(2), np.zeros(2)
     worst = np.zeros(2)
+    times: list[float] = []
+    angles: list[np.ndarray] = []
     k = 0
     start = time.monotonic()
     while True:
@@ -119,6 +121,8 @@ def arming_check(
             qp += dqp * h
             t_pred += h
         client.measured(q, dq)
+        times.append(t)
+        angles.append(q.copy())
         dev = np.abs(q - qp)
         worst = np.maximum(worst, dev)
         fault = client.check_armed() or client.stale_feedback(0.3)
@@ -127,7 +131,7 @@ def arming_check(
             break
         client.send_torques(tau)
     joint = int(np.argmax(worst / tolerance_rad))
-    a_meas = 2.0 * (q - q0) / (t * t)  # from rest: q = q0 + a t^2 / 2
+    a_meas = _fit_accel(np.array(times), np.array(angles), q0)
     a_pred = 2.0 * (qp - q0) / (t * t)
     if not tripped and fault is None:
         return ArmingCheck(
@@ -137,17 +141,16 @@ def arming_check(
     client.flush_log()
     for msg in client.protocol.position_hold():
         client.send(msg)
-    _settle(client, dt)
+    held = _settle(client, dt)
     if fault is not None:
         likely, why = "drive fault", f"a drive stopped during the arming hold: {fault}"
     else:
-        likely, why = likely_mismatch(arm, q0, tau, a_meas, joint)
+        likely, why = likely_mismatch(arm, q0, tau, a_meas)
         why = (
             f"arming check: joint {joint + 1} moved {q[joint] - q0[joint]:+.4f} rad in "
             f"{t * 1000:.0f} ms under the gravity hold ({tau[joint]:.1f} N.m), the model "
             f"predicts {qp[joint] - q0[joint]:+.4f} rad (measured {a_meas[joint]:+.3g} "
-            f"rad/s^2, predicted {a_pred[joint]:+.3g}): likely {why}; the drives hold "
-            "their motors' positions, then IDLE"
+            f"rad/s^2, predicted {a_pred[joint]:+.3g}): likely {why}; {held}"
         )
     return ArmingCheck(
         False, why, likely, joint + 1, _pair(tau), _pair(q0), _pair(q),
@@ -155,42 +158,60 @@ def arming_check(
     )  # fmt: skip
 
 
-def likely_mismatch(
-    arm: ArmParams, q0: np.ndarray, hold_nm: np.ndarray, a_meas: np.ndarray, joint: int
-) -> tuple[str, str]:
-    """(kind, explanation) for a joint that left the prediction under the gravity hold.
+_TIE = 0.001
+_PRIOR = {"direction": 0, "gear ratio": 1, "arm model": 2, "direction and gear ratio": 3}
+_SCALES = (*range(2, 13), *(1.0 / n for n in range(2, 13)))
+"""The gear-ratio errors looked at: the drive's gear this many times the configured."""
 
-    The hold ``tau`` = g(q0) leaves a right model at rest. With the joint's true
-    ``direction * gear`` r times the configured one, the joint gets r * tau against gravity
-    g = tau and the host reads r times the motion: it sees M a = r (r - 1) tau. So the
-    torque that the measured acceleration implies, over the hold, gives r's two candidates:
-    -1 is a reversed direction, a value over 1 a gear ratio larger than configured (or both);
-    between 0 and 1 a smaller gear ratio; what no r explains, the arm model (its masses)."""
-    tau = float(hold_nm[joint])
-    residual = float((arm.mass_matrix(q0) @ a_meas)[joint])
-    if abs(tau) < 1e-6 * (1.0 + abs(residual)):
-        return "arm model", f"the arm model (no gravity torque to hold, {residual:+.3g} N.m seen)"
-    ratio = residual / tau
-    disc = 1.0 + 4.0 * ratio
-    if disc < 0:
-        return "arm model", (
-            f"the arm model: the arm fell {-ratio:.2g}x the hold torque, heavier than modelled"
-        )
-    lo, hi = (1.0 - math.sqrt(disc)) / 2.0, (1.0 + math.sqrt(disc)) / 2.0
-    seen = f"the motion implies {residual:+.1f} N.m, {ratio:+.2f}x the hold"
-    if abs(lo + 1.0) <= 0.35:
-        return "direction", (
-            f"a reversed direction of joint {joint + 1} ({seen}; a reversed motor gives +2x; "
-            f"a gear ratio {hi:.1f}x the configured would too)"
-        )
-    if hi >= 1.35:
-        return "gear ratio", (
-            f"the gear ratio of joint {joint + 1}: about {hi:.1f}x the configured or more, "
-            f"a drive's torque limit holding it back ({seen}; or reversed and {-lo:.1f}x)"
-        )
-    return "zero offset or arm model", (
-        f"the zero offset or the arm model of joint {joint + 1} ({seen}; a gear ratio "
-        f"{hi:.2f}x the configured would too)"
+
+def _hypotheses(joints: int = 2) -> list[tuple[str, int, float]]:
+    """(kind, joint, r): joint's true direction * gear is r times the configured."""
+    out = [("direction", j, -1.0) for j in range(joints)]
+    out += [("gear ratio", j, s) for j in range(joints) for s in _SCALES]
+    out += [("direction and gear ratio", j, -s) for j in range(joints) for s in _SCALES]
+    return out
+
+
+def likely_mismatch(
+    arm: ArmParams, q0: np.ndarray, hold_nm: np.ndarray, a_meas: np.ndarray
+) -> tuple[str, str]:
+    """(kind, explanation) for a measured acceleration ``a_meas`` under the gravity hold.
+
+    With joint j's true ``direction * gear`` r times the configured, the joint gets r times
+    the torque commanded and the host reads r times its motion: under the hold tau = g(q0)
+    it reads a = R M(q0)^-1 (R tau - g(q0)), R = diag(1, .., r, .., 1). An arm model off by
+    a factor leaves a = M^-1 (tau - g) along M^-1 g. The hypothesis whose predicted
+    acceleration points the way the measured one does (the magnitude depends on the drives'
+    own torque limits, unknown to the host) is named, with the runner-up's score. A joint
+    with no gravity to hold shows nothing of its mapping."""
+    m_inv = np.linalg.inv(arm.mass_matrix(q0))
+    g = arm.gravity(q0)
+    norm = float(np.linalg.norm(a_meas))
+    scored: list[tuple[float, float, str, str, float]] = []
+    for kind, j, r in _hypotheses():
+        rr = np.ones(2)
+        rr[j] = r
+        v = rr * (m_inv @ (rr * hold_nm - g))
+        size = float(np.linalg.norm(v))
+        if size > 0:
+            what = f"joint {j + 1}: r = {r:+.3g}" if kind != "direction" else f"joint {j + 1}"
+            cost = abs(math.log(abs(r)))
+            scored.append((float(a_meas @ v) / (norm * size), size, kind, what, cost))
+    v = m_inv @ g
+    for sign, heavier in ((-1.0, "heavier"), (1.0, "lighter")):
+        scored.append(
+            (sign * float(a_meas @ v) / (norm * float(np.linalg.norm(v))), 0.0, "arm model",
+             f"the arm {heavier} than modelled", 0.0)
+        )  # fmt: skip
+    # Shapes of neighbouring hypotheses differ little: of those fitting within _TIE of the
+    # best, the simplest is named (a reversed direction, then the smallest gear error).
+    top = max(x[0] for x in scored)
+    near = [x for x in scored if x[0] >= top - _TIE]
+    near.sort(key=lambda x: (_PRIOR[x[2]], x[4]))
+    best = near[0]
+    second = max((x for x in scored if x is not best), key=lambda x: x[0])
+    return best[2], (
+        f"{best[2]} ({best[3]}; fit {best[0]:.3f}, next {second[2]} ({second[3]}) {second[0]:.3f})"
     )
 
 
@@ -200,15 +221,37 @@ def _wait(client: ArmClient, deadline: float) -> None:
         client.poll(left)
 
 
-def _settle(client: ArmClient, dt: float) -> None:
-    """Keep the position holds (their watchdogs fed) until every motor is still."""
+def _fit_accel(t: np.ndarray, q: np.ndarray, q0: np.ndarray) -> np.ndarray:
+    """The acceleration of a parabola fitted to the samples since the motion began (the
+    torque's onset lags the closed-loop request: a free start time and rate)."""
+    moving = np.nonzero(np.abs(q - q0).max(axis=1) > 0)[0]
+    first = max(0, int(moving[0]) - 1) if len(moving) else 0
+    if len(t) - first < 3:
+        return 2.0 * (q[-1] - q0) / (t[-1] ** 2)
+    coeffs = np.polyfit(t[first:], q[first:], 2)
+    return 2.0 * coeffs[0]
+
+
+def _settle(client: ArmClient, dt: float) -> str:
+    """Keep the position holds (their watchdogs fed) until every motor is still, or, if the
+    motors speed up instead (a position control too soft for the load), give up at once:
+    the session then sets IDLE, where a drive's holding brake engages. What happened."""
+    speed = lambda: max(abs(a.motor_vel_rad_s) for a in client.axes)  # noqa: E731
+    at_trip = speed()
     still = 0
-    end = time.monotonic() + SETTLE_S
-    k = 0
-    while still < STILL_CYCLES and time.monotonic() < end:
-        k += 1
-        _wait(client, min(end, time.monotonic() + dt))
+    start = time.monotonic()
+    while still < STILL_CYCLES:
+        now = time.monotonic()
+        if now - start > SETTLE_S:
+            return f"the drives' position hold did not settle within {SETTLE_S:g} s; IDLE"
+        _wait(client, now + dt)
         for msg in client.protocol.input_pos_again():
             client.send(msg)
-        moving = any(not abs(a.motor_vel_rad_s) < STILL_RAD_S for a in client.axes)
-        still = 0 if moving else still + 1
+        v = speed()
+        if not v <= 1.2 * at_trip + STILL_RAD_S:
+            ms = (now - start) * 1000
+            return f"the drives' position hold did not slow the motors ({ms:.0f} ms); IDLE"
+        still = 0 if v >= STILL_RAD_S else still + 1
+    return (
+        f"the drives held their motors still after {(time.monotonic() - start) * 1000:.0f} ms; IDLE"
+    )
