@@ -156,8 +156,8 @@ def _run(
     try:
         play = subprocess.run(
             [sys.executable, "-c", "from host.cli.main import main; main()", "play",
-             *(trajectory or ("circle",)), "--attach", "--hardware", "--mode", "realtime", *bus, "--host-config",
-             str(host_config), "--duration", "2", "--out", str(out), "-q"],
+             *(trajectory or ("circle",)), "--attach", "--hardware", "--mode", "realtime",
+             *bus, "--host-config", str(host_config), "--duration", "2", "--out", str(out), "-q"],
             capture_output=True, text=True, cwd=ROOT, timeout=300,
         )  # fmt: skip
         emu.communicate(timeout=120)
