@@ -24,6 +24,8 @@ TOML file (docs/host-config.md)::
     torque_limit_nm = inf       # joint torque the host never commands beyond
     q_min_rad = -3.14159        # joint limits: a trajectory that leaves them is refused
     q_max_rad = 3.14159
+    endpoints_json = "flat_endpoints.json"  # optional: the drive's endpoint table, for the
+                                # bring-up check of its configuration (docs/drive-parameters.md)
 
 Conversions (per joint): ``q = (motor - zero_offset) / (direction * gear)``,
 ``motor_torque = joint_torque / (direction * gear)``.
@@ -102,6 +104,9 @@ class HostConfig:
     joints: tuple[JointConfig, ...] = (JointConfig(0), JointConfig(1))
     arm: ArmParams = field(default_factory=lambda: arm_preset(DEFAULT_ARM_PRESET))
     arm_preset: str = DEFAULT_ARM_PRESET
+    endpoint_tables: Mapping[int, Path] = field(default_factory=dict)
+    """Node ID -> the ``flat_endpoints.json`` of that joint's drive (``endpoints_json``): the
+    host reads and checks the drive's configuration by SDO at bring-up only with one."""
 
     def __post_init__(self) -> None:
         if len(self.joints) != 2:
@@ -124,14 +129,17 @@ _JOINT_KEYS = {
 
 def _joint(table: Mapping[str, Any], where: str) -> JointConfig:
     for key in table:
-        if key not in _JOINT_KEYS:
+        if key not in _JOINT_KEYS and key != "endpoints_json":
             raise ConfigError(
-                f"{where}: unknown key '{key}' (allowed: {', '.join(sorted(_JOINT_KEYS))})"
+                f"{where}: unknown key '{key}' (allowed: "
+                f"{', '.join(sorted(_JOINT_KEYS | {'endpoints_json'}))})"
             )
     if "node_id" not in table:
         raise ConfigError(f"{where}: missing required key 'node_id'")
     values: dict[str, Any] = {}
     for key, value in table.items():
+        if key == "endpoints_json":
+            continue  # not the joint's: read by _endpoint_table
         want_int = key in ("node_id", "direction")
         ok = isinstance(value, int) if want_int else isinstance(value, int | float)
         if isinstance(value, bool) or not ok:
@@ -242,7 +250,23 @@ def load_host_config(path: Path | None) -> HostConfig:
         raise ConfigError(f"host config {path}: 'joint' must be an array of tables ([[joint]])")
     else:
         joints = tuple(_joint(t, f"host config {path}: joint[{i}]") for i, t in enumerate(raw))
-    return HostConfig(joints=joints, arm=arm, arm_preset=preset)
+    tables: dict[int, Path] = {}
+    for i, (t, joint) in enumerate(zip(raw or [], joints, strict=False)):
+        if "endpoints_json" in t:
+            tables[joint.node_id] = _endpoint_table(t["endpoints_json"], Path(path), i)
+    return HostConfig(joints=joints, arm=arm, arm_preset=preset, endpoint_tables=tables)
+
+
+def _endpoint_table(value: Any, path: Path, i: int) -> Path:
+    """A joint's ``endpoints_json``: a file name, relative to the host config's folder."""
+    if not isinstance(value, str) or not value:
+        raise ConfigError(
+            f"host config {path}: joint[{i}].endpoints_json: expected a file name, got {value!r}"
+        )
+    table = path.parent / value
+    if not table.is_file():
+        raise ConfigError(f"host config {path}: joint[{i}].endpoints_json: no file {table}")
+    return table
 
 
 def check_hardware_config(config: HostConfig) -> None:

@@ -100,6 +100,11 @@ class ArmClient:
         never); batch studies set it, so that a wedged emulator cannot hold a worker for ever."""
 
     @property
+    def send_lock(self) -> threading.Lock | None:
+        """Held around sends while another thread of ours sends on the bus (None: none does)."""
+        return self._send_lock
+
+    @property
     def last_done(self) -> SimStepDone | None:
         return self.protocol.last_done
 

@@ -141,6 +141,9 @@ class RunRecord:
     """The script's actions as sent and its verdicts (``script_summary``), if it had one."""
     arming: dict[str, Any] | None = None
     """Real drives: the arming check's figures (``host.run.plausibility``)."""
+    drive_parameters: dict[str, Any] | None = None
+    """Attached drives: what the bring-up check read, set and verified by SDO
+    (``host.drives.params``)."""
 
     def stop(self, kind: str, reason: str) -> None:
         self.partial = True
@@ -190,6 +193,7 @@ class RunRecord:
             cpu_wakeup_latency=self.cpu_wakeup_latency,
             script=self.script,
             arming=self.arming,
+            drive_parameters=self.drive_parameters,
         )
 
 

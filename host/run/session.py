@@ -31,6 +31,7 @@ from host.config import HostConfig, JointConfig
 from host.controllers.base import Controller
 from host.drives.bus import open_bus
 from host.drives.client import ArmClient, ClientStats
+from host.drives.params import DriveTargets, ParamsReport, check_drive_parameters
 from host.drives.spawn import EmulatorProcess, fresh_local_bus
 from host.errors import BusError, CanarmError
 from host.run.loop import RunRecord, RunSettings, run_loop
@@ -276,6 +277,9 @@ def run_session(
                 20.0 if emulator else 3.0, process_alive=emulator.alive if emulator else None
             )
             client.refuse_if_estopped()  # before a reset could restart the firmware
+            params = None
+            if b.attach:  # drives of someone else's: check their configuration (by SDO)
+                params = _check_parameters(client, bus, host, settings, log, notice)
             if sim:  # reset first (it restarts the drives' firmware too), then bring up
                 client.sim_reset(ref.q[0] + np.asarray(initial_error), ref.dq[0], seed=0)
             q_arm, hold = _gravity_hold(client, host, sim)
@@ -303,6 +307,8 @@ def run_session(
                 )
             if check is not None:
                 rec.arming = check.summary()
+            if params is not None:
+                rec.drive_parameters = params.as_dict()
             if loop_ended is not None:
                 loop_ended()
         except CanarmError as exc:
@@ -323,6 +329,31 @@ def run_session(
             truth_record.unlink(missing_ok=True)  # all of it is in the record now
         # else it stays, next to a trace whose true state is NaN where the record ends
     return SessionResult(rec, settings, client.stats, time.monotonic() - started)
+
+
+def _check_parameters(
+    client: ArmClient,
+    bus: can.BusABC,
+    host: HostConfig,
+    settings: RunSettings,
+    log: Callable[[can.Message], None] | None,
+    notice: Callable[[str], None] | None,
+) -> ParamsReport:
+    """Attached drives: read, check and set their configuration by SDO where the host config
+    gives their endpoint tables (host.drives.params); say so where it cannot."""
+    client.flush_log()  # the client's frames first: the bus log stays in order
+    report = check_drive_parameters(
+        bus,
+        host.joints,
+        host.endpoint_tables,
+        DriveTargets(encoder_rate_ms=1 if settings.mode == "realtime" else None),
+        log=log,
+        send_lock=client.send_lock,
+    )
+    for line in report.lines():
+        if notice is not None:
+            notice(line)
+    return report
 
 
 def _gravity_hold(client: ArmClient, host: HostConfig, sim: bool) -> tuple[np.ndarray, np.ndarray]:

@@ -122,6 +122,8 @@ def run_metrics(
     )
     if rec.arming is not None:  # real drives: the arming check (host.run.plausibility)
         m["arming"] = rec.arming
+    if rec.drive_parameters is not None:  # attached drives: the SDO check (host.drives.params)
+        m["drive_parameters"] = rec.drive_parameters
     emu = rec.emulator
     if emu is not None:
         counts = emu.get("fault_counts", {})
