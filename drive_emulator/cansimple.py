@@ -3,12 +3,14 @@ reaches (node IDs change at run time), and the record of the frames they ignore.
 
 The core hands every CANSimple message here. A frame reaches the drive whose node ID it
 carries (``by_node``: Address and writes of ``axis0.config.can.node_id`` move a drive), and a
-broadcast to node 0x3F reaches every drive for Address, Reboot and Clear_Errors (ODrive's
-``can_enumerate.py`` sends those there). A host's command is applied (``slots.COMMANDS``;
-RxSdo and Reboot through :mod:`.sdo`, Address here), a request answered (``slots.TELEMETRY``,
-an Address request with the drive's node and serial number). Whatever a drive ignores is
-recorded once per (node, message, reason) and counted, never dropped silently: ``on_first``
-gets one log line the first time, ``entries`` feeds the emulator's summary. The messages and
+host's command to the broadcast node 0x3F reaches every drive, as on ODrive 0.6.9+ (Estop,
+Clear_Errors, Reboot, Set_Axis_State, ...; ``can_enumerate.py`` sends Address, Clear_Errors
+and Reboot there); of the requests only Address is answered there. A host's command is
+applied (``slots.COMMANDS``; RxSdo and Reboot through :mod:`.sdo`, Address here), a request
+answered (``slots.TELEMETRY``, an Address request with the drive's node and serial number).
+Whatever a drive ignores is recorded once per (node, message, reason) and counted, never
+dropped silently: ``on_first`` gets one log line the first time, ``entries`` feeds the
+emulator's summary. The messages and
 reasons: docs/cansimple.md, docs/endpoints.md.
 """
 
@@ -21,7 +23,6 @@ from pathlib import Path
 from dbc import (
     BROADCAST_NODE_ID,
     Address,
-    ClearErrors,
     Codec,
     Frame,
     Message,
@@ -33,16 +34,18 @@ from dbc import (
 
 from .endpoint_table import NODE_ID_UNADDRESSED, CanSettings
 from .sdo import DriveSystem, tx_sdo
-from .slots import COMMANDS, UNANSWERED, AxisSlot, apply_command, telemetry_frame
+from .slots import COMMANDS, UNANSWERED, AxisSlot, apply_command, drive_keys, telemetry_frame
 
 __all__ = ["BROADCAST", "BROADCAST_TAKEN", "DRIVE_ONLY", "CanSimpleFrames", "Ignored"]
 
 DRIVE_ONLY = "a message only drives send"
 """Why a drive ignores, say, a Heartbeat frame someone sent with its node ID."""
-BROADCAST = "broadcast to node 0x3F not emulated yet"
-"""Why the drives ignore a host's other commands and requests to node 0x3F."""
-BROADCAST_TAKEN = frozenset({Address, Reboot, ClearErrors})
-"""The commands a broadcast to node 0x3F carries to every drive (and the Address request)."""
+BROADCAST = "a request to node 0x3F: only Address is answered there"
+"""Why the drives ignore a request (other than Address) sent to the broadcast node 0x3F:
+ODrive documents broadcast commands and Address discovery, no other answer."""
+BROADCAST_TAKEN = frozenset(COMMANDS)
+"""The commands a broadcast to node 0x3F carries to every drive (and the Address request):
+every host command, as ODrive 0.6.9+ receives node 0x3F as its own (CHL 0.6.9)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -87,12 +90,17 @@ class CanSimpleFrames:
         self.on_nodes_changed: Callable[[tuple[int, ...]], None] | None = None
         """Called with the drives' node IDs after one changed (the runner's bus filters)."""
 
+    @property
+    def slots(self) -> tuple[AxisSlot, ...]:
+        """Every drive, in the scenario's order (unaddressed ones too)."""
+        return tuple(self._slots)
+
     # --- who hears a frame ---------------------------------------------------------------------
 
     def reached(self, node_id: int | None, msg: Message) -> list[AxisSlot]:
         """The drives a CANSimple message to ``node_id`` reaches: the one with that node ID,
-        every drive for a broadcast they take (:data:`BROADCAST_TAKEN`, the Address request),
-        none otherwise (a broadcast they do not take is :meth:`unheard`)."""
+        every drive for a broadcast command (:data:`BROADCAST_TAKEN`) or Address request, none
+        otherwise (another request to 0x3F is :meth:`unheard`)."""
         if node_id is None:
             return []
         if node_id == BROADCAST_NODE_ID:
@@ -152,11 +160,10 @@ class CanSimpleFrames:
         return []
 
     def unheard(self, node_id: int | None, msg: Message) -> list[Frame]:
-        """A message for a node without a drive here: no answer; a host's broadcast (node
-        0x3F, which every drive hears) is recorded, other nodes' traffic is not ours."""
-        if node_id == BROADCAST_NODE_ID and (
-            type(msg) in COMMANDS or isinstance(msg, RemoteRequest)
-        ):
+        """A message for a node without a drive here: no answer; a host's request to the
+        broadcast node 0x3F (which every drive hears) other than Address is recorded, other
+        nodes' traffic is not ours."""
+        if node_id == BROADCAST_NODE_ID and isinstance(msg, RemoteRequest):
             self._ignore(node_id, msg, BROADCAST)
         return []
 
@@ -211,8 +218,9 @@ class CanSimpleFrames:
     # --- the record ----------------------------------------------------------------------
 
     def identify(self) -> dict[str, bool]:
-        """Per node (a string: the JSON key), whether its LED blinks to identify it."""
-        return {str(slot.spec.node_id): slot.identify for slot in self._slots}
+        """Per drive (:func:`.slots.drive_keys`), whether its LED blinks to identify it."""
+        slots = self._slots
+        return {k: s.identify for k, s in zip(drive_keys(slots), slots, strict=True)}
 
     def entries(self) -> list[dict[str, object]]:
         """Every kind of ignored frame with its count, in order of first occurrence."""

@@ -45,7 +45,7 @@ from .faults import BusOffSchedule, DriveFaultPlan, FaultSpec, FeedbackDelay, ne
 from .kernel import COMPILED_ENV, bind_substeps
 from .records import DisarmEvent, EmulatorStats, TimeMode
 from .scenario import Scenario
-from .slots import COMMANDS, AxisSlot, build_slots, limit_counts, telemetry_frame, truth_frame
+from .slots import COMMANDS, AxisSlot, build_slots, limits_by_drive, telemetry_frame, truth_frame
 
 __all__ = ["COMPILED_ENV", "DisarmEvent", "EmulatorCore", "EmulatorStats", "TimeMode"]
 
@@ -144,8 +144,8 @@ class EmulatorCore:
             else None
         )
         plan = self._drive_faults
-        for slot in self._slot_list:
-            slot.faults = plan.axes[slot.spec.node_id] if plan is not None else None
+        for i, slot in enumerate(self._slot_list):
+            slot.faults = plan.axes[i] if plan is not None else None
 
     # --- world state --------------------------------------------------------------------
 
@@ -165,8 +165,8 @@ class EmulatorCore:
             if fault is not None:
                 fault.reset()
         if self._drive_faults is not None:
-            for slot in self._slot_list:
-                slot.faults = self._drive_faults.axes[slot.spec.node_id]
+            for i, slot in enumerate(self._slot_list):
+                slot.faults = self._drive_faults.axes[i]
         for slot in self._slot_list:
             slot.reset()
             self._arm.set_brake(slot.joint_index, slot.spec.brake_torque_nm)  # idle: held
@@ -249,8 +249,8 @@ class EmulatorCore:
         return self._count_out(replies)
 
     def drive_limits(self) -> dict[str, dict[str, int]]:
-        """Per node (power-on, a string: the JSON key), how often its drive limited torque."""
-        return {str(s.spec.node_id): limit_counts(s) for s in self._slot_list}
+        """Per drive (:func:`.slots.drive_keys`), how often its drive limited torque."""
+        return limits_by_drive(self._slot_list)
 
     def announce(self) -> list[Frame]:
         """Frames to send at power-on: one heartbeat per addressed axis."""

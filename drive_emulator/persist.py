@@ -20,7 +20,7 @@ from pathlib import Path
 
 from .endpoints import CanSettings, DriveRecord, EndpointError, config_values, stage_configuration
 from .identity import drive_identity
-from .scenario import DriveSpec, Scenario
+from .scenario import UNADDRESSED_NODE_ID, DriveSpec, Scenario
 
 __all__ = [
     "FORMAT",
@@ -188,7 +188,8 @@ def load_saved_drives(
     world = replace(world, drives=tuple(drives))
     nodes = [d.node_id for d in world.drives]
     for drive in loaded:
-        if nodes.count(nodes[drive.index]) > 1:
+        node = nodes[drive.index]
+        if node != UNADDRESSED_NODE_ID and nodes.count(node) > 1:
             raise ConfigFileError(
                 f"{drive.path}: node ID {nodes[drive.index]} is another drive's too"
             )

@@ -77,6 +77,9 @@ class DriveSpec:
     """What Get_Version reports: firmware "major.minor.revision", hardware (the board)
     "major.minor.variant" (docs/cansimple.md)."""
     hw_version: str = DEFAULT_HW_VERSION
+    serial_number: int | None = None
+    """What Address discovery reports (48 bits); None: derived from the scenario
+    (``identity.derived_serial_number``)."""
 
     def motor_angle_rad(self, joint_angle_rad: float) -> float:
         """Motor shaft angle for a joint angle (the transmission, backlash-free)."""
@@ -129,7 +132,9 @@ class Scenario:
         return None
 
 
-BUILTIN_SCENARIOS = ("ideal", "default", "case1", "case2")
+BUILTIN_SCENARIOS = ("ideal", "default", "case1", "case2", "odrive-factory")
+UNADDRESSED_NODE_ID = 0x3F
+"""A drive's node ID before it is assigned one (ODrive 0.6.9+'s default): drives may share it."""
 
 
 def builtin_scenario_names() -> tuple[str, ...]:
@@ -312,6 +317,7 @@ def _drive(table: Mapping[str, Any], where: str) -> DriveSpec:
         "firmware",
         "fw_version",
         "hw_version",
+        "serial_number",
     }
     check_keys(table, keys, where)
     node_id = integer(table, "node_id", where, schema="drive")
@@ -335,6 +341,11 @@ def _drive(table: Mapping[str, Any], where: str) -> DriveSpec:
         firmware=_firmware(table_of(table, "firmware", where), f"{where}.firmware"),
         fw_version=version(table, "fw_version", where, DEFAULT_FW_VERSION),
         hw_version=version(table, "hw_version", where, DEFAULT_HW_VERSION),
+        serial_number=(
+            integer(table, "serial_number", where, schema="drive")
+            if "serial_number" in table
+            else None
+        ),
     )
 
 
@@ -420,8 +431,12 @@ def parse_scenario(data: Mapping[str, Any], source: str = "scenario") -> Scenari
     drives = tuple(_drive(d, f"{source}: drive[{i}]") for i, d in enumerate(raw_drives))
     warning = factory_limit_warning(raw_drives, source)
     nodes = [d.node_id for d in drives]
-    if len(set(nodes)) != len(nodes):
+    addressed = [n for n in nodes if n != UNADDRESSED_NODE_ID]  # 0x3F: many may wait there
+    if len(set(addressed)) != len(addressed):
         raise ScenarioError(f"{source}: two drives share a node_id ({nodes})")
+    serials = [d.serial_number for d in drives if d.serial_number is not None]
+    if len(set(serials)) != len(serials):
+        raise ScenarioError(f"{source}: two drives share a serial_number ({serials})")
     joints = [d.joint for d in drives]
     if len(set(joints)) != len(joints):
         raise ScenarioError(f"{source}: two drives move the same joint ({joints})")

@@ -114,6 +114,7 @@ RANGES: dict[str, Range] = {
     "initial.q_rad": Range(-1000.0, 1000.0, "rad"),  # some 160 turns
     "initial.dq_rad_s": Range(-1.0e4, 1.0e4, "rad/s"),  # some 100,000 rpm
     "drive.node_id": Range(0, 63, integer=True),  # CANSimple's 6-bit node ID
+    "drive.serial_number": Range(1, 2**48 - 1, integer=True),  # Address's 48 bits
     "drive.gear_ratio": Range(1.0e-3, 1.0e4),
     "drive.encoder_offset_rad": Range(-1.0e4, 1.0e4, "rad"),
     "drive.encoder_noise_counts_rms": Range(0.0, 1.0e6, "counts"),

@@ -80,7 +80,9 @@ __all__ = [
     "AxisSlot",
     "apply_command",
     "build_slots",
+    "drive_keys",
     "limit_counts",
+    "limits_by_drive",
     "scenario_can",
     "telemetry_frame",
     "truth_frame",
@@ -205,6 +207,22 @@ def build_slots(
     return slots, default
 
 
+def drive_keys(slots: list[AxisSlot]) -> list[str]:
+    """Each drive's key in the summary's per-drive counts: its power-on node ID (a string:
+    the JSON key), with its serial number (``63 sn 3934357A3233``) where drives share the
+    node ID (unaddressed ones, 0x3F)."""
+    nodes = [s.spec.node_id for s in slots]
+    return [
+        str(n) if nodes.count(n) == 1 else f"{n} sn {s.record.identity.serial_number:012X}"
+        for n, s in zip(nodes, slots, strict=True)
+    ]
+
+
+def limits_by_drive(slots: list[AxisSlot]) -> dict[str, dict[str, int]]:
+    """:func:`limit_counts` of each drive, by :func:`drive_keys`."""
+    return {k: limit_counts(s) for k, s in zip(drive_keys(slots), slots, strict=True)}
+
+
 LIMIT_CAUSES = ("vel_limiter_cycles", "torque_limit_cycles", "current_limit_cycles")
 """The causes :func:`limit_counts` splits ``torque_limited_cycles`` into."""
 
@@ -310,10 +328,13 @@ def apply_command(slot: AxisSlot, msg: object) -> str | None:
 
 
 def _heartbeat(slot: AxisSlot) -> Message:
+    """Axis_Error is ``active_errors | disarm_reason`` (DBC ``CM_ SG_ 1``): the firmware
+    model latches its active errors until Clear_Errors, so today the OR adds no bit, but a
+    disarm's reason is never missing from the heartbeat."""
     status = slot.axis.status
     return Heartbeat(
         node_id=slot.node_id,
-        axis_error=status.active_errors,
+        axis_error=status.active_errors | status.disarm_reason,
         axis_state=status.axis_state,
         procedure_result=status.procedure_result,
         trajectory_done=status.trajectory_done,

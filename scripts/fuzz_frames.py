@@ -36,6 +36,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from dbc import Codec, Frame, SimStatus, ids  # noqa: E402
 from drive_emulator.core import EmulatorCore, TimeMode  # noqa: E402
+from drive_emulator.endpoints import available_endpoints  # noqa: E402
 from drive_emulator.scenario import Scenario, load_scenario  # noqa: E402
 from firmware_model import AxisConfig  # noqa: E402
 
@@ -46,9 +47,24 @@ CLOSED_LOOP = 8
 STARTUP = 2
 FLT_MAX = 3.4028234663852886e38
 KINDS = ("command", "bringup", "request", "dlc", "random", "broadcast", "sim", "time")
-FUZZ_SCENARIOS = ("default", "ideal", "case1", "case2", "default-unlimited")
+KINDS += ("sdo", "address")
+FUZZ_SCENARIOS = ("default", "ideal", "case1", "case2", "default-unlimited", "odrive-factory")
 """Built-ins, and ``default`` with every drive's ``torque_limit_nm`` at ODrive's default
 (inf): only ``Kt * current_limit_a`` caps the torque there."""
+_SIZES = {"bool": 1, "uint8": 1, "uint16": 2, "uint32": 4, "int32": 4, "float": 4}
+_SIZES |= {"uint64": 8, "int64": 8, "function": 0}
+REQUESTED_STATE = next(e.id for e in available_endpoints() if e.name == "axis0.requested_state")
+SDO_READ = tuple((e.id, e.type) for e in available_endpoints())
+"""Every endpoint the emulator serves (its ``flat_endpoints.json``), by ID and type."""
+SDO_WRITE = tuple(
+    (e.id, e.type)
+    for e in available_endpoints()
+    if not e.name.startswith("axis0.config.startup_") and not e.name.endswith("torque_constant")
+)
+"""The endpoints written to: all but the ``startup_*`` steps, whose closed loop at the next
+reboot the arming invariant would not tell from an unasked one, and the motor's
+``torque_constant``, which rescales the torque of the current flowing (Kt * Iq) beyond the
+limit until the current loop settles (an open point, docs/conformance.md#fuzzing)."""
 _SCALARS: tuple[float, ...] = (math.nan, -math.nan, math.inf, -math.inf, 0.0, -0.0, 1e-45)
 _SCALARS += (FLT_MAX, -FLT_MAX, 1e30)
 _SCALARS += (-1e30, 1e6, -1e6, 1e5, -1e5, 240.0, -240.0, 75.0, -75.0, 60.0, 50.0, 20.0, -20.0)
@@ -137,10 +153,10 @@ class FrameSource:
     def __init__(self, rng: random.Random, core: EmulatorCore) -> None:
         self.rng = rng
         self.core = core
-        self.nodes = core.node_ids
         self.lockstep = core.mode == TimeMode.LOCKSTEP
         self.pending: deque[Frame] = deque()
-        self.weights = (30, 4, 10, 10, 10, 5, 8 if self.lockstep else 4, 18)
+        self.weights = (30, 4, 10, 10, 10, 5, 8 if self.lockstep else 4, 18, 8, 3)
+        self.serials = [s.record.identity.serial_number for s in core.cansimple.slots]
 
     # values
     def f32(self) -> bytes:
@@ -164,7 +180,7 @@ class FrameSource:
         return struct.pack("<h", rng.choice(_I16) if edge else rng.randint(-32768, 32767))
 
     def node(self) -> int:
-        return self.rng.choice(self.nodes)
+        return self.rng.choice(self.core.node_ids)  # now: Address and SDO move drives
 
     def state(self) -> int:
         r = self.rng.random()
@@ -242,8 +258,15 @@ class FrameSource:
                 return kind, Frame(node << 5 | cmd, b"", False, True, rng.randint(0, 8))
             return kind, self.std(node, cmd, rng.randbytes(rng.randint(0, 8)))
         if kind == "broadcast":
+            if rng.random() < 0.1:  # Reboot (can_enumerate.py --reboot-all): 0..3, or junk
+                action = rng.choice((0, 0, 1, 2, 3, rng.getrandbits(8)))
+                return kind, self.std(ids.MAX_NODE_ID, ids.CMD_REBOOT, bytes([action]))
             cmd = rng.choice(self.COMMANDS)
             return kind, self.std(ids.MAX_NODE_ID, cmd, self.payload(cmd))
+        if kind == "sdo":
+            return kind, self.sdo()
+        if kind == "address":
+            return kind, self.address()
         if kind == "sim":
             return kind, self.sim()
         # time
@@ -252,6 +275,49 @@ class FrameSource:
             dt = 1000 if r < 0.6 else (rng.randint(0, 20_000) if r < 0.95 else 100_000)
             return kind, Advance(dt)
         return kind, self.sim_step(self.core.last_step + 1, n_commands=0)
+
+    def sdo(self) -> Frame:
+        """An RxSdo to a drive (or 0x3F) as can_param_access.py sends it: a READ (DLC 4) of
+        any endpoint the drive serves, or a WRITE (DLC 4 + the type's size, sometimes cut
+        or padded) of any but the startup steps, now and then an ID no endpoint has."""
+        rng = self.rng
+        node = self.node() if rng.random() < 0.9 else ids.MAX_NODE_ID
+        write = rng.random() < 0.6
+        endpoint, kind = rng.choice(SDO_WRITE if write else SDO_READ)
+        if rng.random() < 0.05:
+            endpoint, kind = rng.getrandbits(16), "uint32"
+        head = struct.pack("<BHB", int(write), endpoint, 0)
+        if not write:
+            return self.std(node, ids.CMD_RX_SDO, head)
+        if endpoint == REQUESTED_STATE and rng.random() < 0.5:
+            value = bytes([self.state() & 0xFF])
+        elif kind == "float":
+            value = self.f32()
+        elif kind == "bool":
+            value = bytes([rng.choice((0, 1, 1, rng.getrandbits(8)))])
+        else:
+            value = self.u32().to_bytes(4, "little")[: min(4, _SIZES.get(kind, 4))]
+        data = head + value
+        if rng.random() < 0.1:
+            data = (data + rng.randbytes(4))[: rng.randint(4, 8)]
+        return self.std(node, ids.CMD_RX_SDO, data)
+
+    def address(self) -> Frame:
+        """Address to 0x3F as can_enumerate.py sends it: discovery (RTR or empty), or an
+        assignment (DLC 7, or 8 with Connection_ID) of a node ID to a drive's serial number,
+        0 (every drive) or another; the node ID 0..63 or beyond."""
+        rng = self.rng
+        arb = ids.MAX_NODE_ID << 5 | ids.CMD_ADDRESS
+        if rng.random() < 0.3:
+            if rng.random() < 0.5:
+                return Frame(arb, b"", False, True, rng.randint(0, 8))
+            return Frame(arb, b"")
+        r = rng.random()
+        new = rng.randint(0, 5) if r < 0.6 else (0x3F if r < 0.8 else rng.getrandbits(8))
+        r = rng.random()
+        serial = rng.choice(self.serials) if r < 0.7 else (0 if r < 0.8 else rng.getrandbits(48))
+        data = bytes([new]) + serial.to_bytes(6, "little")
+        return Frame(arb, data + bytes([rng.getrandbits(8)]) if rng.random() < 0.3 else data)
 
     def sim_step(self, index: int, n_commands: int) -> Frame:
         rng = self.rng
@@ -295,17 +361,23 @@ class FrameSource:
 
 
 def _asks_closed_loop(frame: Event, node: int, startup: bool) -> bool:
-    """Whether ``frame`` is a Set_Axis_State for ``node`` (or the broadcast node) whose first
-    four bytes (zero-filled) ask for CLOSED_LOOP_CONTROL (or STARTUP_SEQUENCE on a drive that starts into
-    closed loop): the only frame that may arm an axis."""
+    """Whether ``frame`` is a Set_Axis_State (or an RxSdo write of ``axis0.requested_state``)
+    for ``node`` (or the broadcast node) asking for CLOSED_LOOP_CONTROL (or STARTUP_SEQUENCE
+    on a drive that starts into closed loop): the only frames that may arm an axis."""
     if isinstance(frame, Advance) or frame.is_extended or frame.is_remote:
         return False
     if frame.arbitration_id >> 5 not in (node, ids.MAX_NODE_ID):
         return False
-    if frame.arbitration_id & 0x1F != ids.CMD_SET_AXIS_STATE:
+    data = bytes(frame.data).ljust(8, b"\0")  # a drive reads missing bytes as 0
+    cmd = frame.arbitration_id & 0x1F
+    if cmd == ids.CMD_RX_SDO:  # a WRITE of axis0.requested_state (uint8)
+        opcode, endpoint, _, state = struct.unpack_from("<BHBB", data)
+        if opcode != 1 or endpoint != REQUESTED_STATE:
+            return False
+    elif cmd == ids.CMD_SET_AXIS_STATE:
+        (state,) = struct.unpack_from("<I", data)
+    else:
         return False
-    # a drive reads what the frame carries, the missing bytes as 0 (docs/cansimple.md)
-    (state,) = struct.unpack_from("<I", bytes(frame.data[:4]).ljust(4, b"\0"))
     return state == CLOSED_LOOP or (startup and state == STARTUP)
 
 
@@ -314,11 +386,11 @@ class Checker:
 
     def __init__(self, core: EmulatorCore) -> None:
         self.core = core
-        self.slots = [
-            (d.node_id, core.axis(d.node_id), effective_limit_nm(d.firmware), d.firmware)
-            for d in core.scenario.drives
-        ]
-        self.armed = {node: axis.armed for node, axis, _, _ in self.slots}
+        self.axes = [slot.axis for slot in core.cansimple.slots]
+        self.armed = [axis.armed for axis in self.axes]
+        self.limits = [effective_limit_nm(axis.config) for axis in self.axes]
+        """Each axis's highest limit so far in the episode: an SDO write may raise the limit, or
+        lower it under a torque the current loop is still settling from."""
 
     def check(
         self,
@@ -337,7 +409,9 @@ class Checker:
         if not all(math.isfinite(v) for v in values):
             return "nan", f"arm state {values}"
         any_armed = False
-        for node, axis, limit, config in self.slots:
+        for k, (node, axis) in enumerate(zip(self.core.node_ids, self.axes, strict=True)):
+            config = axis.config  # as the host (Set_Limits, SDO) left it
+            limit = self.limits[k] = max(self.limits[k], effective_limit_nm(config))
             pos, vel = axis.estimates()
             if pos != pos or vel != vel:
                 return "nan", f"node {node}: estimates ({pos}, {vel})"
@@ -363,11 +437,11 @@ class Checker:
                         f"node {node}: armed with Iq {status.iq_measured_a!r} A beyond "
                         f"{status.current_limit_a!r} + {config.current_limit_margin_a!r} A"
                     )
-                if not self.armed[node] and (
+                if not self.armed[k] and (
                     timed or not _asks_closed_loop(frame, node, config.startup_closed_loop)
                 ):
                     return "armed_unasked", f"node {node} armed by {describe(frame)}"
-            self.armed[node] = armed
+            self.armed[k] = armed
         if any_armed:
             result.armed_frames += 1
         return None

@@ -380,7 +380,6 @@ def test_ignored_frames_are_reported_once_with_their_reason(tmp_path: Path) -> N
         Frame(0x01F, b""),  # Enter_DFU_Mode
         Frame(0x005, b"", is_remote=True, dlc=8),  # a TxSdo request
         Frame(0x001, bytes(8)),  # someone else's heartbeat with node 0's id
-        Frame(0x7E2, b""),  # Estop to node 0x3F
         Frame(0x7E0, b"", is_remote=True),  # Get_Version to node 0x3F
         Frame(0x0A7, struct.pack("<I", 8)),  # node 5: not ours, not reported
     ]
@@ -393,7 +392,6 @@ def test_ignored_frames_are_reported_once_with_their_reason(tmp_path: Path) -> N
         (0, "Enter_DFU_Mode", dfu): 1,
         (0, "TxSdo request", "a TxSdo answers an RxSdo, it is not requested"): 1,
         (0, "Heartbeat", DRIVE_ONLY): 1,
-        (0x3F, "Estop", BROADCAST): 1,
         (0x3F, "Get_Version request", BROADCAST): 1,
     }
     assert len(lines) == len(got)  # one line per kind, at its first occurrence

@@ -67,9 +67,16 @@ def test_frames_for_other_nodes_and_foreign_ids_are_ignored() -> None:
     core = _core()
     assert _send(core, SetAxisState(5, AxisState.CLOSED_LOOP_CONTROL)) == []
     assert core.handle(Frame(0x1FFFFFFF, bytes(8), is_extended=True)) == []
-    assert core.handle(Frame(0x7FF, bytes(8))) == []
+    assert core.handle(Frame(0x7FE, bytes(8))) == []  # node 0x3F, cmd 0x1E: no message
     assert core.axis(0).status.axis_state == AxisState.IDLE
     assert core.host_frames == 0
+    # 0x7FF is Enter_DFU_Mode to the broadcast node: every drive hears it (and refuses it)
+    assert core.handle(Frame(0x7FF, bytes(8))) == []
+    assert core.host_frames == 1
+    assert {(e.node_id, e.message) for e in core.cansimple.counts} == {
+        (0, "Enter_DFU_Mode"),
+        (1, "Enter_DFU_Mode"),
+    }
 
 
 def test_reset_publishes_the_new_state_then_acks() -> None:

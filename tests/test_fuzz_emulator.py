@@ -794,12 +794,15 @@ class Harness:
         elif isinstance(msg, COMMAND_TYPES) and msg.node_id in OUR_NODES:
             assert out == []
             self._check_command(msg, before, after)
-        elif isinstance(msg, LOOSE_COMMANDS) and msg.node_id in OUR_NODES or (
-            isinstance(msg, ClearErrors | Reboot | Address)
-            and msg.node_id == ids.BROADCAST_NODE_ID  # every drive hears these (0.6.9 on)
-        ):
+        elif isinstance(msg, LOOSE_COMMANDS) and msg.node_id in OUR_NODES:
             self.model.commands += 1
             for node in OUR_NODES:  # a reboot starts the axis afresh, its counts too
+                self.model.rejected[node] = self.core.axis(node).status.rejected_commands
+        elif (
+            isinstance(msg, COMMAND_TYPES + LOOSE_COMMANDS + IGNORED_COMMANDS)
+            and msg.node_id == ids.BROADCAST_NODE_ID
+        ):  # every drive takes a host command to 0x3F (0.6.9 on); not one of n_commands
+            for node in OUR_NODES:
                 self.model.rejected[node] = self.core.axis(node).status.rejected_commands
         elif isinstance(msg, IGNORED_COMMANDS) and msg.node_id in OUR_NODES:
             self.model.commands += 1

@@ -170,19 +170,20 @@ class DriveFaultPlan:
         self._seed = seed
         self._counts = counts
         self._nodes = list(node_ids)
-        self.axes: dict[int, AxisFaults] = {}
+        self.axes: list[AxisFaults] = []
+        """Each drive's faults, in ``node_ids``' order (unaddressed drives share node 0x3F)."""
         self.reset()
 
     def reset(self) -> None:
         rng = np.random.default_rng([self._seed, 0x401E])
-        self.axes = {n: AxisFaults(n, rng, self._counts) for n in self._nodes}
+        self.axes = [AxisFaults(n, rng, self._counts) for n in self._nodes]
         self._payload_applied = False
 
     def at(self, time_us: int) -> float | None:
         """Update every axis's faults for the step starting at ``time_us``; return a new
         payload mass (kg) if the payload changes now."""
         s = self.spec
-        for node, ax in self.axes.items():
+        for node, ax in zip(self._nodes, self.axes, strict=True):
             ax.noise_rms = s.encoder_noise_counts
             ax.stuck = _on(s.stuck_encoder, node, time_us)
             ax.failed = _on(s.encoder_dropout, node, time_us)

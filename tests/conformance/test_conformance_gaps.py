@@ -281,7 +281,6 @@ def test_full_calibration_sequence(drive: CanSimpleDrive) -> None:
 # --- broadcast ------------------------------------------------------------------------------
 
 
-@pytest.mark.not_emulated("broadcast node 0x3F")
 def test_broadcast_clear_errors_and_estop(drive: CanSimpleDrive) -> None:
     """[CHL] 0.6.9: "support for receiving broadcast node ID 0x3F"; [RES] can_enumerate.py
     sends Clear_Errors to 0x7F8 (node 0x3F). An Estop to 0x3F disarms our armed axis with
