@@ -1,10 +1,13 @@
-"""ODrive CANSimple 0.6 behaviour canarm's emulator does not have yet, stated as the rest of
-the suite is (raw bytes, one statement for emulator and hardware).
+"""ODrive CANSimple 0.6 behaviour beyond the basics (frame lengths ODrive's own clients use,
+the 0.6.9 watchdog feeders, Get_Version and the other requests, SDO, Address, Reboot, gains,
+trajectories, calibration, the broadcast node 0x3F), stated as the rest of the suite is (raw
+bytes, one statement for emulator and hardware).
 
-Each test is marked ``not_emulated(WHAT)``: on ``[emulator]`` it is
-``xfail(strict=True, reason="not emulated yet: issue 16 (WHAT)")`` (conftest.py), so it turns
-into a failure, "XPASS(strict)", the day the behaviour lands, until the marker is removed;
-on ``[hardware]`` it is an ordinary test. Sources as in test_conformance_cansimple.py.
+A test for behaviour the emulator does not have yet is marked ``not_emulated(WHAT)``: on
+``[emulator]`` it is ``xfail(strict=True, reason="not emulated yet: issue 16 (WHAT)")``
+(conftest.py), so it turns into a failure, "XPASS(strict)", the day the behaviour lands,
+until the marker is removed; on ``[hardware]`` it is an ordinary test. None is marked now.
+Sources as in test_conformance_cansimple.py.
 """
 
 from __future__ import annotations
