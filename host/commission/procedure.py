@@ -1,0 +1,290 @@
+"""The commissioning's motions: one joint at a time, in small, slow, bounded steps of its motor
+held by the drive's own position control, each pose's hold torque read from both sides.
+
+What it does, in order: both axes armed in position control where they stand (joint 2 first),
+with gains sized from the host model's largest reflected inertia at the nominal gear; a hold
+that sags beyond ``hold_bound_motor_rad`` or runs away is disarmed at once and retried with
+gains nine times larger or smaller (a gear three times off). Then joint 2, then joint 1, is
+swept over poses around where it stood, up through them and down again: Coulomb friction adds
+``+f`` to the hold torque reached from below and ``-f`` from above, so their mean is the
+gravity torque alone. The first sweep spans ``first_span_motor_rad`` at the motor (tiny at the
+joint for any gear >= 1); each next spans ``range_rad`` at the joint through the smallest gear
+the torques so far allow, until it stops growing. Any axis error, a torque above its bound, a
+pose that does not settle or a motion beyond its bound ends it: every axis IDLE, one line.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from host.commission.fit import Hypothesis, Samples, fit_mapping, gear_bounds
+from host.commission.link import DriveLink, LoopGains
+from host.config import HostConfig
+from host.errors import CanarmError
+
+__all__ = ["CommissionAborted", "CommissionSettings", "Measured", "measure"]
+
+
+class CommissionAborted(CanarmError):
+    """The commissioning stopped on something unexpected; the drives are IDLE."""
+
+
+@dataclass(frozen=True, slots=True)
+class CommissionSettings:
+    range_rad: float = 0.3
+    """How far a joint may move each way from where it stood (rad, at the joint)."""
+    first_span_motor_rad: float = 0.05
+    """The first sweep's half-span at the motor (rad)."""
+    pass_s: float = 4.0
+    """How long one pass of a sweep takes (its speed: half its span per this)."""
+    read_s: float = 0.05
+    """How often the torques are read during a pass."""
+    period_s: float = 0.005
+    settle_timeout_s: float = 8.0
+    hold_bound_motor_rad: float = 0.05
+    """How far a held motor may stray from its target before the axis is disarmed."""
+    bandwidth_rad_s: float = 50.0
+    """The velocity loop's bandwidth at the nominal gear."""
+    max_stages: int = 4
+
+
+@dataclass(frozen=True, slots=True)
+class Measured:
+    samples: Samples
+    hypotheses: list[Hypothesis]
+    start_motor_rad: tuple[float, float]
+    span_motor_rad: tuple[float, float]
+    """Each joint's largest excursion from its start at the motor (commanded)."""
+    truth_span_rad: tuple[float, float]
+    """The emulator's truth: each joint's largest excursion (NaN: no truth, real drives)."""
+    gain_factor: tuple[float, float]
+    """The inertia each axis's gains were finally sized for, over the nominal gear's."""
+    time_s: float
+
+
+class _Run:
+    def __init__(
+        self,
+        link: DriveLink,
+        host: HostConfig,
+        settings: CommissionSettings,
+        say: Callable[[str], None],
+    ) -> None:
+        self.link, self.host, self.cfg, self.say = link, host, settings, say
+        arm = host.arm
+        self.g = arm.gravity_coefficients_nm
+        inertia = np.diag(arm.mass_matrix([0.0, 0.0]))  # the largest (q2 = 0)
+        self.gains: list[LoopGains] = []
+        for j, joint in enumerate(host.joints):
+            jm = float(inertia[j]) / joint.gear_ratio**2
+            w = settings.bandwidth_rad_s
+            self.gains.append(LoopGains(w / 4.0, jm * w, jm * w * w / 8.0))
+        self.factor = [1.0, 1.0]
+        self.bound = [
+            j.torque_limit_nm / j.gear_ratio if math.isfinite(j.torque_limit_nm) else math.inf
+            for j in host.joints
+        ]
+        self.truth0 = np.full(2, math.nan)
+        self.truth_span = np.zeros(2)
+        self.start = np.zeros(2)
+        self.reach = [settings.hold_bound_motor_rad] * 2
+        """Each joint's bound (rad, motor side, from its start): grown as each sweep is."""
+
+    # --- supervision ---------------------------------------------------------------------
+
+    def stop(self, why: str) -> CommissionAborted:
+        try:
+            self.link.idle()
+        except CanarmError:
+            pass
+        return CommissionAborted(f"commissioning stopped: {why}; the drives are IDLE")
+
+    def step(self) -> None:
+        link = self.link
+        link.advance()
+        fault = link.fault()
+        if fault is not None:
+            raise self.stop(fault)
+        pos, _ = link.motor()
+        truth = link.truth()
+        if np.isnan(self.truth0).any():
+            self.truth0 = truth
+        self.truth_span = np.fmax(self.truth_span, np.abs(truth - self.truth0))
+        for j in range(2):
+            if not math.isnan(link.targets[j]):
+                off = abs(pos[j] - link.targets[j])
+                if off > self.cfg.hold_bound_motor_rad:
+                    raise self.stop(
+                        f"joint {j + 1}'s motor is {off:.3f} rad from its target (bound "
+                        f"{self.cfg.hold_bound_motor_rad:g} rad)"
+                    )
+                if abs(pos[j] - self.start[j]) > self.reach[j] + self.cfg.hold_bound_motor_rad:
+                    raise self.stop(f"joint {j + 1} moved beyond its range")
+
+    # --- arming --------------------------------------------------------------------------
+
+    def arm_axis(self, j: int) -> None:
+        """Arm axis ``j`` holding where it is; retry with other gains if it sags or runs."""
+        link, cfg = self.link, self.cfg
+        tried: set[float] = set()
+        factor = 1.0
+        for _ in range(5):
+            tried.add(factor)
+            link.arm(j, self.gains[j].scaled(factor))
+            target = link.targets[j]
+            why = None
+            for _ in range(round(1.5 / cfg.period_s)):
+                link.advance()
+                pos, vel = link.motor()
+                if link.fault() is not None:
+                    why = "fault"
+                    break
+                if abs(pos[j] - target) > cfg.hold_bound_motor_rad:
+                    why = "sag" if abs(vel[j]) < cfg.hold_bound_motor_rad / 0.05 else "run"
+                    break
+            if why is None:
+                self.factor[j] = factor
+                return
+            link.idle_axis(j)
+            for _ in range(round(0.5 / cfg.period_s)):  # the brake holds; errors show
+                link.advance()
+            # A sagging hold is too weak (more inertia than assumed), a runaway one too stiff.
+            nxt = factor * 9.0 if why == "sag" else factor / 9.0
+            self.say(
+                f"joint {j + 1}: the hold {'sagged' if why == 'sag' else 'was unstable'} with "
+                f"gains for {factor:g}x the nominal inertia; trying {nxt:g}x"
+            )
+            if nxt in tried:
+                break
+            factor = nxt
+        raise self.stop(f"joint {j + 1}: no position-loop gains held it still")
+
+    # --- sweeps --------------------------------------------------------------------------
+
+    def ramp(
+        self, j: int, target: float, speed: float, rows: Rows | None = None
+    ) -> None:
+        """Move axis ``j``'s target to ``target`` at ``speed`` (rad/s, motor side); with
+        ``rows``, read the torques every ``read_s`` once the motor keeps the speed."""
+        link, cfg = self.link, self.cfg
+        every = max(1, round(cfg.read_s / cfg.period_s))
+        sign = 1.0 if target > link.targets[j] else -1.0
+        step = speed * cfg.period_s
+        n = 0
+        while abs(target - link.targets[j]) > step:
+            link.targets[j] += sign * step
+            self.step()
+            n += 1
+            if n % every:
+                continue
+            pos, vel = link.motor()
+            tau = link.torques()
+            if np.any(np.abs(tau) > self.bound):
+                k = int(np.argmax(np.abs(tau) > self.bound))
+                raise self.stop(
+                    f"joint {k + 1}'s hold torque {tau[k]:.2f} N.m is beyond its bound "
+                    f"{self.bound[k]:.2f} N.m (motor side)"
+                )
+            if rows is not None and abs(vel[j] - sign * speed) < 0.2 * speed:
+                rows.append((j, pos.copy(), float(tau[j]), sign))
+        link.targets[j] = target
+        self.settle(j)
+
+    def settle(self, j: int) -> None:
+        """Advance until axis ``j`` stands (nearly) still at its target."""
+        link, cfg = self.link, self.cfg
+        for _ in range(round(cfg.settle_timeout_s / cfg.period_s)):
+            self.step()
+            pos, vel = link.motor()
+            if abs(pos[j] - link.targets[j]) < 1e-3 and np.all(np.abs(vel) < 1e-2):
+                return
+        raise self.stop(f"joint {j + 1} did not settle at its target within "
+                        f"{cfg.settle_timeout_s:g} s")
+
+    def sweep(self, j: int, half_span: float, rows: Rows) -> None:
+        """Down to ``start - half_span``, up to ``+ half_span`` and down again, reading the
+        torques at constant speed both ways, then back to the start."""
+        lead = 0.25 * half_span  # the speed settles meanwhile: not read
+        self.reach[j] = max(self.reach[j], half_span + lead)
+        speed = half_span / self.cfg.pass_s
+        lo, hi = self.start[j] - half_span, self.start[j] + half_span
+        self.ramp(j, lo - lead, speed)
+        self.ramp(j, hi + lead, speed, rows)
+        self.ramp(j, lo - lead, speed, rows)
+        self.ramp(j, self.start[j], speed)
+        # only the reads within [lo, hi]: the speed was steady there
+        rows[:] = [r for r in rows if r[0] != j or lo <= r[1][j] <= hi]
+
+    def joint(self, j: int, rows: Rows) -> None:
+        cfg = self.cfg
+        half = cfg.first_span_motor_rad
+        for stage in range(cfg.max_stages):
+            self.say(f"joint {j + 1}: sweep {stage + 1}, +-{half:.3f} rad at the motor")
+            self.sweep(j, half, rows)
+            grow = cfg.range_rad * self.k_low(j, rows) / 1.25
+            if grow < 1.2 * half:
+                return
+            half = grow
+
+    def k_low(self, j: int, rows: Rows) -> float:
+        """The smallest |direction * gear| the torques measured so far allow (with a 10 %
+        margin): joint 1's own torques alone bound it loosely, the full fit tightly."""
+        s = _samples(rows)
+        low, _ = gear_bounds(j, s, self.g)
+        if j == 0 and any(r[0] == 1 for r in rows):
+            hyps = fit_mapping(s, self.g)
+            if hyps:
+                best = hyps[0]
+                low = max(low, abs(best.k[0]) - 3 * best.k_sigma[0])
+        return 0.9 * low if math.isfinite(low) else 0.0
+
+
+Rows = list[tuple[int, np.ndarray, float, float]]
+
+
+def _samples(rows: Rows) -> Samples:
+    return Samples(
+        moved=np.array([r[0] for r in rows]),
+        motor_rad=np.array([r[1] for r in rows]),
+        torque_nm=np.array([r[2] for r in rows]),
+        sign=np.array([r[3] for r in rows]),
+    )
+
+
+def measure(
+    link: DriveLink,
+    host: HostConfig,
+    settings: CommissionSettings,
+    say: Callable[[str], None] = lambda line: None,
+) -> Measured:
+    """Arm, sweep joint 2 then joint 1, bring both back to where they stood, IDLE; fit."""
+    run = _Run(link, host, settings, say)
+    run.start = link.read_encoders().copy()
+    try:
+        for j in (1, 0):
+            run.arm_axis(j)
+        rows: Rows = []
+        for j in (1, 0):
+            run.joint(j, rows)
+    except CommissionAborted:
+        raise
+    except BaseException:
+        run.stop("interrupted")
+        raise
+    link.idle()
+    samples = _samples(rows)
+    span = run.reach
+    truth = run.truth_span if not np.isnan(run.truth0).any() else np.full(2, math.nan)
+    return Measured(
+        samples=samples,
+        hypotheses=fit_mapping(samples, run.g),
+        start_motor_rad=(float(run.start[0]), float(run.start[1])),
+        span_motor_rad=(span[0], span[1]),
+        truth_span_rad=(float(truth[0]), float(truth[1])),
+        gain_factor=(run.factor[0], run.factor[1]),
+        time_s=link.time_s,
+    )
