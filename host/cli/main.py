@@ -14,6 +14,7 @@ import sys
 import click
 
 from host.cli.bench import bench_cmd
+from host.cli.commission import commission_cmd
 from host.cli.compare import compare_cmd
 from host.cli.drives import clear_errors_cmd, estop_cmd, status_cmd
 from host.cli.faults import faults_cmd
@@ -44,6 +45,7 @@ for _command in (
     faults_cmd,
     sweep_cmd,
     play_cmd,
+    commission_cmd,
 ):
     main.add_command(_command)
 del _command

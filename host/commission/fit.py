@@ -80,9 +80,7 @@ def _level_slope(dm: np.ndarray, tau: np.ndarray, sign: np.ndarray) -> tuple[flo
     return float(coef[0]), float(coef[1])
 
 
-def gear_bounds(
-    joint: int, s: Samples, g: tuple[float, float]
-) -> tuple[float, float]:
+def gear_bounds(joint: int, s: Samples, g: tuple[float, float]) -> tuple[float, float]:
     """The range of ``|k|`` that one joint's own samples allow (its other joint unknown): for
     joint 2 the amplitude is ``g2``; for joint 1 it lies in ``[|g1 - g2|, g1 + g2]``."""
     dm, tau, sign, _ = _start_of(s, joint)
@@ -131,9 +129,7 @@ def _hypothesis(p: np.ndarray, s: Samples, g: tuple[float, float]) -> Hypothesis
     )
 
 
-def _start_of(
-    s: Samples, joint: int
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def _start_of(s: Samples, joint: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """One joint's samples: its motor angles relative to the middle of its sweeps, the
     torques, the signs, and that pose (the other motor as it was held)."""
     mine = s.moved == joint
@@ -141,9 +137,7 @@ def _start_of(
     return s.motor_rad[mine][:, joint] - home[joint], s.torque_nm[mine], s.sign[mine], home
 
 
-def _initial(
-    s: Samples, g: tuple[float, float], sign1: int, sign2: int
-) -> list[np.ndarray]:
+def _initial(s: Samples, g: tuple[float, float], sign1: int, sign2: int) -> list[np.ndarray]:
     """Starting points for the four-parameter fit under directions ``(sign1, sign2)``."""
     dm2, tau2, sg2, home2 = _start_of(s, 1)
     dm1, tau1, sg1, home1 = _start_of(s, 0)

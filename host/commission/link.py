@@ -19,6 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from dbc import (
+    CMD_GET_ENCODER_ESTIMATES,
     CMD_GET_TORQUES,
     AxisState,
     ClearErrors,
@@ -69,6 +70,9 @@ class DriveLink:
         """Time advanced since the link began (simulated in lockstep, waited in real time)."""
         n = len(client.axes)
         self.targets = np.full(n, math.nan)
+        self.velocity_ff = np.zeros(n)
+        """Each axis's velocity feed-forward (rad/s, motor side): a ramping target's speed,
+        so that the drive follows a ramp without the lag ``speed / pos_gain``."""
         self._armed = [False] * n
 
     # --- start ---------------------------------------------------------------------------
@@ -102,7 +106,9 @@ class DriveLink:
         """Fresh motor angles (rad), asked for by RTR."""
         proto = self.client.protocol
         before = proto.encoder_counts()
-        for frame_msg in (RemoteRequest(a.node_id, 0x09) for a in self.client.axes):
+        for frame_msg in (
+            RemoteRequest(a.node_id, CMD_GET_ENCODER_ESTIMATES) for a in self.client.axes
+        ):
             self.client.send(frame_msg)
         deadline = time.monotonic() + timeout_s
         while not proto.encoders_since(before):
@@ -130,8 +136,9 @@ class DriveLink:
         client.refresh_heartbeats(0.3)
         hb = axis.heartbeat
         if hb is None or hb.axis_state != AxisState.CLOSED_LOOP_CONTROL or hb.axis_error:
-            raise DriveFault(f"node {node} did not arm in position control: "
-                             f"{axis.describe_state()}")
+            raise DriveFault(
+                f"node {node} did not arm in position control: {axis.describe_state()}"
+            )
         self._armed[index] = True
 
     def set_gains(self, index: int, gains: LoopGains) -> None:
@@ -148,7 +155,8 @@ class DriveLink:
         client = self.client
         for i, axis in enumerate(client.axes):
             if self._armed[i]:
-                client.send(SetInputPos(axis.node_id, float(self.targets[i])))
+                target, ff = float(self.targets[i]), float(self.velocity_ff[i])
+                client.send(SetInputPos(axis.node_id, target, ff))
         if self.lockstep:
             self._step += 1
             client.sim_step(self._step, self._period_us)
@@ -188,7 +196,9 @@ class DriveLink:
 
     def fault(self) -> str | None:
         """The first armed axis that left closed loop or reports an error, else None."""
-        ignore = [a.node_id for a, armed in zip(self.client.axes, self._armed) if not armed]
+        ignore = [
+            a.node_id for a, armed in zip(self.client.axes, self._armed, strict=True) if not armed
+        ]
         return self.client.check_armed(ignore)
 
     def idle(self) -> None:

@@ -39,16 +39,19 @@ class CommissionSettings:
     """How far a joint may move each way from where it stood (rad, at the joint)."""
     first_span_motor_rad: float = 0.05
     """The first sweep's half-span at the motor (rad)."""
-    pass_s: float = 4.0
+    pass_s: float = 3.0
     """How long one pass of a sweep takes (its speed: half its span per this)."""
-    read_s: float = 0.05
+    read_s: float = 0.01
     """How often the torques are read during a pass."""
     period_s: float = 0.005
     settle_timeout_s: float = 8.0
     hold_bound_motor_rad: float = 0.05
     """How far a held motor may stray from its target before the axis is disarmed."""
-    bandwidth_rad_s: float = 50.0
-    """The velocity loop's bandwidth at the nominal gear."""
+    bandwidth_rad_s: float = 150.0
+    """The velocity loop's bandwidth at the nominal gear while arming at most (stiff: little
+    sag; the model's gravity sets it lower where that suffices)."""
+    sweep_bandwidth_rad_s: float = 15.0
+    """...and while sweeping (soft: the velocity estimate's noise moves the torque less)."""
     max_stages: int = 4
 
 
@@ -78,11 +81,23 @@ class _Run:
         arm = host.arm
         self.g = arm.gravity_coefficients_nm
         inertia = np.diag(arm.mass_matrix([0.0, 0.0]))  # the largest (q2 = 0)
-        self.gains: list[LoopGains] = []
-        for j, joint in enumerate(host.joints):
-            jm = float(inertia[j]) / joint.gear_ratio**2
-            w = settings.bandwidth_rad_s
-            self.gains.append(LoopGains(w / 4.0, jm * w, jm * w * w / 8.0))
+        self.inertia = [float(inertia[j]) / jc.gear_ratio**2 for j, jc in enumerate(host.joints)]
+        # Arming: stiff enough that the largest gravity torque (the model's, through the
+        # nominal gear) sags the motor by under half the hold bound, which the position
+        # loop's stiffness J w^2 / 4 (motor side) gives for w below.
+        g_max = (self.g[0] + self.g[1], self.g[1])
+        self.arm_bandwidth = [
+            min(
+                settings.bandwidth_rad_s,
+                math.sqrt(
+                    8.0
+                    * g_max[j]
+                    / (jc.gear_ratio * self.inertia[j] * settings.hold_bound_motor_rad)
+                ),
+            )
+            for j, jc in enumerate(host.joints)
+        ]
+        self.gains = [self.gains_for(j, self.arm_bandwidth[j]) for j in range(2)]
         self.factor = [1.0, 1.0]
         self.bound = [
             j.torque_limit_nm / j.gear_ratio if math.isfinite(j.torque_limit_nm) else math.inf
@@ -93,6 +108,12 @@ class _Run:
         self.start = np.zeros(2)
         self.reach = [settings.hold_bound_motor_rad] * 2
         """Each joint's bound (rad, motor side, from its start): grown as each sweep is."""
+
+    def gains_for(self, j: int, bandwidth: float, factor: float = 1.0) -> LoopGains:
+        """Velocity-loop bandwidth ``bandwidth`` (rad/s) for the reflected inertia at the
+        nominal gear times ``factor``: PI zero at bandwidth/8, position loop at a quarter."""
+        jm = self.inertia[j] * factor
+        return LoopGains(bandwidth / 4.0, jm * bandwidth, jm * bandwidth**2 / 8.0)
 
     # --- supervision ---------------------------------------------------------------------
 
@@ -149,6 +170,7 @@ class _Run:
             if why is None:
                 self.factor[j] = factor
                 return
+
             link.idle_axis(j)
             for _ in range(round(0.5 / cfg.period_s)):  # the brake holds; errors show
                 link.advance()
@@ -165,9 +187,7 @@ class _Run:
 
     # --- sweeps --------------------------------------------------------------------------
 
-    def ramp(
-        self, j: int, target: float, speed: float, rows: Rows | None = None
-    ) -> None:
+    def ramp(self, j: int, target: float, speed: float, rows: Rows | None = None) -> None:
         """Move axis ``j``'s target to ``target`` at ``speed`` (rad/s, motor side); with
         ``rows``, read the torques every ``read_s`` once the motor keeps the speed."""
         link, cfg = self.link, self.cfg
@@ -175,6 +195,7 @@ class _Run:
         sign = 1.0 if target > link.targets[j] else -1.0
         step = speed * cfg.period_s
         n = 0
+        link.velocity_ff[j] = sign * speed
         while abs(target - link.targets[j]) > step:
             link.targets[j] += sign * step
             self.step()
@@ -192,6 +213,7 @@ class _Run:
             if rows is not None and abs(vel[j] - sign * speed) < 0.2 * speed:
                 rows.append((j, pos.copy(), float(tau[j]), sign))
         link.targets[j] = target
+        link.velocity_ff[j] = 0.0
         self.settle(j)
 
     def settle(self, j: int) -> None:
@@ -202,12 +224,14 @@ class _Run:
             pos, vel = link.motor()
             if abs(pos[j] - link.targets[j]) < 1e-3 and np.all(np.abs(vel) < 1e-2):
                 return
-        raise self.stop(f"joint {j + 1} did not settle at its target within "
-                        f"{cfg.settle_timeout_s:g} s")
+        raise self.stop(
+            f"joint {j + 1} did not settle at its target within {cfg.settle_timeout_s:g} s"
+        )
 
     def sweep(self, j: int, half_span: float, rows: Rows) -> None:
         """Down to ``start - half_span``, up to ``+ half_span`` and down again, reading the
         torques at constant speed both ways, then back to the start."""
+        self.link.set_gains(j, self.gains_for(j, self.cfg.sweep_bandwidth_rad_s, self.factor[j]))
         lead = 0.25 * half_span  # the speed settles meanwhile: not read
         self.reach[j] = max(self.reach[j], half_span + lead)
         speed = half_span / self.cfg.pass_s
