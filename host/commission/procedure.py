@@ -53,6 +53,8 @@ class CommissionSettings:
     sweep_bandwidth_rad_s: float = 15.0
     """...and while sweeping (soft: the velocity estimate's noise moves the torque less)."""
     max_stages: int = 4
+    still_rad_s: float = 0.02
+    """A hold whose motor speed averages more than this (rad/s) after 1 s is oscillating."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -158,7 +160,9 @@ class _Run:
             link.arm(j, self.gains[j].scaled(factor))
             target = link.targets[j]
             why = None
-            for _ in range(round(1.5 / cfg.period_s)):
+            late: list[tuple[float, float]] = []
+            n_hold = round(1.5 / cfg.period_s)
+            for n in range(n_hold):
                 link.advance()
                 pos, vel = link.motor()
                 if link.fault() is not None:
@@ -167,6 +171,14 @@ class _Run:
                 if abs(pos[j] - target) > cfg.hold_bound_motor_rad:
                     why = "sag" if abs(vel[j]) < cfg.hold_bound_motor_rad / 0.05 else "run"
                     break
+                if n > 2 * n_hold // 3:
+                    late.append((abs(vel[j]), abs(pos[j] - target)))
+            # Still moving through the hold's last third: a limit cycle (gains too stiff);
+            # stiction's hunting by a count or two now and then is not.
+            if why is None and late:
+                speed, err = np.mean(np.array(late), axis=0)
+                if speed > cfg.still_rad_s:
+                    why = "run"
             if why is None:
                 self.factor[j] = factor
                 return
@@ -217,12 +229,14 @@ class _Run:
         self.settle(j)
 
     def settle(self, j: int) -> None:
-        """Advance until axis ``j`` stands (nearly) still at its target."""
+        """Advance until axis ``j`` stands still within a tenth of the hold bound of its
+        target (stiction may hold it a little off: the reads are made while moving)."""
         link, cfg = self.link, self.cfg
         for _ in range(round(cfg.settle_timeout_s / cfg.period_s)):
             self.step()
             pos, vel = link.motor()
-            if abs(pos[j] - link.targets[j]) < 1e-3 and np.all(np.abs(vel) < 1e-2):
+            near = abs(pos[j] - link.targets[j]) < 0.1 * cfg.hold_bound_motor_rad
+            if near and np.all(np.abs(vel) < cfg.still_rad_s):
                 return
         raise self.stop(
             f"joint {j + 1} did not settle at its target within {cfg.settle_timeout_s:g} s"

@@ -66,8 +66,9 @@ def choose(
     if not hypotheses:
         raise CanarmError("commissioning: no mapping fits the measured torques")
     best = hypotheses[0].residual_rms_nm
-    alike = [_normalised(h, start) for h in hypotheses if h.residual_rms_nm <= _SAME_FIT * best]
-    others = [h for h in hypotheses if h.residual_rms_nm > _SAME_FIT * best]
+    same = _SAME_FIT * best + 1e-9
+    alike = [_normalised(h, start) for h in hypotheses if h.residual_rms_nm <= same]
+    others = [h for h in hypotheses if h.residual_rms_nm > same]
     joints = nominal.joints
 
     def rank(h: Hypothesis) -> tuple[int, int, float]:
