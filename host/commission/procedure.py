@@ -1,16 +1,17 @@
-"""The commissioning's motions: one joint at a time, in small, slow, bounded steps of its motor
-held by the drive's own position control, each pose's hold torque read from both sides.
+"""The commissioning's motions: one joint at a time, in small, slow, bounded sweeps of its
+motor under the drive's own position control, the torques read while it turns.
 
-What it does, in order: both axes armed in position control where they stand (joint 2 first),
-with gains sized from the host model's largest reflected inertia at the nominal gear; a hold
-that sags beyond ``hold_bound_motor_rad`` or runs away is disarmed at once and retried with
-gains nine times larger or smaller (a gear three times off). Then joint 2, then joint 1, is
-swept over poses around where it stood, up through them and down again: Coulomb friction adds
-``+f`` to the hold torque reached from below and ``-f`` from above, so their mean is the
-gravity torque alone. The first sweep spans ``first_span_motor_rad`` at the motor (tiny at the
-joint for any gear >= 1); each next spans ``range_rad`` at the joint through the smallest gear
-the torques so far allow, until it stops growing. Any axis error, a torque above its bound, a
-pose that does not settle or a motion beyond its bound ends it: every axis IDLE, one line.
+Both axes are armed in position control where they stand (joint 2 first), with gains sized
+from the host model's largest reflected inertia at the nominal gear; a hold that sags beyond
+``hold_bound_motor_rad`` is disarmed and retried with gains nine times larger, one that runs
+away or keeps moving with gains nine times smaller (a gear three times off). Then joint 2,
+then joint 1, is swept down, up and down again around where it stood at a constant slow
+speed, the torques read all the way: Coulomb and viscous friction add ``+F`` one way and
+``-F`` the other, a constant the fit takes out (at rest stiction would hide gravity within a
+band). The first sweep spans ``first_span_motor_rad`` at the motor (tiny at the joint for any
+gear >= 1); each next ``range_rad`` at the joint through the smallest gear the torques so far
+allow, until it stops growing. Any axis error, a torque above its bound, a target not reached
+or a motion beyond its bound ends it: every axis IDLE, one line (``CommissionAborted``).
 """
 
 from __future__ import annotations
