@@ -16,7 +16,13 @@ from typing import Any
 
 import click
 
-from host.cli.options import EXIT_CHECK_FAILED, CliError, FloatRange
+from host.cli.options import (
+    EXIT_CHECK_FAILED,
+    EXIT_INTERRUPTED,
+    EXIT_PARTIAL,
+    CliError,
+    FloatRange,
+)
 from host.errors import CanarmError
 
 __all__ = ["commission_cmd"]
@@ -50,8 +56,16 @@ def commission_cmd(**o: Any) -> None:
         raise CliError("--check needs the --host-config to check")
     if o["check"] and o["write"] is not None:
         raise CliError("--check and --write are exclusive: check a config, or write one")
+    from host.commission.procedure import CommissionAborted
+
     try:
         code = _commission(o)
+    except CommissionAborted as exc:  # it moved and stopped: the drives are IDLE
+        click.echo(f"canarm: commissioning stopped: {exc}", err=True)
+        sys.exit(EXIT_PARTIAL)
+    except KeyboardInterrupt:
+        click.echo("canarm: commissioning interrupted: the drives were set IDLE", err=True)
+        sys.exit(EXIT_INTERRUPTED)
     except CanarmError as exc:
         raise CliError(str(exc)) from None
     sys.exit(code)
