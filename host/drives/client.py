@@ -9,9 +9,8 @@ the protocol, sends the frames the protocol returns, and does the waiting.
 Rules it follows, from real setups:
 
 * A drive is present when its heartbeat is heard, never because ``send()`` succeeded.
-* Bring-up is exactly a real ODrive's: ``Set_Controller_Mode(TORQUE, PASSTHROUGH)`` while
-  idle, then ``Set_Axis_State(CLOSED_LOOP_CONTROL)``, confirmed by a heartbeat. The cyclic
-  torque commands feed the drives' watchdogs.
+* Bring-up is a real ODrive's: ``Set_Controller_Mode(TORQUE, PASSTHROUGH)`` while idle, then
+  ``Set_Axis_State(CLOSED_LOOP_CONTROL)``, confirmed by a heartbeat. Torques feed watchdogs.
 * Some interfaces (udp_multicast) deliver a sender's own frames back to it. Received frames
   equal to one we sent recently are recognised as our echo and dropped; a host-side frame
   we did not send means another host is on the bus, and is counted.
@@ -227,10 +226,9 @@ class ArmClient:
             self._pump_until(wait.all_present, 0.1)
 
     def _request_heartbeats(self, timeout: float) -> None:
-        proto = self.protocol
-        before = proto.heartbeat_counts()
-        self._send_frames(proto.heartbeat_requests())
-        self._pump_until(lambda: proto.heartbeats_since(before), timeout)
+        before = self.protocol.heartbeat_counts()
+        self.ask_heartbeats()
+        self._pump_until(lambda: self.protocol.heartbeats_since(before), timeout)
 
     def refuse_if_estopped(self) -> None:
         """Raise ``DriveFault`` if an axis's last heartbeat shows a latched Estop.
@@ -249,17 +247,10 @@ class ArmClient:
         hold_joint_nm: Sequence[float] | np.ndarray | None = None,
         resend_s: float | None = None,
     ) -> None:
-        """Torque mode, passthrough, closed loop: confirmed by every axis's heartbeat.
-
-        The first torque each armed drive applies is ``hold_joint_nm`` (joint side: the
-        gravity hold of the arm's pose; default zero), sent before and right after the
-        closed-loop request (``DriveProtocol.bring_up_frames``); with ``resend_s`` (real
-        time) the heartbeats are asked for that often and the hold sent again each time
-        until they confirm. Errors a drive latched earlier are cleared first, except a
-        latched Estop: that refuses (``refuse_if_estopped``)."""
-        self.refuse_if_estopped()
-        self._send_frames(self.protocol.bring_up_frames(hold_joint_nm))
-        self.armed_at = time.monotonic()
+        """Torque mode, passthrough, closed loop (``arm_request``): confirmed by every
+        axis's heartbeat. With ``resend_s`` (real time) the heartbeats are asked for that
+        often and ``hold_joint_nm`` sent again each time until they confirm."""
+        self.arm_request(hold_joint_nm)
         hold = None if resend_s is None or hold_joint_nm is None else np.asarray(hold_joint_nm)
         while True:
             self._request_heartbeats(0.1 if hold is None else min(0.1, resend_s or 0.1))
@@ -269,6 +260,17 @@ class ArmClient:
                 raise _axes.not_closed_loop(self.axes)
             if hold is not None:
                 self.send_torques(hold)
+
+    def arm_request(self, hold_joint_nm: Sequence[float] | np.ndarray | None = None) -> None:
+        """Ask for closed loop (``armed_at``: now), first torque ``hold_joint_nm`` (joint side,
+        default 0: ``DriveProtocol.bring_up_frames``); a latched Estop refuses."""
+        self.refuse_if_estopped()
+        self._send_frames(self.protocol.bring_up_frames(hold_joint_nm))
+        self.armed_at = time.monotonic()
+
+    def ask_heartbeats(self) -> None:
+        """Ask every axis for a heartbeat (RTR), without waiting for the answers."""
+        self._send_frames(self.protocol.heartbeat_requests())
 
     def stale_feedback(self, timeout_s: float) -> str | None:
         """A description of the first axis silent (no encoder frame, no heartbeat) for longer

@@ -284,9 +284,11 @@ def run_session(
                 client.sim_reset(ref.q[0] + np.asarray(initial_error), ref.dq[0], seed=0)
             q_arm, hold = _gravity_hold(client, host, sim)
             realtime = settings.mode == "realtime"
-            client.bring_up(hold_joint_nm=hold, resend_s=settings.period_s if realtime else None)
             check = None
-            if not sim:  # real drives: is the mapping plausible? (host.run.plausibility)
+            if sim:
+                resend = settings.period_s if realtime else None
+                client.bring_up(hold_joint_nm=hold, resend_s=resend)
+            else:  # real drives: armed and watched from the request (host.run.plausibility)
                 check = arming_check(client, host.arm, q_arm, hold, settings.rate_hz)
             if check is not None and not check.passed:
                 rec = RunRecord.empty(0)
