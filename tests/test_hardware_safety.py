@@ -28,7 +28,7 @@ from host.config import HostConfig, JointConfig, check_hardware_config
 from host.drives.protocol import DriveProtocol
 from host.drives.spawn import fresh_local_bus
 from host.errors import ConfigError
-from host.run.plausibility import TOLERANCE_RAD, likely_mismatch
+from host.run.plausibility import TOLERANCE_RAD, VELOCITY_TOLERANCE_RAD_S, likely_mismatch
 
 ROOT = Path(__file__).resolve().parents[1]
 GEARED = ROOT / "docs" / "examples" / "geared_arm"
@@ -118,15 +118,17 @@ def test_the_position_hold_keeps_each_motor_where_its_estimate_is() -> None:
 
 
 @pytest.mark.parametrize(
-    ("joint", "r", "kind"),
-    [(0, -1.0, "direction"), (1, -1.0, "direction"), (0, 9.0, "gear ratio"),
-     (0, -9.0, "direction and gear ratio"), (1, 3.0, "gear ratio")],
+    ("joint", "r", "named"),
+    [(0, -1.0, "direction or gear ratio"), (1, -1.0, "direction or gear ratio"),
+     (0, 9.0, "gear ratio"), (0, -9.0, "direction and gear ratio"),
+     (1, 3.0, "direction or gear ratio")],
 )  # fmt: skip
 def test_the_likely_mismatch_is_the_one_whose_motion_was_measured(
-    joint: int, r: float, kind: str
+    joint: int, r: float, named: str
 ) -> None:
     """The acceleration a joint whose direction * gear is r times the configured shows under
-    the gravity hold, R M^-1 (R g - g), is named as that kind of error on that joint."""
+    the gravity hold, R M^-1 (R g - g), is named as that kind of error on that joint, or, where
+    other hypotheses predict a motion within a few degrees of it, as every kind among them."""
     arm = arm_preset(DEFAULT_ARM_PRESET)
     q0 = np.zeros(2)
     g = arm.gravity(q0)
@@ -134,8 +136,14 @@ def test_the_likely_mismatch_is_the_one_whose_motion_was_measured(
     rr[joint] = r
     a = rr * (np.linalg.inv(arm.mass_matrix(q0)) @ (rr * g - g))
     got, why = likely_mismatch(arm, q0, g, a)
-    assert got == kind
-    assert f"joint {joint + 1}" in why.split(";")[0]
+    assert got == named
+    assert why.startswith(f"{named}, joint ")
+    assert str(joint + 1) in why.split(" (fit")[0].split("joint ")[1]
+
+
+def test_no_motion_names_nothing() -> None:
+    arm = arm_preset(DEFAULT_ARM_PRESET)
+    assert likely_mismatch(arm, np.zeros(2), arm.gravity(np.zeros(2)), np.zeros(2))[0] == "unknown"
 
 
 # --- against canarm-drive in real time ----------------------------------------------------
@@ -173,9 +181,9 @@ def _run(
 
 @pytest.mark.crossprocess
 @pytest.mark.parametrize(
-    ("name", "changes", "kind"),
+    ("name", "changes", "named"),
     [
-        ("direction", {"direction = -1": "direction = 1"}, "direction"),
+        ("direction", {"direction = -1": "direction = 1"}, "direction or gear ratio"),
         ("gear", {"gear_ratio = 9.0": "gear_ratio = 1.0"}, "gear ratio"),
         (
             "all",
@@ -186,7 +194,7 @@ def _run(
     ],
 )  # fmt: skip
 def test_a_wrong_mapping_is_stopped_at_arming(
-    tmp_path: Path, name: str, changes: dict[str, str], kind: str
+    tmp_path: Path, name: str, changes: dict[str, str], named: str
 ) -> None:
     code, err, m, truth = _run(
         tmp_path, _host_toml(tmp_path, name, **changes), GEARED / "scenario.toml"
@@ -194,15 +202,21 @@ def test_a_wrong_mapping_is_stopped_at_arming(
     assert code == 1, err
     assert m["partial"] is True and m["cycles"] == 0
     assert m["stop_kind"] == "implausible"
-    assert m["arming"]["passed"] is False
-    assert m["arming"]["likely_mismatch"] is not None
-    assert "arming check: joint" in err
-    assert max(m["arming"]["max_deviation_rad"]) > TOLERANCE_RAD
+    a = m["arming"]
+    assert a["passed"] is False
+    assert a["tripped_on"] in ("angle", "velocity")
+    assert a["likely_mismatch"] == named
+    assert f"likely {named}, joint " in err
+    assert "arming check: joint" in err and "IDLE at once" in err
+    assert (
+        max(a["max_deviation_rad"]) > TOLERANCE_RAD
+        or max(a["max_velocity_deviation_rad_s"]) > VELOCITY_TOLERANCE_RAD_S
+    )
     # the hold never commanded beyond the configured limits
-    assert abs(m["arming"]["hold_nm"][0]) <= 239.9 and abs(m["arming"]["hold_nm"][1]) <= 75.0
+    assert abs(a["hold_nm"][0]) <= 239.9 and abs(a["hold_nm"][1]) <= 75.0
     start = truth[0, 1:3]
-    # true arm: it never went far (the brakes catch it once the drives are IDLE)
-    assert np.abs(truth[:, 1:3] - start).max() < 0.15
+    # true arm: never 0.1 rad from its start (the issue's bar), the brakes caught it once IDLE
+    assert np.abs(truth[:, 1:3] - start).max() < 0.1
     assert np.abs(truth[-1, 3:5]).max() < 1e-3  # at rest at the end: drives IDLE, braked
 
 
@@ -219,6 +233,7 @@ def test_the_right_mapping_arms_without_a_sag(tmp_path: Path) -> None:
     )  # fmt: skip
     assert m["arming"]["passed"] is True, err
     assert max(m["arming"]["max_deviation_rad"]) <= TOLERANCE_RAD
+    assert max(m["arming"]["max_velocity_deviation_rad_s"]) <= VELOCITY_TOLERANCE_RAD_S
     assert np.abs(truth[:, 1:3] - truth[0, 1:3]).max() <= 1e-3
 
 

@@ -209,10 +209,15 @@ def arming_check(
     joint = int(np.argmax(worst / tolerance_rad))
     a_meas = _fit_accel(np.array(times), np.array(angles), q0) if times else np.zeros(2)
     a_pred = 2.0 * (pred.q - q0) / (t * t)
-    check = (_pair(tau), _pair(q0), _pair(q), _pair(worst), _pair(worst_v))
-    rest = (_pair(a_pred), _pair(a_meas), t, confirmed, still, trip, len(times))
+
+    def result(passed: bool, reason: str = "", likely: str = "") -> ArmingCheck:
+        return ArmingCheck(
+            passed, reason, likely, joint + 1, _pair(tau), _pair(q0), _pair(q), _pair(worst),
+            _pair(worst_v), _pair(a_pred), _pair(a_meas), t, confirmed, still, trip, len(times),
+        )  # fmt: skip
+
     if not trip:
-        return ArmingCheck(True, "", "", joint + 1, *check, *rest)
+        return result(True)
     if fault is not None:
         likely, why = "drive fault", f"a drive stopped during the arming hold: {fault}"
     else:
@@ -225,7 +230,7 @@ def arming_check(
             f"{pred.q[joint] - q0[joint]:+.4f} rad: likely {why}; IDLE at once, the motors "
             f"{stop} after the arm request"
         )
-    return ArmingCheck(False, why, likely, joint + 1, *check, *rest)
+    return result(False, why, likely)
 
 
 _TIE = 0.01
