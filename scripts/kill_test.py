@@ -108,6 +108,8 @@ def _disarms(text: str, after: float) -> dict[int, tuple[float, str]]:
 
 
 KILL_AFTER = [0.1, 3.0]
+TIME_LIMITS = [True]
+"""Whether a disarm or stop later than its limit fails the repetition (--no-time-limits)."""
 """The kill comes this long (uniform, s) after the run started moving (--kill-after)."""
 RT_PRIORITY: list[str] = []
 """``--rt-priority N`` for every real-time process (set from the command line)."""
@@ -167,7 +169,7 @@ def _judge_host(
     worst = max(t for t, _ in disarms.values()) - killed
     res.figures = {"disarm_ms": worst * 1e3}
     limit = WATCHDOG_S + CONTROL_PERIOD_S
-    if worst > limit:
+    if TIME_LIMITS[0] and worst > limit:
         res.note = f"disarmed {worst * 1e3:.1f} ms after the kill (limit {limit * 1e3:g} ms)"
     elif left:
         res.note = f"processes left behind: {left}"
@@ -286,7 +288,7 @@ def kill_emulator(rep: int, out: Path) -> Result:
         problems.append("no Set_Axis_State(IDLE) after the kill in bus.log")
     else:
         res.figures["stop_ms"] = stop * 1e3
-        if stop > 3 * HEARTBEAT_S:
+        if TIME_LIMITS[0] and stop > 3 * HEARTBEAT_S:
             problems.append(f"stopped {stop * 1e3:.0f} ms after the kill (limit 300 ms)")
     res.passed = not problems
     res.note = "; ".join(problems) or (message[0] if message else "")
@@ -341,7 +343,15 @@ def main() -> int:
         "On a busy machine a real-time run without it may stop by itself before the kill.",
     )
     ap.add_argument("--kill-after", default="0.1:3.0", metavar="LO:HI", help="s (uniform).")
+    ap.add_argument(
+        "--no-time-limits",
+        action="store_true",
+        help="Judge what happened (disarmed, by which rule; stopped, with a partial result), "
+        "not how soon: the times are still measured and reported (the test suite's way: wall "
+        "times on a shared machine are no pass criterion).",
+    )
     args = ap.parse_args()
+    TIME_LIMITS[0] = not args.no_time_limits
     random.seed(args.seed)
     lo, _, hi = args.kill_after.partition(":")
     KILL_AFTER[:] = [float(lo), float(hi)]

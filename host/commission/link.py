@@ -37,7 +37,10 @@ from dbc import (
 from host.drives.client import ArmClient
 from host.errors import BusError, DriveFault
 
-__all__ = ["DriveLink", "LoopGains"]
+__all__ = ["TORQUES_RETRY_S", "DriveLink", "LoopGains"]
+
+TORQUES_RETRY_S = 0.1
+"""A Get_Torques request unanswered this long is sent again (a frame lost on a busy bus)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -150,13 +153,18 @@ class DriveLink:
 
     # --- the period ----------------------------------------------------------------------
 
-    def advance(self) -> None:
-        """One period: every armed axis's target sent again, then time moves on."""
+    def _feed(self) -> None:
+        """Every armed axis's target sent again (a setpoint feeds the drive's watchdog)."""
         client = self.client
         for i, axis in enumerate(client.axes):
             if self._armed[i]:
                 target, ff = float(self.targets[i]), float(self.velocity_ff[i])
                 client.send(SetInputPos(axis.node_id, target, ff))
+
+    def advance(self) -> None:
+        """One period: every armed axis's target sent again, then time moves on."""
+        client = self.client
+        self._feed()
         if self.lockstep:
             self._step += 1
             client.sim_step(self._step, self._period_us)
@@ -179,17 +187,26 @@ class DriveLink:
         return np.array([a.truth_pos_rad for a in self.client.axes])
 
     def torques(self, timeout_s: float = 1.0) -> np.ndarray:
-        """Each axis's torque target (N.m, motor side), asked for by RTR ``Get_Torques``."""
+        """Each axis's torque target (N.m, motor side), asked for by RTR ``Get_Torques``
+        (again every ``TORQUES_RETRY_S`` for an axis not yet answered)."""
         client = self.client
         nodes = {a.node_id: i for i, a in enumerate(client.axes)}
         out = np.full(len(nodes), math.nan)
-        for node in nodes:
-            client.send(RemoteRequest(node, CMD_GET_TORQUES))
         deadline = time.monotonic() + timeout_s
+        ask_at = feed_at = -math.inf
         while np.isnan(out).any():
-            if time.monotonic() > deadline:
+            now = time.monotonic()
+            if now > deadline:
                 raise BusError(f"no Get_Torques answer within {timeout_s:g} s")
-            msg = client.poll(0.05)
+            if not self.lockstep and now >= feed_at:  # real time: the watchdogs wait too
+                self._feed()
+                feed_at = now + self.period_s
+            if now >= ask_at:  # asked again while unanswered: a request can be lost
+                for node, i in nodes.items():
+                    if math.isnan(out[i]):
+                        client.send(RemoteRequest(node, CMD_GET_TORQUES))
+                ask_at = now + TORQUES_RETRY_S
+            msg = client.poll(0.02)
             if isinstance(msg, GetTorques) and msg.node_id in nodes:
                 out[nodes[msg.node_id]] = msg.torque_target_nm
         return out

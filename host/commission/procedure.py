@@ -311,6 +311,8 @@ def measure(
             run.joint(j, rows)
     except CommissionAborted:
         raise
+    except CanarmError as exc:  # the bus or a drive failed on the way: still a stop
+        raise run.stop(str(exc)) from None
     except BaseException:
         run.stop("interrupted")
         raise
