@@ -201,8 +201,15 @@ def _state(
     return Endpoint(name, eid, kind, STATE, get, unit=unit)
 
 
-def _function(name: str, eid: int, outputs: tuple[tuple[str, str], ...] = ()) -> Endpoint:
-    return Endpoint(name, eid, "function", FUNCTION, _no_value, outputs=outputs)
+def _function(
+    name: str,
+    eid: int,
+    outputs: tuple[tuple[str, str], ...] = (),
+    inputs: tuple[tuple[str, str], ...] = (),
+) -> Endpoint:
+    """A function: its (name, type) inputs and outputs are ODrive's; it takes the IDs
+    ``eid .. eid + len(inputs) + len(outputs)`` (the inputs', then the outputs')."""
+    return Endpoint(name, eid, "function", FUNCTION, _no_value, inputs=inputs, outputs=outputs)
 
 
 def _version(which: str, index: int) -> Callable[[Values], Value]:
@@ -267,6 +274,7 @@ TABLE: tuple[Endpoint, ...] = (
     _cfg(
         _CTRL + "vel_integrator_gain", 386, "float", "vel_integrator_gain_nm_per_rad", "Nm/turn", -1
     ),
+    _cfg(_CTRL + "vel_integrator_limit", 387, "float", "vel_integrator_limit_nm", "Nm"),
     _cfg(_CTRL + "vel_limit", 388, "float", "vel_limit_rad_s", "turn/s", 1),
     _cfg(_CTRL + "vel_limit_tolerance", 389, "float", "vel_limit_tolerance", "ratio"),
     _cfg(_CTRL + "enable_torque_mode_vel_limit", 378, "bool", "enable_torque_mode_vel_limit"),
@@ -368,6 +376,7 @@ TABLE: tuple[Endpoint, ...] = (
     _state("axis0.controller.trajectory_done", 374, "bool", lambda v: v.status.trajectory_done),
     _state("axis0.procedure_result", 532, "uint8", lambda v: int(v.status.procedure_result)),
     # --- functions ----------------------------------------------------------------------
+    _function("get_adc_voltage", 603, (("voltage", "float"),), (("gpio", "uint32"),)),
     _function("save_configuration", 606, (("success", "bool"),)),
     _function("erase_configuration", 608),
     _function("reboot", 609),

@@ -46,6 +46,8 @@ __all__ = [
     "EndpointAccessError",
     "EndpointValueError",
     "FunctionCall",
+    "GPIO_COUNT",
+    "adc_voltage",
     "available_endpoints",
     "by_name",
     "config_values",
@@ -97,16 +99,30 @@ class DriveRecord:
     identity: DriveIdentity
 
 
+GPIO_COUNT = 8
+"""The GPIOs ``get_adc_voltage`` knows: 0..7, as the ODrive Micro's ``flat_endpoints.json``
+has ``config.gpio0_mode`` .. ``config.gpio7_mode``. None is wired to anything analog."""
+
+
+def adc_voltage(gpio: int) -> float:
+    """``get_adc_voltage(gpio)``: 0.0 V on a GPIO of the board (nothing drives an emulated
+    pin), NaN for a number the board has no GPIO for (docs/endpoints.md)."""
+    return 0.0 if 0 <= gpio < GPIO_COUNT else math.nan
+
+
 @dataclass(frozen=True, slots=True)
 class FunctionCall:
-    """A function endpoint written to (called). ``clear_errors`` is done by :func:`write`;
-    ``save_configuration``, ``erase_configuration`` and ``reboot`` act outside the axis
-    (files, the emulator's state) and are the caller's to carry out (``caller_acts``).
-    ``enter_dfu_mode2`` is refused: it returns ``ok = False`` (the emulator has no
-    bootloader)."""
+    """A function endpoint written to (called), with its inputs (ODrive's types, in order).
+    ``clear_errors`` and ``get_adc_voltage`` are done by :func:`write` (``result``: the
+    outputs' bytes); ``save_configuration``, ``erase_configuration`` and ``reboot`` act
+    outside the axis (files, the emulator's state) and are the caller's to carry out
+    (``caller_acts``). ``enter_dfu_mode2`` is refused: it returns ``ok = False`` (the
+    emulator has no bootloader)."""
 
     name: str
     caller_acts: bool
+    arguments: tuple[Value, ...] = ()
+    result: bytes = b""
 
     def outputs(self, success: bool = True) -> bytes:
         """The function's outputs as the TxSdo reply carries them (ODrive's types)."""
@@ -114,7 +130,7 @@ class FunctionCall:
             return bytes([1 if success else 0])
         if self.name == "enter_dfu_mode2":
             return b"\x00"
-        return b""
+        return self.result
 
 
 def available_endpoints() -> tuple[Endpoint, ...]:
@@ -167,10 +183,11 @@ def read(drive: DriveRecord, endpoint_id: int) -> tuple[str, bytes]:
 def write(drive: DriveRecord, endpoint_id: int, data: bytes) -> FunctionCall | None:
     """Write ``data`` (the value's little-endian bytes; bytes beyond the type's size, such as
     a DLC-8 frame's zero padding, are ignored) to an endpoint of ``drive``, or call a
-    function endpoint (its arguments ignored: none of the served functions takes any)."""
+    function endpoint with ``data`` as its inputs, concatenated in order (ODrive's
+    ``can_param_access.py`` packs them so)."""
     endpoint = _lookup(endpoint_id)
     if endpoint.kind == FUNCTION:
-        return _call(drive, endpoint)
+        return _call(drive, endpoint, _arguments(endpoint, data))
     if endpoint.put is None:
         raise EndpointAccessError(f"{endpoint.name} (ID {endpoint_id}) is read-only")
     value = _unpack(endpoint, data)
@@ -186,13 +203,32 @@ def write(drive: DriveRecord, endpoint_id: int, data: bytes) -> FunctionCall | N
     return None
 
 
-def _call(drive: DriveRecord, endpoint: Endpoint) -> FunctionCall:
-    if endpoint.name == "clear_errors":
+def _call(drive: DriveRecord, endpoint: Endpoint, args: tuple[Value, ...]) -> FunctionCall:
+    name = endpoint.name
+    if name == "clear_errors":
         drive.axis.clear_errors()
-        return FunctionCall(endpoint.name, caller_acts=False)
-    if endpoint.name == "enter_dfu_mode2":
-        return FunctionCall(endpoint.name, caller_acts=False)
-    return FunctionCall(endpoint.name, caller_acts=True)
+        return FunctionCall(name, False, args)
+    if name == "get_adc_voltage":
+        return FunctionCall(name, False, args, struct.pack("<f", adc_voltage(int(args[0]))))
+    if name == "enter_dfu_mode2":
+        return FunctionCall(name, False, args)
+    return FunctionCall(name, True, args)
+
+
+def _arguments(endpoint: Endpoint, data: bytes) -> tuple[Value, ...]:
+    """A function's inputs from ``data`` (concatenated, little-endian; bytes past the last
+    input ignored), or EndpointValueError naming the function if ``data`` is too short."""
+    fmt = "<" + "".join(_FORMATS[kind][1:] for _, kind in endpoint.inputs)
+    size = struct.calcsize(fmt)
+    if len(data) < size:
+        raise EndpointValueError(f"{endpoint.name} takes {size} byte(s) of inputs, got {len(data)}")
+    raw = struct.unpack_from(fmt, data)
+    args: list[Value] = []
+    for (arg, kind), x in zip(endpoint.inputs, raw, strict=True):
+        if kind == "bool" and x > 1:
+            raise EndpointValueError(f"{endpoint.name}: {arg} is a bool (0 or 1), got {x}")
+        args.append(bool(x) if kind == "bool" else float(x) if kind == "float" else int(x))
+    return tuple(args)
 
 
 def config_values(drive: DriveRecord) -> dict[str, Value]:

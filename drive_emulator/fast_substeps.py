@@ -223,9 +223,10 @@ _N_AX = 35
     _TVMAX,
     _TAMAX,
     _TDMAX,
+    _VILIM,
     _ALPHA_H,
-) = range(30)
-_N_CST = 30
+) = range(31)
+_N_CST = 31
 
 # scal: per call
 _S_H, _S_T0, _S_VISC1, _S_VISC2, _S_Q1, _S_Q2, _S_L2 = range(7)
@@ -516,11 +517,19 @@ def run_substeps(
 
             if control_mode < _VELOCITY:
                 s[_INTEG] = 0.0
-            elif limited:
-                s[_INTEG] = a[_INTEG] * _DECAY
             else:
-                integrator = a[_INTEG] + c[_VIGAIN] * dt * v_err
-                s[_INTEG] = integrator if integrator - integrator == 0.0 else 0.0
+                if limited:
+                    integrator = a[_INTEG] * _DECAY
+                else:
+                    integrator = a[_INTEG] + c[_VIGAIN] * dt * v_err
+                    if integrator - integrator != 0.0:
+                        integrator = 0.0
+                integrator_limit = c[_VILIM]
+                if integrator > integrator_limit:
+                    integrator = integrator_limit
+                elif integrator < -integrator_limit:
+                    integrator = -integrator_limit
+                s[_INTEG] = integrator
 
             s[_IQ_SP] = iq_sp
             if c[_IDEAL] != 0.0:

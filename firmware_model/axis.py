@@ -180,6 +180,7 @@ class Axis:
         self._pos_gain = cfg.pos_gain_per_s
         self._vel_gain = cfg.vel_gain_nm_s_per_rad
         self._vel_int_gain = cfg.vel_integrator_gain_nm_per_rad
+        self._vel_int_limit = cfg.vel_integrator_limit_nm
         self._vel_tolerance = cfg.vel_limit_tolerance
         self._pos_min = cfg.pos_min_rad
         self._pos_max = cfg.pos_max_rad
@@ -581,11 +582,20 @@ class Axis:
 
         if control_mode < _VELOCITY:
             self._integrator = 0.0
-        elif limited:
-            self._integrator *= _INTEGRATOR_DECAY_WHEN_LIMITED
         else:
-            integrator = self._integrator + self._vel_int_gain * dt * v_err
-            self._integrator = integrator if integrator - integrator == 0.0 else 0.0
+            if limited:
+                integrator = self._integrator * _INTEGRATOR_DECAY_WHEN_LIMITED
+            else:
+                integrator = self._integrator + self._vel_int_gain * dt * v_err
+                if integrator - integrator != 0.0:  # not finite
+                    integrator = 0.0
+            # ODrive: clamp to +-vel_integrator_limit after every update (inf: no clamp)
+            integrator_limit = self._vel_int_limit
+            if integrator > integrator_limit:
+                integrator = integrator_limit
+            elif integrator < -integrator_limit:
+                integrator = -integrator_limit
+            self._integrator = integrator
 
         # current loop: first-order lag, exact discretisation
         self._iq_sp = iq_sp
@@ -778,6 +788,7 @@ class Axis:
             self._traj.vel_limit,
             self._traj.accel_limit,
             self._traj.decel_limit,
+            self._vel_int_limit,
         )
 
     # --- internals ---------------------------------------------------------------------------

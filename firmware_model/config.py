@@ -84,6 +84,10 @@ class AxisConfig:
     pos_gain_per_s: float = 20.0
     vel_gain_nm_s_per_rad: float = (1.0 / 6.0) / _TURN
     vel_integrator_gain_nm_per_rad: float = (1.0 / 3.0) / _TURN
+    vel_integrator_limit_nm: float = math.inf
+    """ODrive ``controller.config.vel_integrator_limit`` (Nm, default inf): after each update
+    the velocity integrator's torque is clamped to +-this (anti-windup; public 0.5 firmware
+    ``controller.cpp``, ODrive PR #626). Infinite: no clamp."""
     vel_limit_rad_s: float = 2.0 * _TURN
     vel_limit_tolerance: float = 1.2
     enable_torque_mode_vel_limit: bool = True
@@ -149,6 +153,7 @@ class AxisConfig:
         non_negative("pos_gain_per_s", allow_inf=False)
         non_negative("vel_gain_nm_s_per_rad", allow_inf=False)
         non_negative("vel_integrator_gain_nm_per_rad", allow_inf=False)
+        non_negative("vel_integrator_limit_nm", allow_inf=True)
         non_negative("vel_limit_rad_s", allow_inf=True)
         non_negative("vel_limit_tolerance", allow_inf=True)
         non_negative("vel_ramp_rate_rad_s2", allow_inf=True)

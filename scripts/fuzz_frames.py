@@ -64,7 +64,8 @@ SDO_WRITE = tuple(
 """The endpoints written to: all but the ``startup_*`` steps, whose closed loop at the next
 reboot the arming invariant would not tell from an unasked one, and the motor's
 ``torque_constant``, which rescales the torque of the current flowing (Kt * Iq) beyond the
-limit until the current loop settles (an open point, docs/conformance.md#fuzzing)."""
+limit until the current loop settles: a physical transient the model keeps, not a fault
+(docs/firmware-model.md, "Known transient: a torque constant written while armed")."""
 _SCALARS: tuple[float, ...] = (math.nan, -math.nan, math.inf, -math.inf, 0.0, -0.0, 1e-45)
 _SCALARS += (FLT_MAX, -FLT_MAX, 1e30)
 _SCALARS += (-1e30, 1e6, -1e6, 1e5, -1e5, 240.0, -240.0, 75.0, -75.0, 60.0, 50.0, 20.0, -20.0)

@@ -33,6 +33,8 @@ NODE_ID = 229
 HEARTBEAT_RATE = 231
 TEMPERATURE_RATE = 235
 SAVE, ERASE, REBOOT = 606, 608, 609
+GET_ADC_VOLTAGE = 603  # function(gpio: uint32) -> voltage: float
+VEL_INTEGRATOR_LIMIT = 387
 SERIAL_NUMBER = 5
 CLOSED_LOOP = int(AxisState.CLOSED_LOOP_CONTROL)
 
@@ -120,6 +122,29 @@ def test_firmware_before_0_6_11_does_not_confirm_writes() -> None:
     assert _sdo_read(core, 0, VEL_LIMIT, "f") == 1.25
     # a function's output answers it in any version
     assert _tx(core.handle(_call(0, SAVE)), 0, "B") == (0, SAVE, 0, 0)  # no --config-dir
+
+
+@pytest.mark.parametrize("fw_version", ["0.6.10", "0.6.11"])
+def test_a_function_call_with_an_input_answers_its_output(fw_version: str) -> None:
+    """can_param_access.py's call: ``'<BHB' + 'I'`` (gpio after byte 3), the output read with
+    ``struct.unpack_from('<BHB' + 'f')`` from the TxSdo."""
+    core = _core(_world(fw_version=fw_version))
+    for gpio, volts in ((1, 0.0), (7, 0.0)):  # pins of the board, nothing wired: 0 V
+        reply = _tx(core.handle(_write(0, GET_ADC_VOLTAGE, "I", gpio)), 0, "f")
+        assert reply == (0, GET_ADC_VOLTAGE, 0, volts)
+    _, _, _, value = _tx(core.handle(_write(0, GET_ADC_VOLTAGE, "I", 8)), 0, "f")  # no GPIO 8
+    assert isinstance(value, float) and math.isnan(value)
+    assert core.disarms == []
+
+
+def test_the_integrator_limit_is_written_in_nm() -> None:
+    """can_param_access.py's write and read-back of 387 (tests/test_fast_substeps.py: the
+    clamp itself, in the firmware model and the compiled kernel)."""
+    core = _core()
+    assert _sdo_read(core, 0, VEL_INTEGRATOR_LIMIT, "f") == math.inf
+    core.handle(_write(0, VEL_INTEGRATOR_LIMIT, "f", 0.5))
+    assert core.axis(0).config.vel_integrator_limit_nm == 0.5
+    assert _sdo_read(core, 0, VEL_INTEGRATOR_LIMIT, "f") == 0.5
 
 
 def test_bad_sdo_accesses_get_no_reply_and_are_reported_with_the_reason() -> None:

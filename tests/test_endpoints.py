@@ -133,6 +133,7 @@ ROUND_TRIP = {  # a valid value for every configuration endpoint, in ODrive's un
     "axis0.controller.config.pos_gain": 33.3,
     "axis0.controller.config.vel_gain": 0.21,
     "axis0.controller.config.vel_integrator_gain": 0.45,
+    "axis0.controller.config.vel_integrator_limit": 0.75,
     "axis0.controller.config.vel_limit": 5.5,
     "axis0.controller.config.vel_limit_tolerance": 1.5,
     "axis0.controller.config.enable_torque_mode_vel_limit": False,
@@ -263,6 +264,48 @@ def test_requested_state_and_functions() -> None:
         assert call is not None and call.caller_acts and call.outputs() == b""
     dfu = _write(drive, "enter_dfu_mode2", None)
     assert dfu is not None and not dfu.caller_acts and dfu.outputs() == b"\x00"  # ok = false
+
+
+def test_a_function_with_an_input_reads_its_argument_after_byte_3() -> None:
+    drive = _drive()
+    endpoint = ep.by_name("get_adc_voltage")
+    assert (endpoint.id, endpoint.inputs, endpoint.outputs) == (
+        603,
+        (("gpio", "uint32"),),
+        (("voltage", "float"),),
+    )
+    for gpio in range(ep.GPIO_COUNT):  # the board's GPIOs: nothing wired, 0 V
+        call = ep.write(drive, 603, struct.pack("<I", gpio))
+        assert call == ep.FunctionCall("get_adc_voltage", False, (gpio,), struct.pack("<f", 0.0))
+        assert call.outputs() == bytes(4)
+    for gpio in (ep.GPIO_COUNT, 1000, 2**32 - 1):  # no such GPIO: NaN
+        call = ep.write(drive, 603, struct.pack("<I", gpio))
+        assert call is not None and call.arguments == (gpio,)
+        assert math.isnan(struct.unpack("<f", call.outputs())[0])
+    with pytest.raises(ep.EndpointValueError, match="get_adc_voltage takes 4 byte"):
+        ep.write(drive, 603, b"\x01\x00")
+
+
+def test_a_function_takes_one_id_per_input_and_output() -> None:
+    """As in ODrive's file: a function's inputs and outputs take the IDs after its own, so
+    the next endpoint's ID is at least ``id + 1 + len(inputs) + len(outputs)``."""
+    served = ep.available_endpoints()
+    for this, after in zip(served, served[1:], strict=False):
+        if this.kind == FUNCTION:
+            assert after.id >= this.id + 1 + len(this.inputs) + len(this.outputs), this.name
+    real = sorted(REAL["endpoints"].items(), key=lambda kv: kv[1]["id"])
+    for (_, entry), (_, following) in zip(real, real[1:], strict=False):
+        if entry["type"] == "function":
+            assert following["id"] >= entry["id"] + 1 + len(entry["inputs"]) + len(entry["outputs"])
+
+
+def test_the_integrator_limit_is_odrives_in_nm() -> None:
+    drive = _drive()
+    assert _read(drive, "axis0.controller.config.vel_integrator_limit") == math.inf  # default
+    _write(drive, "axis0.controller.config.vel_integrator_limit", 1.234)  # Nm: no conversion
+    assert drive.axis.config.vel_integrator_limit_nm == _f32(1.234)
+    with pytest.raises(ep.EndpointValueError, match="vel_integrator_limit must be >= 0"):
+        _write(drive, "axis0.controller.config.vel_integrator_limit", -1.0)
 
 
 def test_extra_bytes_are_padding() -> None:

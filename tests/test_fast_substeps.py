@@ -401,3 +401,30 @@ def _kernel_share_of(core: EmulatorCore, steps: int) -> float:
         math.ceil(_dt_us(k) * 1e-6 * core.scenario.substep_hz - 1e-9) for k in range(1, steps + 1)
     )
     return core._substeps.substeps_done / total
+
+
+INTEGRATOR_LIMITS_NM = (0.5, 0.05)
+
+
+def _integrator_limited(k: int, core: EmulatorCore) -> Iterator[Any]:
+    """The trajectories script with a finite ``vel_integrator_limit_nm`` per axis, set at
+    the start and lowered mid-run (as the endpoint write does): the velocity loops' large
+    integrator gains drive the integrator into the clamp. Records the largest integrator
+    magnitude seen (before each step) in ``core.integrator_seen``."""
+    yield from _trajectories(k, core)
+    seen = getattr(core, "integrator_seen", [0.0, 0.0])
+    for node in core.node_ids:
+        seen[node] = max(seen[node], abs(core.axis(node)._integrator))
+        if k == 1:
+            core.axis(node).configure(vel_integrator_limit_nm=INTEGRATOR_LIMITS_NM[node])
+        if k == 1000:
+            core.axis(node).configure(vel_integrator_limit_nm=0.5 * INTEGRATOR_LIMITS_NM[node])
+    core.integrator_seen = seen  # type: ignore[attr-defined]
+
+
+@pytest.mark.parametrize("name", ["default", "ideal"])
+def test_a_finite_integrator_limit_in_the_kernel(name: str) -> None:
+    core = _run_pair(load_scenario(name), _integrator_limited, steps=2000)
+    assert core.compiled and _kernel_share_of(core, 2000) > 0.8
+    # the clamp was reached, exactly, and never passed (the first limit is the higher one)
+    assert core.integrator_seen == list(INTEGRATOR_LIMITS_NM)  # type: ignore[attr-defined]
