@@ -329,21 +329,8 @@ def example_outcomes(tmp_path_factory: pytest.TempPathFactory) -> dict[str, dict
     return {o["name"]: o for o in json.loads(out.read_text())}
 
 
-GAP = pytest.mark.xfail(
-    strict=True,
-    reason="canarm-drive's endpoint table has no axis0.controller.config.vel_integrator_limit "
-    "and no get_adc_voltage, which can_param_access.py reads and calls (docs/foreign-clients.md)",
-)
-
-
 @pytest.mark.crossprocess
-@pytest.mark.parametrize(
-    "name",
-    [
-        pytest.param(c.name, marks=GAP) if c.script == "can_param_access.py" else c.name
-        for c in harness.CASES
-    ],
-)  # fmt: skip
+@pytest.mark.parametrize("name", [c.name for c in harness.CASES])
 def test_odrives_example_script_passes(
     name: str, example_outcomes: dict[str, dict[str, Any]]
 ) -> None:
