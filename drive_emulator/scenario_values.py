@@ -132,6 +132,7 @@ RANGES: dict[str, Range] = {
     "drive.firmware.pos_gain_per_s": Range(0.0, 1.0e6, "1/s"),
     "drive.firmware.vel_gain_nm_s_per_rad": Range(0.0, _TORQUE_MAX_NM, "N*m*s/rad"),
     "drive.firmware.vel_integrator_gain_nm_per_rad": Range(0.0, 1.0e9, "N*m/rad"),
+    "drive.firmware.vel_integrator_limit_nm": Range(0.0, _TORQUE_MAX_NM, "N*m", math.inf),
     "drive.firmware.vel_limit_rad_s": Range(0.0, 1.0e5, "rad/s", math.inf),
     "drive.firmware.vel_limit_tolerance": Range(0.0, 1000.0, "", math.inf),
     "drive.firmware.vel_ramp_rate_rad_s2": Range(0.0, 1.0e9, "rad/s^2", math.inf),

@@ -305,12 +305,14 @@ _INFINITE = {
     ("drive.firmware.vel_limit_tolerance", math.inf),
     ("drive.firmware.vel_ramp_rate_rad_s2", math.inf),
     ("drive.firmware.torque_ramp_rate_nm_s", math.inf),
+    ("drive.firmware.vel_integrator_limit_nm", math.inf),
     ("drive.firmware.watchdog_timeout_s", math.inf),
     ("drive.firmware.absurd_torque_nm", math.inf),
     ("drive.firmware.pos_min_rad", -math.inf),
     ("drive.firmware.pos_max_rad", math.inf),
 }
-"""The firmware fields AxisConfig accepted inf for before the ranges, with that infinity."""
+"""The firmware fields AxisConfig accepts inf for (no limit, an ideal loop), with that
+infinity."""
 
 
 def test_every_firmware_number_has_a_range_and_its_default_lies_in_it() -> None:
