@@ -18,7 +18,9 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
+from typing import TypeVar
 
 import numpy as np
 
@@ -26,6 +28,8 @@ from host.commission.fit import Hypothesis, Samples, fit_mapping, gear_bounds
 from host.commission.link import DriveLink, LoopGains
 from host.config import HostConfig
 from host.errors import CanarmError
+
+_T = TypeVar("_T")
 
 __all__ = ["CommissionAborted", "CommissionSettings", "Measured", "measure"]
 
@@ -110,6 +114,9 @@ class _Run:
         self.truth_span = np.zeros(2)
         self.start = np.zeros(2)
         self.reach = [settings.hold_bound_motor_rad] * 2
+        self.gear_floor = [1.0, 1.0]
+        """Per joint, the smallest |direction * gear| the torques so far allow (at least 1):
+        a motor's distance from its target is bounded as that joint's, through it."""
         """Each joint's bound (rad, motor side, from its start): grown as each sweep is."""
 
     def gains_for(self, j: int, bandwidth: float, factor: float = 1.0) -> LoopGains:
@@ -141,13 +148,25 @@ class _Run:
         for j in range(2):
             if not math.isnan(link.targets[j]):
                 off = abs(pos[j] - link.targets[j])
-                if off > self.cfg.hold_bound_motor_rad:
+                bound = self.cfg.hold_bound_motor_rad * self.gear_floor[j]
+                if off > bound:
                     raise self.stop(
                         f"joint {j + 1}'s motor is {off:.3f} rad from its target (bound "
-                        f"{self.cfg.hold_bound_motor_rad:g} rad)"
+                        f"{bound:.3g} rad)"
                     )
-                if abs(pos[j] - self.start[j]) > self.reach[j] + self.cfg.hold_bound_motor_rad:
+                if abs(pos[j] - self.start[j]) > self.reach[j] + bound:
                     raise self.stop(f"joint {j + 1} moved beyond its range")
+
+    def holding(self, work: Callable[[], _T]) -> _T:
+        """``work()``, in real time on a worker thread while this one goes on stepping (the
+        drives' setpoints feed their watchdogs: a fit lasts seconds, a watchdog 0.1 s)."""
+        if self.link.lockstep:
+            return work()  # simulated time waits for the next step
+        with ThreadPoolExecutor(1, thread_name_prefix="canarm-fit") as pool:
+            done = pool.submit(work)
+            while not done.done():
+                self.step()
+            return done.result()
 
     # --- arming --------------------------------------------------------------------------
 
@@ -264,7 +283,9 @@ class _Run:
         for stage in range(cfg.max_stages):
             self.say(f"joint {j + 1}: sweep {stage + 1}, +-{half:.3f} rad at the motor")
             self.sweep(j, half, rows)
-            grow = cfg.range_rad * self.k_low(j, rows) / 1.25
+            k_low = self.k_low(j, rows)
+            self.gear_floor[j] = max(1.0, k_low)
+            grow = cfg.range_rad * k_low / 1.25
             if grow < 1.2 * half:
                 return
             half = grow
@@ -275,7 +296,7 @@ class _Run:
         s = _samples(rows)
         low, _ = gear_bounds(j, s, self.g)
         if j == 0 and any(r[0] == 1 for r in rows):
-            hyps = fit_mapping(s, self.g)
+            hyps = self.holding(lambda: fit_mapping(s, self.g))
             if hyps:
                 best = hyps[0]
                 low = max(low, abs(best.k[0]) - 3 * best.k_sigma[0])
