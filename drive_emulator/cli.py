@@ -58,6 +58,16 @@ class _FiniteFloatRange(click.FloatRange):
         return rv
 
 
+def _host_timeout(given: float | None, mode: str, drives: Any) -> float:
+    """--host-timeout, else 1 s; none in real time where no drive has its watchdog on (an
+    ODrive with its watchdog off, the factory setting, keeps its state through any silence)."""
+    if given is not None:
+        return given
+    if mode == "realtime" and not any(d.firmware.enable_watchdog for d in drives):
+        return math.inf
+    return 1.0
+
+
 def _check_output(option: str, path: Path, *, replaced: bool = False) -> None:
     """Refuse, as a usage error, an output file that cannot be written, before anything
     starts; a file already there is not touched (opened to append, never truncated).
@@ -170,11 +180,11 @@ class _OneLineErrors(click.Command):
 @click.option(
     "--host-timeout",
     type=_FiniteFloatRange(0.0, min_open=True),
-    default=1.0,
-    show_default=True,
-    help="Seconds of host silence (wall time) before disarming. In lockstep the host's "
-    "keep-alives count, and a host that started this emulator (--parent-pid) is waited for "
-    "as long as it lives.",
+    default=None,
+    help="Seconds of host silence (wall time) before disarming (default 1; in real time with "
+    "every drive's watchdog off, as ODrive ships, none: such an ODrive never disarms on "
+    "silence). In lockstep the host's keep-alives count, and a host that started this "
+    "emulator (--parent-pid) is waited for as long as it lives.",
 )
 @click.option(
     "--idle-timeout",
@@ -254,7 +264,7 @@ def main(
     nodes: str | None,
     record: Path | None,
     truth_record: Path | None,
-    host_timeout: float,
+    host_timeout: float | None,
     idle_timeout: float | None,
     once: bool,
     parent_pid: int | None,
@@ -364,7 +374,7 @@ def main(
             bus,
             core,
             RunnerConfig(
-                host_timeout_s=host_timeout,
+                host_timeout_s=_host_timeout(host_timeout, mode, world.drives),
                 idle_timeout_s=idle_timeout,
                 once=once,
                 parent_pid=parent_pid,

@@ -337,7 +337,7 @@ def run_case(case: Case, files: dict[str, str], work: Path) -> Outcome:
     emu_args = [
         "-s", str(work / "scenario.toml"), "--mode", "realtime",
         "-i", "canarm_udp", "-c", bus.group, "--port", str(bus.port),
-        "--host-timeout", "3600", "--idle-timeout", str(SCRIPT_TIMEOUT_S),
+        "--idle-timeout", str(SCRIPT_TIMEOUT_S),
         "--config-dir", str(work / "config"), "--summary", str(work / "emulator.json"),
     ]  # fmt: skip
     diff = ""

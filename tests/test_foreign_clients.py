@@ -71,7 +71,7 @@ def emulator(tmp: Path, bus: LocalBusSettings) -> Iterator[Path]:
     args = [
         sys.executable, "-m", "drive_emulator", "-s", str(tmp / "scenario.toml"),
         "--mode", "realtime", "-i", "canarm_udp", "-c", bus.group, "--port", str(bus.port),
-        "--host-timeout", "3600", "--idle-timeout", "120", "--summary", str(tmp / "emulator.json"),
+        "--idle-timeout", "120", "--summary", str(tmp / "emulator.json"),
     ]  # fmt: skip
     with open(log, "wb") as out:
         proc = subprocess.Popen(args, stdout=out, stderr=subprocess.STDOUT, cwd=ROOT)
