@@ -26,7 +26,7 @@ from .endpoints import flat_endpoints_text
 from .faults import parse_faults
 from .identity import firmware_identity
 from .persist import ConfigFileError, load_saved_drives, write_atomically
-from .runner import EmulatorRunner, RunnerConfig
+from .runner import EmulatorRunner, RunnerConfig, default_host_timeout
 from .scenario import SEED_MAX, Scenario, ScenarioError, load_scenario
 from .summary import cansimple_summary, limits_summary, wire_summary, write_summary
 
@@ -56,16 +56,6 @@ class _FiniteFloatRange(click.FloatRange):
                 f"{rv} is not a finite number in the range {self._describe_range()}.", param, ctx
             )
         return rv
-
-
-def _host_timeout(given: float | None, mode: str, drives: Any) -> float:
-    """--host-timeout, else 1 s; none in real time where no drive has its watchdog on (an
-    ODrive with its watchdog off, the factory setting, keeps its state through any silence)."""
-    if given is not None:
-        return given
-    if mode == "realtime" and not any(d.firmware.enable_watchdog for d in drives):
-        return math.inf
-    return 1.0
 
 
 def _check_output(option: str, path: Path, *, replaced: bool = False) -> None:
@@ -374,7 +364,9 @@ def main(
             bus,
             core,
             RunnerConfig(
-                host_timeout_s=_host_timeout(host_timeout, mode, world.drives),
+                host_timeout_s=default_host_timeout(mode, world.drives)
+                if host_timeout is None
+                else host_timeout,
                 idle_timeout_s=idle_timeout,
                 once=once,
                 parent_pid=parent_pid,

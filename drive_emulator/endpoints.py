@@ -35,6 +35,7 @@ from .endpoint_table import (
     Values,
 )
 from .identity import DriveIdentity
+from .scenario_values import RANGES
 
 __all__ = [
     "CANARM_ID_BASE",
@@ -195,6 +196,8 @@ def write(drive: DriveRecord, endpoint_id: int, data: bytes) -> FunctionCall | N
     _put(endpoint, values, value)
     if values.changed:
         try:
+            dataclasses.replace(drive.axis.config, **values.changed)  # AxisConfig's own rules
+            _within_ranges(values.changed)
             drive.axis.configure(**values.changed)
         except AxisConfigError as exc:
             raise _refused(endpoint, value, exc) from None
@@ -258,6 +261,7 @@ def stage_configuration(
         _put(endpoint, values, value)
     try:
         staged = dataclasses.replace(config, **values.changed)
+        _within_ranges(values.changed)
     except AxisConfigError as exc:
         raise EndpointValueError(f"{_field_endpoint(exc.field)} {exc.reason}") from None
     return staged, dataclasses.replace(can, **values.can_changed)
@@ -275,6 +279,17 @@ def _put(endpoint: Endpoint, values: Values, value: Value) -> None:
         endpoint.put(values, value)
     except ValueError as exc:  # the table's own checks (node ID range, fixed values)
         raise EndpointValueError(f"{endpoint.name} = {value!r}: {exc}") from None
+
+
+def _within_ranges(changed: Mapping[str, Any]) -> None:
+    """AxisConfigError for a number outside the range a scenario may give that field
+    (docs/scenarios.md): a bus voltage of 1e-41 V is no more a drive's over SDO than in a
+    scenario file (it would overflow the bus current a Get_Bus_Voltage_Current reports)."""
+    for name, value in changed.items():
+        bounds = RANGES.get(f"drive.firmware.{name}")
+        number = isinstance(value, int | float) and not isinstance(value, bool)
+        if bounds is not None and number and not bounds.accepts(value):
+            raise AxisConfigError(name, f"must be in {bounds.describe()} (SI), got {value!r}")
 
 
 def _refused(endpoint: Endpoint, value: Value, exc: AxisConfigError) -> EndpointValueError:

@@ -18,12 +18,13 @@ from __future__ import annotations
 
 import contextlib
 import csv
+import math
 import os
 import signal
 import sys
 import threading
 import time
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import IO, Any
@@ -46,6 +47,7 @@ _MAX_CATCH_UP = 10
 
 __all__ = [
     "EmulatorRunner",
+    "default_host_timeout",
     "RunnerConfig",
     "TruthRecord",
 ]
@@ -77,6 +79,15 @@ class TruthRecord:
     def close(self) -> None:
         self.flush()
         self._file.close()
+
+
+def default_host_timeout(mode: str, drives: Sequence[Any]) -> float:
+    """Host silence (s) before disarming when --host-timeout is not given: 1 s, but none in
+    real time where no drive has its watchdog on (an ODrive with its watchdog off, the
+    factory setting, keeps its state through any silence)."""
+    if mode == "realtime" and not any(d.firmware.enable_watchdog for d in drives):
+        return math.inf
+    return 1.0
 
 
 @dataclass(frozen=True, slots=True)

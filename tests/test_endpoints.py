@@ -572,3 +572,17 @@ def test_a_scenario_drive_may_set_its_identity() -> None:
         world = SimpleNamespace(name="x", seed=0, drives=(SimpleNamespace(**bad),))
         with pytest.raises(ValueError):
             drive_identity(world, 0)
+
+
+@pytest.mark.parametrize("volts", [2.4e-41, 0.05, 2.0e4])
+def test_a_write_outside_the_scenario_range_is_refused_and_changes_nothing(volts: float) -> None:
+    """The frame fuzzer's find: a bus voltage of 2.4e-41 V (a float32 denormal) made the bus
+    current it reports overflow float32. A scenario may give 0.1..1e4 V; SDO the same."""
+    drive = _drive()
+    name = "axis0.config.canarm.bus_voltage"
+    before = (drive.axis.config, drive.axis.config_version)
+    with pytest.raises(ep.EndpointValueError, match=r"must be in 0\.1\.\.10000 V"):
+        _write(drive, name, volts)
+    assert (drive.axis.config, drive.axis.config_version) == before
+    _write(drive, name, 24.0)  # inside: taken
+    assert drive.axis.config.bus_voltage_v == 24.0
