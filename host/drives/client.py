@@ -9,8 +9,9 @@ the protocol, sends the frames the protocol returns, and does the waiting.
 Rules it follows, from real setups:
 
 * A drive is present when its heartbeat is heard, never because ``send()`` succeeded.
-* Bring-up is a real ODrive's: ``Set_Controller_Mode(TORQUE, PASSTHROUGH)`` while idle, then
-  ``Set_Axis_State(CLOSED_LOOP_CONTROL)``, confirmed by a heartbeat. Torques feed watchdogs.
+* Bring-up is a real ODrive's: ``Set_Controller_Mode(TORQUE, PASSTHROUGH)`` while idle (or
+  POSITION/VELOCITY for such a controller: ``protocol.interface``), then
+  ``Set_Axis_State(CLOSED_LOOP_CONTROL)``, confirmed by a heartbeat. Commands feed watchdogs.
 * Some interfaces (udp_multicast) deliver a sender's own frames back to it. Received frames
   equal to one we sent recently are recognised as our echo and dropped; a host-side frame
   we did not send means another host is on the bus, and is counted.
@@ -30,9 +31,10 @@ from dbc.transport.message import echoes_own_frames, frame_from_message, message
 from host.config import JointConfig
 from host.drives import axes as _axes
 from host.drives.axes import AxisView, ClientStats
-from host.drives.keepalive import HOST_ALIVE_ID, KEEPALIVE_PERIOD_S, KeepAlive, notice_due
+from host.drives.keepalive import HOST_ALIVE_ID, KEEPALIVE_PERIOD_S, KeepAlive
 from host.drives.presence import PresenceWait
 from host.drives.protocol import DriveProtocol, TorqueNotEncoded
+from host.drives.stepwait import check_peer, wait_notice
 from host.errors import BusError, DriveNotFound
 
 __all__ = ["ArmClient", "AxisView", "ClientStats"]
@@ -338,6 +340,23 @@ class ArmClient:
             raise
         self._send_frames(frames)
 
+    def send_setpoint(
+        self,
+        q_rad: np.ndarray | None,
+        dq_rad_s: np.ndarray,
+        tau_ff_nm: np.ndarray,
+        limited_out: np.ndarray,
+    ) -> np.ndarray:
+        """Send a position or velocity controller's joint-side setpoints (the protocol's
+        ``interface``; ``DriveProtocol.setpoint_frames``); the joint feed-forwards sent."""
+        try:
+            frames, tau = self.protocol.setpoint_frames(q_rad, dq_rad_s, tau_ff_nm, limited_out)
+        except TorqueNotEncoded as exc:
+            self._send_frames(exc.encoded)
+            raise
+        self._send_frames(frames)
+        return tau
+
     def measured(self, q_out: np.ndarray, dq_out: np.ndarray) -> None:
         """Joint angles and rates from the latest encoder estimates."""
         self.protocol.measured(q_out, dq_out)
@@ -419,7 +438,8 @@ class ArmClient:
                     self.stats.long_waits += 1
                 return
             self._send_frames(resend)
-            self._check_peer(step_index, now)
+            limit, alive, timeout_s = self.max_step_wait_s, self.peer_alive, self.peer_timeout_s
+            check_peer(proto, step_index, now, alive, timeout_s, limit)  # BusError: it is gone
             notices = self._maybe_notice(step_index, now, notices)
             frame = proto.next_attempt(now)
 
@@ -432,37 +452,12 @@ class ArmClient:
             deadline = min(deadline, now + 0.25 * self.peer_timeout_s)
         return deadline
 
-    def _check_peer(self, step_index: int, now: float) -> None:
-        """BusError if the emulator this step waits for is gone (or, where a limit is set,
-        has not answered within it)."""
-        limit = self.max_step_wait_s
-        if limit is not None and now - self.protocol.step_began > limit:
-            raise BusError(
-                f"step {step_index}: no answer within {limit:g} s (the limit of a batch run)"
-            )
-        alive = self.peer_alive
-        if alive is not None:
-            if not alive():
-                raise BusError(f"step {step_index}: the emulator stopped answering")
-            return
-        silent = self.protocol.peer_silent_s(now)
-        if silent > self.peer_timeout_s:
-            raise BusError(
-                f"step {step_index}: nothing from the emulator for {silent:.1f} s, its "
-                f"keep-alives included (--peer-timeout {self.peer_timeout_s:g} s)"
-            )
-
     def _maybe_notice(self, step_index: int, now: float, notices: int) -> int:
-        """Report a long wait now and then (``notice_due``); the notices made."""
-        waited = now - self.protocol.step_began
-        if waited < notice_due(notices):
+        """Report a long wait now and then (``stepwait.wait_notice``); the notices made."""
+        line = wait_notice(self.protocol, step_index, now, notices, self.peer_stopped)
+        if line is None:
             return notices
-        stopped = self.peer_stopped is not None and self.peer_stopped()
-        why = " (its process is stopped: SIGSTOP or a debugger)" if stopped else ""
-        self._notify(
-            f"waiting for the emulator: {waited:.0f} s at step {step_index}{why}; simulated "
-            "time stands still meanwhile; Ctrl-C to stop"
-        )
+        self._notify(line)
         return notices + 1
 
     def _notify(self, line: str) -> None:

@@ -22,20 +22,13 @@ import numpy as np
 
 from dbc import (
     HOST_MESSAGES,
-    AxisState,
-    ClearErrors,
     Codec,
     CodecError,
-    ControlMode,
     EncoderEstimates,
-    Estop,
     Frame,
     Heartbeat,
-    InputMode,
     Message,
     RemoteRequest,
-    SetAxisState,
-    SetControllerMode,
     SetInputPos,
     SetInputTorque,
     SimAxisInit,
@@ -53,6 +46,13 @@ from dbc import (
 from dbc.ids import CMD_GET_ENCODER_ESTIMATES, CMD_HEARTBEAT
 from host.config import JointConfig
 from host.drives.axes import AxisView, ClientStats
+from host.drives.setpoints import (
+    bring_up_messages,
+    clip_joint_torques,
+    command_messages,
+    position_hold_messages,
+    setpoint_messages,
+)
 from host.errors import DriveFault
 
 __all__ = ["DriveProtocol", "TorqueNotEncoded"]
@@ -102,6 +102,9 @@ class DriveProtocol:
         self._encode = self.codec.encode
         self._decode = self.codec.decode
         self.axes = [AxisView(j) for j in joints]
+        self.interface = "torque"
+        """The control interface the axes are brought up in and commanded through: "torque"
+        (Set_Input_Torque), "position" (Set_Input_Pos) or "velocity" (Set_Input_Vel)."""
         self._by_node = {a.node_id: a for a in self.axes}
         self.stats = ClientStats()
         self.last_done: SimStepDone | None = None
@@ -239,61 +242,41 @@ class DriveProtocol:
     def bring_up_frames(
         self, hold_joint_nm: Sequence[float] | np.ndarray | None = None
     ) -> list[Frame]:
-        """Per axis: Clear_Errors if its heartbeat shows errors, torque mode in passthrough,
-        a torque, closed loop. Without ``hold_joint_nm`` the torque is zero; with it (joint
-        torques, clipped to the joints' limits: what holds the arm where it is) it is that
-        torque's motor torque, sent again right after the closed-loop request, since an
-        ODrive resets its input torque on entering closed loop (0.6.10+: to
-        ``axis.config.init_torque``): the first torque the armed drive applies holds."""
-        msgs: list[Message] = []
+        """Per axis: Clear_Errors if its heartbeat shows errors, ``interface``'s control mode
+        in passthrough, a hold, closed loop (``setpoints.bring_up_messages``). Without
+        ``hold_joint_nm`` the hold torque is zero; with it (joint torques, clipped to the
+        joints' limits: what holds the arm where it is) it is that torque's motor torque,
+        sent again right after the closed-loop request, since an ODrive resets its inputs on
+        entering closed loop (0.6.10+: to ``axis.config.init_*``): the first torque the
+        armed drive applies holds. In position control the hold is Set_Input_Pos at the
+        last estimate with that torque as feed-forward; in velocity control Set_Input_Vel 0."""
         hold = None if hold_joint_nm is None else self.clip_torques(np.asarray(hold_joint_nm))
-        for i, axis in enumerate(self.axes):
-            hb = axis.heartbeat
-            if hb is not None and hb.axis_error:
-                msgs.append(ClearErrors(axis.node_id, 0))
-            msgs.append(SetControllerMode(axis.node_id, ControlMode.TORQUE, InputMode.PASSTHROUGH))
-            torque = 0.0 if hold is None else axis.joint.motor_torque_nm(float(hold[i]))
-            msgs.append(SetInputTorque(axis.node_id, torque))
-            msgs.append(SetAxisState(axis.node_id, AxisState.CLOSED_LOOP_CONTROL))
-            if hold is not None:
-                msgs.append(SetInputTorque(axis.node_id, torque))
-        return self._frames(msgs)
+        return self._frames(bring_up_messages(self.axes, self.interface, hold))
 
     def position_hold(self) -> list[Message]:
         """Per axis, the drive's own position control holding the motor where its last
-        estimate put it (Set_Controller_Mode POSITION_CONTROL / PASSTHROUGH, Set_Input_Pos
-        at that motor angle): a hold that needs none of the host's joint mapping. Sending
-        :meth:`input_pos_again` feeds the watchdogs. (Messages: the client sends them.)"""
-        msgs: list[Message] = []
-        for axis in self.axes:
-            axis.hold_pos_rad = axis.motor_pos_rad
-            mode = SetControllerMode(axis.node_id, ControlMode.POSITION, InputMode.PASSTHROUGH)
-            msgs += [mode, SetInputPos(axis.node_id, axis.hold_pos_rad)]
-        return msgs
+        estimate put it (``setpoints.position_hold_messages``): a hold that needs none of
+        the host's joint mapping. Sending :meth:`input_pos_again` feeds the watchdogs.
+        (Messages: the client sends them.)"""
+        return position_hold_messages(self.axes)
 
     def input_pos_again(self) -> list[Message]:
         """The position holds of :meth:`position_hold`, again."""
         return [SetInputPos(a.node_id, a.hold_pos_rad) for a in self.axes]
 
     def idle_frames(self) -> list[Frame]:
-        return self._frames(SetAxisState(a.node_id, AxisState.IDLE) for a in self.axes)
+        return self.command_frames("idle")
 
     def clear_errors_frames(self) -> list[Frame]:
-        return self._frames(ClearErrors(a.node_id, 0) for a in self.axes)
+        return self.command_frames("clear_errors")
 
     def estop_frames(self) -> list[Frame]:
-        return self._frames(Estop(a.node_id) for a in self.axes)
+        return self.command_frames("estop")
 
     def command_frames(self, do: str, node: int | None = None) -> list[Frame]:
         """A command by name ("estop", "idle", "clear_errors") to ``node`` or every axis."""
         nodes = [a.node_id for a in self.axes] if node is None else [node]
-        if do == "estop":
-            return self._frames(Estop(n) for n in nodes)
-        if do == "idle":
-            return self._frames(SetAxisState(n, AxisState.IDLE) for n in nodes)
-        if do == "clear_errors":
-            return self._frames(ClearErrors(n, 0) for n in nodes)
-        raise ValueError(f"unknown drive command {do!r}")
+        return self._frames(command_messages(do, nodes))
 
     # --- the control cycle --------------------------------------------------------------
 
@@ -301,14 +284,7 @@ class DriveProtocol:
         """Joint torques clipped to each joint's ``torque_limit_nm`` (the host config's promise:
         never commanded beyond), as a new array. A non-finite torque is passed on, for the
         run to stop on, never turned into a limit."""
-        out = np.array(tau_joint_nm, dtype=np.float64)
-        for i, axis in enumerate(self.axes):
-            limit = axis.joint.torque_limit_nm
-            if out[i] > limit:
-                out[i] = limit
-            elif out[i] < -limit:
-                out[i] = -limit
-        return out
+        return clip_joint_torques(self.axes, tau_joint_nm)
 
     def torque_frames(self, tau_joint_nm: np.ndarray) -> list[Frame]:
         """The Set_Input_Torque frames for these joint torques (clipped), in axis order;
@@ -317,6 +293,26 @@ class DriveProtocol:
             SetInputTorque(axis.node_id, axis.joint.motor_torque_nm(float(tau)))
             for axis, tau in zip(self.axes, self.clip_torques(tau_joint_nm), strict=True)
         ]
+        return self._commands_for(msgs)
+
+    def setpoint_frames(
+        self,
+        q_rad: np.ndarray | None,
+        dq_rad_s: np.ndarray,
+        tau_ff_nm: np.ndarray,
+        limited_out: np.ndarray,
+    ) -> tuple[list[Frame], np.ndarray]:
+        """The Set_Input_Pos or Set_Input_Vel frames (``interface``) for these joint-side
+        setpoints and the joint feed-forwards they carry, clipped (each clip counted in
+        ``limited_out``; ``setpoints.setpoint_messages``); TorqueNotEncoded if one cannot
+        be carried."""
+        msgs, tau = setpoint_messages(
+            self.axes, self.interface, q_rad, dq_rad_s, tau_ff_nm, limited_out
+        )
+        return self._commands_for(msgs), tau
+
+    def _commands_for(self, msgs: Sequence[Message]) -> list[Frame]:
+        """Each cycle's commands encoded, counted and kept for a resend."""
         encode = self._encode
         frames: list[Frame] = []
         for msg in msgs:

@@ -37,13 +37,32 @@ import numpy as np
 from dbc import CodecError
 from dbc.transport.gcpause import CollectorPause
 from host.arm.trajectories import ReferenceSamples
-from host.controllers.base import Controller, JointState, Reference
-from host.controllers.guard import controller_name, not_finite, overran, raised, wrong_output
+from host.controllers.base import (
+    COMMAND_INTERFACES,
+    Controller,
+    DriveSetpoint,
+    JointState,
+    Reference,
+    command_interface,
+)
+from host.controllers.guard import (
+    controller_name,
+    not_finite,
+    overran,
+    raised,
+    setpoint_problem,
+    unknown_interface,
+    wrong_output,
+    wrong_setpoint,
+)
 from host.drives.client import ArmClient
 from host.errors import CanarmError
+from host.run.hold import FeedbackHold
 from host.run.script import Script, ScriptRun, script_summary
 
 __all__ = ["RunSettings", "RunRecord", "run_loop"]
+
+_Hold = FeedbackHold  # its name here before it had a module of its own (host/run/hold.py)
 
 SAMPLE_WAIT_S = 1.0
 """Lockstep: how long a scripted sample waits for the heartbeats it asked for (the emulator
@@ -144,6 +163,13 @@ class RunRecord:
     drive_parameters: dict[str, Any] | None = None
     """Attached drives: what the bring-up check read, set and verified by SDO
     (``host.drives.params``)."""
+    command_interface: str = "torque"
+    """What the controller commanded: "torque" (``tau`` is the joint torque sent), or
+    "position"/"velocity" (setpoints for the drives' own loops; ``tau`` is the joint torque
+    feed-forward sent with them, after clipping)."""
+    tau_ff_limited: np.ndarray = field(default_factory=lambda: np.zeros(2, dtype=np.int64))
+    """Position/velocity control: per joint, the cycles whose torque feed-forward the host
+    clipped (to the joint's ``torque_limit_nm``, or to what Set_Input_Pos's int16 carries)."""
 
     def stop(self, kind: str, reason: str) -> None:
         self.partial = True
@@ -194,6 +220,8 @@ class RunRecord:
             script=self.script,
             arming=self.arming,
             drive_parameters=self.drive_parameters,
+            command_interface=self.command_interface,
+            tau_ff_limited=self.tau_ff_limited,
         )
 
 
@@ -224,6 +252,18 @@ def run_loop(
     except Exception as exc:  # a controller's bug ends its run, never the host
         rec.stop("controller", raised(name, exc, 0, 0.0, "reset()"))
         return rec.trimmed()
+    interface = rec.command_interface = command_interface(controller)
+    if interface not in COMMAND_INTERFACES:
+        rec.stop("controller", unknown_interface(name, interface))
+        return rec.trimmed()
+    if interface != client.protocol.interface:
+        rec.stop(
+            "controller",
+            f"controller {name!r} commands {interface} but the drives were brought up for "
+            f"{client.protocol.interface} control",
+        )
+        return rec.trimmed()
+    setpoint = interface != "torque"
     overruns = 0  # consecutive
     diag = getattr(controller, "diagnostics", None) if record_diagnostics else None
     layer = hasattr(controller, "in_boundary_layer") and record_diagnostics
@@ -239,7 +279,7 @@ def run_loop(
     perf = time.perf_counter
     last_start = None
     jitter: list[float] = []
-    hold = _Hold(client, settings)
+    hold = FeedbackHold(client, settings)
     following = settings.max_following_error_rad
     script = ScriptRun(settings.script, client.node_ids, dt) if settings.script else None
     pause = CollectorPause()
@@ -305,42 +345,50 @@ def run_loop(
                     break
             else:
                 overruns = 0
-            try:
-                fit = raw.shape == (2,) and raw.dtype.kind in "fiu"
-            except AttributeError:
-                fit = False
-            if not fit:
-                rec.stop("controller", wrong_output(name, raw, k + 1, ref.t[k]))
-                break
-            tau = client.clip_torques(raw)
-            rec.t[k] = ref.t[k]
-            rec.q_ref[k] = ref.q[k]
-            rec.dq_ref[k] = ref.dq[k]
-            rec.q[k] = q_true
-            rec.dq[k] = dq_true
-            rec.q_meas[k] = q_meas
-            rec.dq_meas[k] = dq_meas
-            rec.tau[k] = tau
-            if diag is not None:
-                for key, value in diag().items():
-                    if key not in rec.diagnostics:
-                        rec.diagnostics[key] = np.full((n, *np.shape(value)), np.nan)
-                    rec.diagnostics[key][k] = value
-            if layer:
-                if "in_boundary_layer" not in rec.diagnostics:
-                    rec.diagnostics["in_boundary_layer"] = np.zeros((n, 2))
-                rec.diagnostics["in_boundary_layer"][k] = controller.in_boundary_layer  # type: ignore[attr-defined]
-            rec.cycles = k + 1
-            if not (math.isfinite(float(tau[0])) and math.isfinite(float(tau[1]))):
-                rec.stop("controller", not_finite(name, tau, k + 1, ref.t[k]))
-                break
-            try:
-                client.send_torques(tau)
-            except CodecError as exc:  # e.g. 1e40 N·m from a corrupted estimate: no frame
-                rec.stop(
-                    "controller", f"controller output cannot be sent at t = {ref.t[k]:.3f} s: {exc}"
-                )
-                break
+            if setpoint:
+                problem = setpoint_problem(raw, interface)
+                if problem is not None:
+                    rec.stop("controller", wrong_setpoint(name, problem, k + 1, ref.t[k]))
+                    break
+                assert isinstance(raw, DriveSetpoint)
+                try:  # sent first: the feed-forward recorded is the one sent, clipped
+                    tau = client.send_setpoint(
+                        raw.q_rad, raw.dq_rad_s, raw.tau_ff_nm, rec.tau_ff_limited
+                    )
+                except CodecError as exc:  # e.g. a velocity feed-forward beyond its int16
+                    why = f"controller setpoint cannot be sent at t = {ref.t[k]:.3f} s: {exc}"
+                    rec.stop("controller", why)
+                    break
+                _record(rec, k, ref, q_true, dq_true, q_meas, dq_meas, tau)
+                if diag is not None:
+                    _diagnostics(rec, diag(), k, n)
+                rec.cycles = k + 1
+            else:
+                try:
+                    fit = raw.shape == (2,) and raw.dtype.kind in "fiu"  # type: ignore[union-attr]
+                except AttributeError:
+                    fit = False
+                if not fit:
+                    rec.stop("controller", wrong_output(name, raw, k + 1, ref.t[k]))
+                    break
+                tau = client.clip_torques(raw)  # type: ignore[arg-type]
+                _record(rec, k, ref, q_true, dq_true, q_meas, dq_meas, tau)
+                if diag is not None:
+                    _diagnostics(rec, diag(), k, n)
+                if layer:
+                    if "in_boundary_layer" not in rec.diagnostics:
+                        rec.diagnostics["in_boundary_layer"] = np.zeros((n, 2))
+                    rec.diagnostics["in_boundary_layer"][k] = controller.in_boundary_layer  # type: ignore[attr-defined]
+                rec.cycles = k + 1
+                if not (math.isfinite(float(tau[0])) and math.isfinite(float(tau[1]))):
+                    rec.stop("controller", not_finite(name, tau, k + 1, ref.t[k]))
+                    break
+                try:
+                    client.send_torques(tau)
+                except CodecError as exc:  # e.g. 1e40 N·m from a corrupted estimate: no frame
+                    why = f"controller output cannot be sent at t = {ref.t[k]:.3f} s: {exc}"
+                    rec.stop("controller", why)
+                    break
             if lockstep:
                 client.sim_step(k + 1, dt_us, truth_on_bus=truth_on_bus)
             if script is not None and script.watching(ref.t[k] + dt):
@@ -375,78 +423,33 @@ def run_loop(
     return rec.trimmed()
 
 
-class _Hold:
-    """Missing feedback: which axes run on held (extrapolated) estimates, and for how long.
+def _record(
+    rec: RunRecord,
+    k: int,
+    ref: ReferenceSamples,
+    q_true: np.ndarray,
+    dq_true: np.ndarray,
+    q_meas: np.ndarray,
+    dq_meas: np.ndarray,
+    tau: np.ndarray,
+) -> None:
+    """Row ``k`` of the record: the reference, the true and measured state, the torque."""
+    rec.t[k] = ref.t[k]
+    rec.q_ref[k] = ref.q[k]
+    rec.dq_ref[k] = ref.dq[k]
+    rec.q[k] = q_true
+    rec.dq[k] = dq_true
+    rec.q_meas[k] = q_meas
+    rec.dq_meas[k] = dq_meas
+    rec.tau[k] = tau
 
-    Lockstep counts cycles: a step whose answer had no new estimate for an axis is a held
-    cycle, exactly, in every run. Real time measures the estimate's age on the monotonic
-    clock instead (a host that wakes late and catches up runs several cycles on the frames
-    it just drained, which are fresh): an axis is held while no new estimate came and the
-    newest is older than two control periods (the drive's cyclic frames are not in phase
-    with the host's cycle), and the run stops once it is older than the hold.
 
-    An estimate that cannot be believed (not finite, a speed beyond
-    ``max_feedback_speed_rad_s``, or a position that far from the last believed one in the
-    time between them: a corrupted payload) counts as no estimate: held, and counted.
-    """
-
-    def __init__(self, client: ArmClient, settings: RunSettings) -> None:
-        self._axes = client.axes
-        self._limit = settings.hold_cycles
-        self._dt = settings.period_s
-        self._lockstep = settings.mode == "lockstep"
-        self._hold_s = settings.feedback_hold_s
-        self._v_max = settings.max_feedback_speed_rad_s
-        # The reset's estimates count as fresh for the first cycle.
-        self._seen = [a.encoder_frames - (1 if a.encoder_frames else 0) for a in client.axes]
-        self._held = [0] * len(client.axes)
-        self._q = [math.nan] * len(client.axes)
-        self._dq = [0.0] * len(client.axes)
-        self._t = [0.0] * len(client.axes)
-        self.implausible = 0
-
-    def _believable(self, i: int, q: float, dq: float, span_s: float) -> bool:
-        v_max = self._v_max
-        if not abs(dq) <= v_max:  # False for NaN
-            return False
-        last = self._q[i]
-        return last != last or abs(q - last) <= v_max * span_s  # nothing believed yet: any
-
-    def update(self, q: np.ndarray, dq: np.ndarray, held_out: np.ndarray) -> str | None:
-        """Replace ``q``/``dq`` of each axis without a new believable estimate by the last
-        believed one extrapolated; record the hold (in cycles) in ``held_out``; say why to
-        stop once an axis has been held too long."""
-        now = time.monotonic()
-        for i, axis in enumerate(self._axes):
-            frames = axis.encoder_frames
-            fresh = frames != self._seen[i]
-            self._seen[i] = frames
-            if fresh:
-                span = (self._held[i] + 1) * self._dt if self._lockstep else now - self._t[i]
-                if self._believable(i, float(q[i]), float(dq[i]), max(span, self._dt)):
-                    self._q[i], self._dq[i], self._t[i] = float(q[i]), float(dq[i]), now
-                    self._held[i] = 0
-                    continue
-                self.implausible += 1
-            if self._lockstep:
-                self._held[i] += 1
-                age = self._held[i] * self._dt
-                too_long = self._held[i] > self._limit
-            else:
-                age = now - self._t[i]
-                if age <= 2.0 * self._dt:  # a frame may fall just after a cycle
-                    q[i], dq[i] = self._q[i], self._dq[i]
-                    continue
-                too_long = age > self._hold_s
-            held_out[i] = max(1, round(age / self._dt))
-            if too_long:
-                return (
-                    f"no feedback from node {axis.node_id} for {age:.3f} s "
-                    f"(held at most {self._hold_s:g} s)"
-                )
-            q[i] = self._q[i] + self._dq[i] * age
-            dq[i] = self._dq[i]
-        return None
+def _diagnostics(rec: RunRecord, values: dict[str, Any], k: int, n: int) -> None:
+    """Row ``k`` of the controller's own signals (arrays of ``n`` rows made as they come)."""
+    for key, value in values.items():
+        if key not in rec.diagnostics:
+            rec.diagnostics[key] = np.full((n, *np.shape(value)), np.nan)
+        rec.diagnostics[key][k] = value
 
 
 def _sleep_until(client: ArmClient, deadline: float) -> None:

@@ -28,7 +28,7 @@ from dbc.transport.message import frame_from_message
 from dbc.transport.udp import use_lockstep_spin
 from host.arm.trajectories import ReferenceSamples, with_approach
 from host.config import HostConfig, JointConfig
-from host.controllers.base import Controller
+from host.controllers.base import COMMAND_INTERFACES, Controller, command_interface
 from host.drives.bus import open_bus
 from host.drives.client import ArmClient, ClientStats
 from host.drives.params import DriveTargets, ParamsReport, check_drive_parameters
@@ -283,6 +283,12 @@ def run_session(
             if sim:  # reset first (it restarts the drives' firmware too), then bring up
                 client.sim_reset(ref.q[0] + np.asarray(initial_error), ref.dq[0], seed=0)
             q_arm, hold = _gravity_hold(client, host, sim)
+            # The drives' control mode for what the controller commands (torque by default):
+            # the bring-up below, and the arming check's, arm them in it (an unknown one is
+            # the control loop's to refuse, at once).
+            interface = command_interface(controller)
+            if interface in COMMAND_INTERFACES:
+                client.protocol.interface = interface
             realtime = settings.mode == "realtime"
             check = None
             if sim:
