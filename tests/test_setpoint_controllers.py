@@ -186,9 +186,8 @@ def _lockstep(controller: object, scenario: str | Path, duration_s: float, chann
 
 def test_drive_pos_tracks_the_circle_through_the_drives_loops() -> None:
     # The drives' loops with gains sized for the arm (docs/examples/drive_gains): measured
-    # 2.0 mrad RMS of the joint-error norm from t = 2 s on (10 s run, canarm play); the
-    # limit is 2.5x that. The factory gains of the default scenario let the arm fall (a
-    # position-limit fault within 3 s), so a wrong conversion or mode cannot pass this.
+    # 2.2 mrad RMS of the joint-error norm over t = 2-4 s here (2.0 mrad over 2-10 s of
+    # canarm play); the limit is over twice that. A wrong conversion or mode cannot pass.
     ctl = make_controller("drive-pos", "default", HostConfig().arm)
     rec = _lockstep(ctl, GAINS, 4.0, "f21-track")
     assert not rec.partial, rec.stop_reason
@@ -200,6 +199,30 @@ def test_drive_pos_tracks_the_circle_through_the_drives_loops() -> None:
     # counted, and the clipped value is what the trace records.
     assert rec.tau_ff_limited.tolist() == [rec.cycles, 0]
     np.testing.assert_array_equal(rec.tau[:, 0], INPUT_POS_FF_NM)
+
+
+def test_a_velocity_controller_of_your_own_tracks_through_the_velocity_loops() -> None:
+    # docs/examples/drive_velocity_controller.py: Set_Input_Vel carries the whole
+    # feed-forward (a float), so nothing is clipped; measured 0.42 mrad RMS (max 1.2 mrad)
+    # of the joint-error norm over these 3 s, against the limit of 1 mrad.
+    example = ROOT / "docs" / "examples" / "drive_velocity_controller.py"
+    ctl = make_controller(f"{example}:DriveVelocity", "default", HostConfig().arm)
+    rec = _lockstep(ctl, GAINS, 3.0, "f21-velocity")
+    assert not rec.partial, rec.stop_reason
+    assert rec.command_interface == "velocity"
+    err = np.linalg.norm(rec.q_ref - rec.q, axis=1)
+    assert math.sqrt(float(np.mean(err**2))) < 1e-3
+    assert rec.tau_ff_limited.tolist() == [0, 0]
+
+
+def test_the_factory_gains_of_the_default_scenario_do_not_hold_the_arm() -> None:
+    # pos_gain 20 (turn/s)/turn, vel_gain 0.16 N.m/(turn/s): about 0.5 N.m/rad and
+    # 0.03 N.m.s/rad at the joint, and joint 1's feed-forward clipped at 32.767 N.m of its
+    # 88-138 N.m of gravity on the circle: the arm falls into a position limit.
+    ctl = make_controller("drive-pos", "default", HostConfig().arm)
+    rec = _lockstep(ctl, "default", 4.0, "f21-factory")
+    assert rec.partial and rec.stop_kind == "drive-fault"
+    assert "POSITION_LIMIT_VIOLATION" in rec.stop_reason
 
 
 def test_a_wrong_setpoint_stops_the_run_naming_it() -> None:

@@ -3,7 +3,11 @@
 Per cycle k (t_k = k / rate): read the joint state from the latest encoder frames, ask the
 controller for joint torques against the reference at t_k, record, send the torques, and
 then either step the simulation one period (lockstep) or wait for the next deadline
-(real time). The whole reference is sampled once before the loop.
+(real time). The whole reference is sampled once before the loop. A controller that commands
+the drives' position or velocity loops (``command``, host/controllers/base.py) returns a
+``DriveSetpoint`` instead, sent as Set_Input_Pos/Set_Input_Vel (host/drives/setpoints.py);
+its record's torque is the feed-forward sent, and the drives must have been brought up in
+its mode (``DriveProtocol.interface``).
 
 A run stops early (and is marked partial) when a drive leaves closed loop or reports an
 error, when the controller misbehaves (its step raises, or returns anything but a (2,)
