@@ -249,9 +249,11 @@ class ArmClient:
         hold_joint_nm: Sequence[float] | np.ndarray | None = None,
         resend_s: float | None = None,
     ) -> None:
-        """Torque mode, passthrough, closed loop (``arm_request``): confirmed by every
-        axis's heartbeat. With ``resend_s`` (real time) the heartbeats are asked for that
-        often and ``hold_joint_nm`` sent again each time until they confirm."""
+        """The protocol's mode (torque by default), passthrough, closed loop
+        (``arm_request``): confirmed by every axis's heartbeat. With ``resend_s`` (real
+        time) the heartbeats are asked for that often and ``hold_joint_nm`` sent again each
+        time (Set_Input_Torque: in position or velocity control the drive's feed-forward,
+        its setpoint left as the bring-up set it) until they confirm."""
         self.arm_request(hold_joint_nm)
         hold = None if resend_s is None or hold_joint_nm is None else np.asarray(hold_joint_nm)
         while True:
