@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import math
 import struct
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -86,16 +87,29 @@ def test_torque_ff_beyond_the_host_limit_is_clipped_and_counted() -> None:
     np.testing.assert_array_equal(limited, [2, 1])
 
 
-def test_torque_ff_beyond_the_int16_is_clipped_there_and_counted() -> None:
-    # Direct drive, no host limit: 40 N.m does not fit Torque_FF's int16 x 0.001 N.m.
+def test_torque_ff_beyond_the_int16_goes_whole_in_a_set_input_torque() -> None:
+    # Direct drive, no host limit: 40 N.m does not fit Torque_FF's int16 x 0.001 N.m, so
+    # Set_Input_Pos carries 32.767 and a Set_Input_Torque right after it the whole 40 (an
+    # ODrive's input_torque is the feed-forward in position control, the later frame's).
     proto = DriveProtocol(HostConfig().joints)
     proto.interface = "position"
     limited = np.zeros(2, dtype=np.int64)
     frames, tau = proto.setpoint_frames(np.zeros(2), np.zeros(2), np.array([40.0, -32.0]), limited)
-    assert [struct.unpack("<fhh", f.data)[2] for f in frames] == [32767, -32000]
-    np.testing.assert_array_equal(tau, [INPUT_POS_FF_NM, -32.0])
+    codec = Codec()
+    msgs = [codec.decode(f) for f in frames]
+    assert [type(m).__name__ for m in msgs] == ["SetInputPos", "SetInputTorque", "SetInputPos"]
+    assert [struct.unpack("<fhh", f.data)[2] for f in (frames[0], frames[2])] == [32767, -32000]
+    assert struct.unpack("<f", frames[1].data[:4])[0] == 40.0
+    np.testing.assert_array_equal(tau, [40.0, -32.0])
+    np.testing.assert_array_equal(limited, [0, 0])  # nothing was taken off
+    # The host's own limit still clips, and counts.
+    proto = DriveProtocol(tuple(replace(j, torque_limit_nm=35.0) for j in HostConfig().joints))
+    proto.interface = "position"
+    frames, tau = proto.setpoint_frames(np.zeros(2), np.zeros(2), np.array([40.0, 0.0]), limited)
+    assert struct.unpack("<f", frames[1].data[:4])[0] == 35.0
     np.testing.assert_array_equal(limited, [1, 0])
-    # Set_Input_Vel carries a float: no such limit.
+    # Set_Input_Vel carries a float: no such frame range.
+    proto = DriveProtocol(HostConfig().joints)
     proto.interface = "velocity"
     frames, tau = proto.setpoint_frames(None, np.zeros(2), np.array([40.0, 0.0]), limited)
     assert struct.unpack("<ff", frames[0].data)[1] == 40.0
@@ -185,20 +199,19 @@ def _lockstep(controller: object, scenario: str | Path, duration_s: float, chann
 
 
 def test_drive_pos_tracks_the_circle_through_the_drives_loops() -> None:
-    # The drives' loops with gains sized for the arm (docs/examples/drive_gains): measured
-    # 2.2 mrad RMS of the joint-error norm over t = 2-4 s here (2.0 mrad over 2-10 s of
-    # canarm play); the limit is over twice that. A wrong conversion or mode cannot pass.
+    # The drives' loops with gains sized for the arm (docs/examples/drive_gains), joint 1's
+    # feed-forward (88-138 N.m of gravity, beyond Set_Input_Pos's int16) carried whole by a
+    # Set_Input_Torque: measured 0.54 mrad RMS of the joint-error norm over t = 2-4 s; the
+    # limit is over twice that. A wrong conversion, mode or a clipped feed-forward fails.
     ctl = make_controller("drive-pos", "default", HostConfig().arm)
     rec = _lockstep(ctl, GAINS, 4.0, "f21-track")
     assert not rec.partial, rec.stop_reason
     assert rec.command_interface == "position"
     late = rec.t >= 2.0
     err = np.linalg.norm(rec.q_ref[late] - rec.q[late], axis=1)
-    assert math.sqrt(float(np.mean(err**2))) < 5e-3
-    # Joint 1's gravity is beyond what Set_Input_Pos's int16 carries: clipped each cycle,
-    # counted, and the clipped value is what the trace records.
-    assert rec.tau_ff_limited.tolist() == [rec.cycles, 0]
-    np.testing.assert_array_equal(rec.tau[:, 0], INPUT_POS_FF_NM)
+    assert math.sqrt(float(np.mean(err**2))) < 1.5e-3
+    assert rec.tau_ff_limited.tolist() == [0, 0]
+    assert float(np.max(np.abs(rec.tau[:, 0]))) > 2 * INPUT_POS_FF_NM  # recorded whole
 
 
 def test_a_velocity_controller_of_your_own_tracks_through_the_velocity_loops() -> None:
@@ -217,10 +230,10 @@ def test_a_velocity_controller_of_your_own_tracks_through_the_velocity_loops() -
 
 def test_the_factory_gains_of_the_default_scenario_do_not_hold_the_arm() -> None:
     # pos_gain 20 (turn/s)/turn, vel_gain 0.16 N.m/(turn/s): about 0.5 N.m/rad and
-    # 0.03 N.m.s/rad at the joint, and joint 1's feed-forward clipped at 32.767 N.m of its
-    # 88-138 N.m of gravity on the circle: the arm falls into a position limit.
+    # 0.03 N.m.s/rad at the joint. Even with the whole inverse-dynamics feed-forward the
+    # error they leave grows until the arm leaves its position envelope (at t = 4.5 s).
     ctl = make_controller("drive-pos", "default", HostConfig().arm)
-    rec = _lockstep(ctl, "default", 4.0, "f21-factory")
+    rec = _lockstep(ctl, "default", 6.0, "f21-factory")
     assert rec.partial and rec.stop_kind == "drive-fault"
     assert "POSITION_LIMIT_VIOLATION" in rec.stop_reason
 

@@ -61,7 +61,7 @@ def commission_cmd(**o: Any) -> None:
     try:
         code = _commission(o)
     except CommissionAborted as exc:  # it moved and stopped: the drives are IDLE
-        click.echo(f"canarm: commissioning stopped: {exc}", err=True)
+        click.echo(f"canarm: {exc}", err=True)  # "commissioning stopped: ..."
         sys.exit(EXIT_PARTIAL)
     except KeyboardInterrupt:
         click.echo("canarm: commissioning interrupted: the drives were set IDLE", err=True)

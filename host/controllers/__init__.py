@@ -16,7 +16,7 @@ from collections.abc import Mapping
 from typing import Any
 
 from host.arm.model import ArmParams
-from host.controllers import at2fsmc, computed_torque, fpid, nns_smc, smc
+from host.controllers import at2fsmc, computed_torque, drive_setpoints, fpid, nns_smc, smc
 from host.controllers.base import Controller, JointState, Reference
 from host.controllers.plugins import (
     ENTRY_POINT_GROUP,
@@ -46,7 +46,12 @@ __all__ = [
     "make_controller",
     "resolve_controller",
     "describe",
+    "SETPOINT_BUILTINS",
 ]
+
+SETPOINT_BUILTINS = ("drive-pos",)
+"""The built-ins that command the drives' own loops rather than torque: not in the paper's
+comparison (``canarm compare`` runs them when named)."""
 
 
 def make_controller(
@@ -127,4 +132,11 @@ register(
     "fractional-order PI^lambda D^mu of ref. [49], model-free (spec 9.2)",
     fpid.PRESETS,
     fpid.FractionalPid,
+)
+register(
+    "drive-pos",
+    "reference position and velocity to the drives' own position loops, inverse dynamics "
+    "as torque feed-forward (the drives' gains; needs a model)",
+    drive_setpoints.PRESETS,
+    drive_setpoints.DrivePosition,
 )

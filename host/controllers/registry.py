@@ -209,19 +209,3 @@ def register(
     if not presets:
         raise ValueError(f"controller {name!r} needs at least one preset")
     _REGISTRY[name] = entry_from_spec(name, ControllerSpec(name, description, presets, factory))
-
-
-def _register_drive_setpoint_controllers() -> None:
-    """The built-ins that command the drives' own loops (host/controllers/drive_setpoints.py)."""
-    from host.controllers import drive_setpoints
-
-    register(
-        "drive-pos",
-        "reference position and velocity to the drives' own position loops, inverse dynamics "
-        "as torque feed-forward (the drives' gains; needs a model)",
-        drive_setpoints.PRESETS,
-        drive_setpoints.DrivePosition,
-    )
-
-
-_register_drive_setpoint_controllers()

@@ -6,10 +6,10 @@ int16 x 0.001 rev/s and N.m: DBC ``dbc/canarm.dbc``) or Set_Input_Vel (two float
 converted per joint to the motor side (``host.config.JointConfig``: motor angle =
 q·direction·gear + zero_offset, motor rate = dq·direction·gear, motor torque =
 τ / (direction·gear)). The torque feed-forward is clipped like any torque the host commands,
-to the joint's ``torque_limit_nm``, and in Set_Input_Pos also to what its int16 carries
-(±32.767 N.m at the motor); each clip is counted. A velocity feed-forward beyond its int16
-(±32.767 rev/s at the motor) or a position no float carries is not reduced: the codec
-refuses its frame (``CodecError``) and the run stops.
+to the joint's ``torque_limit_nm`` (each clip counted); one beyond what Set_Input_Pos's int16
+carries (±32.767 N.m at the motor) follows it whole in a Set_Input_Torque (a float). A
+velocity feed-forward beyond its int16 (±32.767 rev/s at the motor) or a position no float
+carries is not reduced: the codec refuses its frame (``CodecError``) and the run stops.
 
 Bring-up (:func:`bring_up_messages`) is the same for every interface: the mode, the hold,
 closed loop, the hold again (an ODrive resets its inputs on entering closed loop; in
@@ -98,17 +98,23 @@ def setpoint_messages(
         velocity = float(dq_rad_s[i]) * k
         if interface == "position":
             assert q_rad is not None
-            if abs(torque) > INPUT_POS_FF_NM:  # what the int16 carries, no wrap-around
-                torque = math.copysign(INPUT_POS_FF_NM, torque)
-                tau[i] = torque * k
-                clipped = True
             position = joint.motor_angle_rad(float(q_rad[i]))
-            msgs.append(SetInputPos(axis.node_id, position, velocity, torque))
+            msgs += _input_pos(axis.node_id, position, velocity, torque)
         else:
             msgs.append(SetInputVel(axis.node_id, velocity, torque))
         if clipped:
             limited_out[i] += 1
     return msgs, tau
+
+
+def _input_pos(node: int, position: float, velocity: float, torque: float) -> list[Message]:
+    """Set_Input_Pos; a torque feed-forward beyond what its int16 carries goes whole in a
+    Set_Input_Torque right after it (a float: in position control an ODrive's input_torque
+    is the feed-forward either frame sets, the later one holding)."""
+    if abs(torque) <= INPUT_POS_FF_NM:
+        return [SetInputPos(node, position, velocity, torque)]
+    carried = math.copysign(INPUT_POS_FF_NM, torque)  # no wrap-around in the int16
+    return [SetInputPos(node, position, velocity, carried), SetInputTorque(node, torque)]
 
 
 def bring_up_messages(
@@ -135,9 +141,8 @@ def bring_up_messages(
         if mode is ControlMode.TORQUE:
             hold = [SetInputTorque(node, torque)]
         elif mode is ControlMode.POSITION:
-            torque = max(-INPUT_POS_FF_NM, min(INPUT_POS_FF_NM, torque))
             pos = axis.motor_pos_rad  # no estimate: the drive holds where it is by itself
-            hold = [SetInputPos(node, pos, 0.0, torque)] if math.isfinite(pos) else []
+            hold = _input_pos(node, pos, 0.0, torque) if math.isfinite(pos) else []
         else:
             hold = [SetInputVel(node, 0.0, torque)]
         msgs += hold

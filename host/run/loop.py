@@ -173,7 +173,7 @@ class RunRecord:
     feed-forward sent with them, after clipping)."""
     tau_ff_limited: np.ndarray = field(default_factory=lambda: np.zeros(2, dtype=np.int64))
     """Position/velocity control: per joint, the cycles whose torque feed-forward the host
-    clipped (to the joint's ``torque_limit_nm``, or to what Set_Input_Pos's int16 carries)."""
+    clipped (to the joint's ``torque_limit_nm``)."""
 
     def stop(self, kind: str, reason: str) -> None:
         self.partial = True

@@ -124,6 +124,9 @@ def run_metrics(
         m["arming"] = rec.arming
     if rec.drive_parameters is not None:  # attached drives: the SDO check (host.drives.params)
         m["drive_parameters"] = rec.drive_parameters
+    if rec.command_interface != "torque":  # setpoints for the drives' own loops
+        m["command_interface"] = rec.command_interface
+        m["feedforward_limited_cycles"] = [int(c) for c in rec.tau_ff_limited]
     emu = rec.emulator
     if emu is not None:
         counts = emu.get("fault_counts", {})
@@ -171,6 +174,11 @@ def _shares(m: dict[str, Any]) -> dict[str, float | None]:
         "held_cycle_share": share(m["held_cycles"]),
         "step_retry_share": share(m["step_retries"]),
         "torque_limited_share": share(max(counts)) if counts else None,
+        **(
+            {"feedforward_limited_share": share(max(m["feedforward_limited_cycles"]))}
+            if "feedforward_limited_cycles" in m
+            else {}
+        ),
     }
 
 

@@ -60,6 +60,7 @@ FIGURES = frozenset(
         "controller_step_us_median", "controller_step_us_p99",
         "faults_injected", "emulator",
         "torque_limited_cycles", "torque_limited_share", "drive_limits", "script",
+        "feedforward_limited_cycles", "feedforward_limited_share",
     }
 )  # fmt: skip
 """The ``metrics.json`` keys a check may name: numbers and booleans (and lists and dicts of
@@ -280,6 +281,11 @@ def degraded(metrics: Mapping[str, Any]) -> list[str]:
         ("held_cycle_share", HELD_CYCLE_SHARE_MAX, "of cycles on held feedback"),
         ("torque_limited_share", TORQUE_LIMITED_SHARE_MAX, "of cycles torque-limited by a drive"),
         ("step_retry_share", STEP_RETRY_SHARE_MAX, "of lockstep steps retried"),
+        (
+            "feedforward_limited_share",
+            TORQUE_LIMITED_SHARE_MAX,
+            "of cycles with a torque feed-forward clipped (host limit or frame range)",
+        ),
     )
     for key, limit, what in over:
         share = _number(metrics, key)

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from host.controllers import CONTROLLERS, resolve_controller
+from host.controllers import CONTROLLERS, SETPOINT_BUILTINS, resolve_controller
 from host.errors import CanarmError
 from host.studies.inputs import PAPER, StudyInputs
 from host.studies.runner import WINDOW_S
@@ -114,10 +114,13 @@ class RunSpec:
 
 
 def _entries(names: Sequence[str] | None) -> list[tuple[str, str]]:
-    """(controller, preset) of each run of a cell: the built-ins (all, or those in
-    ``names``) in registry order, then the others ``names`` gives (an installed plugin's,
+    """(controller, preset) of each run of a cell: the built-ins (the torque ones, or those
+    in ``names``) in registry order, then the others ``names`` gives (an installed plugin's,
     ``PATH.py:NAME``, ``MODULE:NAME``), in their order."""
-    chosen = [n for n in CONTROLLERS if names is None or n in names]
+    if names is not None:
+        chosen = [n for n in CONTROLLERS if n in names]
+    else:  # the paper's comparison: the torque controllers
+        chosen = [n for n in CONTROLLERS if n not in SETPOINT_BUILTINS]
     chosen += [n for n in dict.fromkeys(names or ()) if n not in CONTROLLERS]
     out: list[tuple[str, str]] = []
     for name in chosen:
