@@ -104,6 +104,9 @@ class HostConfig:
     joints: tuple[JointConfig, ...] = (JointConfig(0), JointConfig(1))
     arm: ArmParams = field(default_factory=lambda: arm_preset(DEFAULT_ARM_PRESET))
     arm_preset: str = DEFAULT_ARM_PRESET
+    commissioned: Mapping[str, Any] | None = None
+    """The ``[commissioned]`` table ``canarm commission --write`` puts in the file it writes
+    (``by``, ``at``, ``mode``, ``residual_nm``); None for a config written by hand."""
     endpoint_tables: Mapping[int, Path] = field(default_factory=dict)
     """Node ID -> the ``flat_endpoints.json`` of that joint's drive (``endpoints_json``): the
     host reads and checks the drive's configuration by SDO at bring-up only with one."""
@@ -236,7 +239,7 @@ def load_host_config(path: Path | None) -> HostConfig:
         raise ConfigError(f"cannot read host config {path}: {exc}") from exc
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"host config {path}: not valid TOML: {exc}") from exc
-    allowed = {"arm_preset", "payload_kg", "arm", "joint"}
+    allowed = {"arm_preset", "payload_kg", "arm", "joint", "commissioned"}
     for key in data:
         if key not in allowed:
             raise ConfigError(
@@ -254,7 +257,35 @@ def load_host_config(path: Path | None) -> HostConfig:
     for i, (t, joint) in enumerate(zip(raw or [], joints, strict=False)):
         if "endpoints_json" in t:
             tables[joint.node_id] = _endpoint_table(t["endpoints_json"], Path(path), i)
-    return HostConfig(joints=joints, arm=arm, arm_preset=preset, endpoint_tables=tables)
+    commissioned = _commissioned(data.get("commissioned"), path)
+    return HostConfig(
+        joints=joints,
+        arm=arm,
+        arm_preset=preset,
+        commissioned=commissioned,
+        endpoint_tables=tables,
+    )
+
+
+_COMMISSIONED_KEYS = {"by": str, "at": str, "mode": str, "residual_nm": float}
+
+
+def _commissioned(table: Any, path: Path) -> Mapping[str, Any] | None:
+    """``[commissioned]``: who found the mapping, when, how (strict keys and types)."""
+    if table is None:
+        return None
+    where = f"host config {path}: commissioned"
+    if not isinstance(table, Mapping):
+        raise ConfigError(f"{where}: must be a table ([commissioned])")
+    for key, value in table.items():
+        want = _COMMISSIONED_KEYS.get(key)
+        if want is None:
+            allowed = ", ".join(sorted(_COMMISSIONED_KEYS))
+            raise ConfigError(f"{where}: unknown key '{key}' (allowed: {allowed})")
+        ok = isinstance(value, int | float) and not isinstance(value, bool)
+        if not (ok if want is float else isinstance(value, want)):
+            raise ConfigError(f"{where}.{key}: expected a {want.__name__}, got {value!r}")
+    return dict(table)
 
 
 def _endpoint_table(value: Any, path: Path, i: int) -> Path:
@@ -280,6 +311,19 @@ def check_hardware_config(config: HostConfig) -> None:
                 f"joint {j + 1} (node {joint.node_id}) has no finite torque_limit_nm: real "
                 "drives need one in the host config (joint side, N.m)"
             )
+
+
+def uncommissioned_warning(config: HostConfig) -> str | None:
+    """For real drives: the line to print when the config's mapping was not found by
+    ``canarm commission`` (None when it was). The arming check stops a wrong gear or
+    direction; a wrong zero offset changes the gravity hold too little for it to see."""
+    if config.commissioned is not None:
+        return None
+    return (
+        "the host config was not written by canarm commission: a wrong gear or direction is "
+        "stopped at arming, a wrong zero_offset_rad is not (canarm commission --check "
+        "verifies one, docs/commission.md)"
+    )
 
 
 def check_joint_limits(config: HostConfig, t: np.ndarray, q: np.ndarray) -> None:

@@ -150,8 +150,16 @@ def _commission(o: dict[str, Any]) -> int:
             f"{moved}"
         )
     if o["write"] is not None:
+        import datetime
+
         note = f"residual {best.residual_rms_nm:.3f} N.m rms"
-        text = render_host_config(found, o["host_config"], nominal, note)
+        stamp = {
+            "by": "canarm commission",
+            "at": datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%dT%H:%M:%SZ"),
+            "mode": o["mode"],
+            "residual_nm": round(best.residual_rms_nm, 6),
+        }
+        text = render_host_config(found, o["host_config"], nominal, note, stamp)
         try:
             Path(o["write"]).write_text(text, encoding="utf-8")
         except OSError as exc:

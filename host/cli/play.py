@@ -31,7 +31,13 @@ from host.cli.options import (
 )
 from host.cli.progress import bar, on_terminal
 from host.cli.summary import print_summary
-from host.config import HostConfig, check_hardware_config, check_joint_limits, load_host_config
+from host.config import (
+    HostConfig,
+    check_hardware_config,
+    check_joint_limits,
+    load_host_config,
+    uncommissioned_warning,
+)
 from host.controllers.overrides import parse_assignments
 from host.drives.client import PEER_TIMEOUT_S
 from host.errors import CanarmError
@@ -324,6 +330,8 @@ def _play(o: PlayOptions) -> int:
     config = load_host_config(o.host_config)
     if o.hardware:
         check_hardware_config(config)  # every joint's torque limit finite
+        if (line := uncommissioned_warning(config)) is not None:
+            click.echo(f"canarm: warning: {line}", err=True)
     duration_s = _duration_s(o)
     settings = RunSettings(
         rate_hz=o.rate,

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 import tomllib
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -146,10 +147,15 @@ def _value(v: Any) -> str:
 
 
 def render_host_config(
-    found: list[JointMapping], nominal_path: Path | None, nominal: HostConfig, note: str
+    found: list[JointMapping],
+    nominal_path: Path | None,
+    nominal: HostConfig,
+    note: str,
+    stamp: Mapping[str, Any] | None = None,
 ) -> str:
     """A host.toml with the found mapping, the nominal file's arm and every other key of its
-    joints (limits) kept as they were (``load_host_config`` reads it back)."""
+    joints (limits) kept as they were, and ``stamp`` as its ``[commissioned]`` table
+    (``load_host_config`` reads it back)."""
     raw: dict[str, Any] = {}
     if nominal_path is not None:
         raw = tomllib.loads(Path(nominal_path).read_text(encoding="utf-8"))
@@ -179,4 +185,6 @@ def render_host_config(
             if key not in ("node_id", "gear_ratio", "direction", "zero_offset_rad"):
                 lines.append(f"{key} = {_value(v)}")
         del jc
+    if stamp:
+        lines += ["", "[commissioned]", *(f"{k} = {_value(v)}" for k, v in stamp.items())]
     return "\n".join(lines) + "\n"
