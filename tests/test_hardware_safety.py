@@ -242,4 +242,6 @@ def test_the_right_mapping_tracks(tmp_path: Path) -> None:
     code, err, m, truth = _run(tmp_path, GEARED / "host.toml", GEARED / "scenario.toml")
     assert m["arming"]["passed"] is True, err
     assert m["stop_kind"] != "implausible"
+    # a hand-written config: nothing verified its zero offsets, and the run says so
+    assert "warning: the host config was not written by canarm commission" in err
     assert m["rms_joint_error_rad"] is not None and m["rms_joint_error_rad"] < 0.05
