@@ -13,7 +13,7 @@ import pytest
 from drive_emulator import parse_scenario
 from drive_emulator.scenario import _merge, load_scenario
 from host.arm.model import arm_preset
-from host.controllers import CONTROLLERS
+from host.controllers import CONTROLLERS, SETPOINT_BUILTINS
 from host.run.loop import RunRecord
 from host.studies.compare import AMPLITUDES, RunSpec, matrix, scenario_toml, summarise
 
@@ -22,7 +22,8 @@ def test_full_matrix_covers_every_cell() -> None:
     specs = [s for s in matrix() if s.kind == "matrix"]
     presets = sum(
         len([p for p in ("paper", "tuned") if p in e.presets] or [e.default_preset])
-        for e in CONTROLLERS.values()
+        for name, e in CONTROLLERS.items()
+        if name not in SETPOINT_BUILTINS  # the paper's comparison: torque controllers
     )
     assert len(specs) == presets * 2 * 3 * 2
     assert len({s.run_id for s in specs}) == len(specs)
@@ -33,7 +34,9 @@ def test_full_matrix_covers_every_cell() -> None:
 def test_quick_matrix_is_the_headline_cell() -> None:
     specs = matrix(quick=True)
     assert {(s.case, s.amplitude, s.model_error) for s in specs} == {(2, "a2", 0.1)}
-    assert {s.controller for s in specs if s.kind == "matrix"} == set(CONTROLLERS)
+    assert {s.controller for s in specs if s.kind == "matrix"} == set(CONTROLLERS) - set(
+        SETPOINT_BUILTINS
+    )
 
 
 @pytest.mark.parametrize("case", [1, 2])

@@ -363,7 +363,10 @@ def test_checks_pass_fail_and_are_recorded(tmp_path: Path) -> None:
     assert m["deadline_miss_share"] == 0.0 and m["held_cycle_share"] == 0.0  # lockstep
     # the list of figures a check may name is the metrics' keys, no more, no fewer
     # (and "script", which a scripted run's metrics have: tests/test_script.py)
-    assert FIGURES | NOT_FIGURES == set(m) | {"script"} and not FIGURES & NOT_FIGURES
+    # and the feed-forward counts, which a setpoint controller's run has (test_setpoint_controllers)
+    setpoint_only = {"feedforward_limited_cycles", "feedforward_limited_share"}
+    assert FIGURES | NOT_FIGURES == set(m) | {"script"} | setpoint_only
+    assert not FIGURES & NOT_FIGURES
 
     bad = _play(tmp_path / "b", "--check", "cycles==300", "--check", "rms_cartesian_error_m<=0")
     assert bad.returncode == EXIT_CHECK_FAILED == 3, bad.stderr
