@@ -21,6 +21,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, fields
 from typing import Any
 
+from dbc.endpoints import VALUE_TYPES
 from firmware_model import Axis, AxisConfig
 from firmware_model.config import AxisConfigError
 
@@ -59,15 +60,7 @@ __all__ = [
     "write",
 ]
 
-_FORMATS = {
-    "float": "<f",
-    "bool": "<B",
-    "uint8": "<B",
-    "uint16": "<H",
-    "uint32": "<I",
-    "int32": "<i",
-    "uint64": "<Q",
-}
+_FORMATS = VALUE_TYPES  # ODrive's value types and their struct formats (dbc.endpoints)
 _FIELDS = frozenset(f.name for f in fields(AxisConfig))
 
 
