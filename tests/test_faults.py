@@ -478,10 +478,10 @@ def test_an_estimate_that_cannot_be_true_is_held_like_a_missing_one() -> None:
     neither can follow from the last estimate at under 100 rad/s, so both are held."""
     from types import SimpleNamespace
 
-    from host.run.loop import _Hold
+    from host.run.hold import FeedbackHold
 
     axis = SimpleNamespace(encoder_frames=1, encoder_time=0.0, node_id=0)
-    hold = _Hold(SimpleNamespace(axes=[axis]), RunSettings())  # type: ignore[arg-type]
+    hold = FeedbackHold(SimpleNamespace(axes=[axis]), RunSettings())  # type: ignore[arg-type]
     held = np.zeros((6, 1), dtype=np.int32)
     got = []
     for k, (pos, vel) in enumerate(

@@ -66,8 +66,6 @@ from host.run.script import Script, ScriptRun, script_summary
 
 __all__ = ["RunSettings", "RunRecord", "run_loop"]
 
-_Hold = FeedbackHold  # its name here before it had a module of its own (host/run/hold.py)
-
 SAMPLE_WAIT_S = 1.0
 """Lockstep: how long a scripted sample waits for the heartbeats it asked for (the emulator
 answers between steps at once; a lost answer leaves that node unseen for the cycle)."""
