@@ -234,9 +234,10 @@ def _args(
 
 
 def version_request(node_id: int) -> Frame:
-    """Get_Version asked as ODrive's ``can_param_access.py`` asks: a data frame of DLC 0
-    (the drive takes it as an RTR)."""
-    return Frame(arbitration_id(node_id, CMD_GET_VERSION), b"")
+    """Get_Version asked by RTR (DLC 8), as the host asks every Get_*: an ODrive answers it
+    as it answers ``can_param_access.py``'s DLC-0 data frame, and a bus log's data frames
+    all decode by the DBC."""
+    return Frame(arbitration_id(node_id, CMD_GET_VERSION), b"", is_remote=True, dlc=8)
 
 
 def decode_version(frame: Frame, node_id: int) -> DriveVersion | None:

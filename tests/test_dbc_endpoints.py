@@ -99,7 +99,7 @@ def test_an_unreadable_or_non_json_file_is_refused(tmp_path: Path) -> None:
 
 
 def test_get_version_request_and_reply() -> None:
-    assert version_request(3) == Frame(3 << 5, b"")  # can_param_access.py: DLC-0 data frame
+    assert version_request(3) == Frame(3 << 5, b"", is_remote=True, dlc=8)  # RTR
     reply = Frame(3 << 5, bytes([2, 6, 2, 0, 0, 6, 11, 0]))
     assert decode_version(reply, 3) == DriveVersion(3, "0.6.11", "6.2.0", 0)
     assert decode_version(reply, 4) is None

@@ -8,8 +8,7 @@ refused, in one line naming the node, the endpoint and both values, where its co
 contradicts the host's (a torque the host plans beyond what the drive gives, a watchdog the
 host expects but the drive has off, another torque constant). A drive without a matching
 table cannot be verified: the report says so and why, and nothing is written to it (another
-build's IDs name other parameters). Runs on the host's bus before the control client
-starts; see docs/drive-parameters.md.
+build's IDs name other parameters). Runs before the control client (docs/drive-parameters.md).
 """
 
 from __future__ import annotations
@@ -319,12 +318,13 @@ def check_drive_parameters(
             except EndpointTableError as exc:
                 raise ConfigError(f"node {d.node}: endpoints_json: {exc}") from None
         d.table = None if path is None else loaded[str(path)]
+        if d.table is None:  # nothing to match a version against: not asked
+            d.reason = "no endpoint table (endpoints_json) for this node"
+            continue
         with d.counting(sdo):
             d.version = sdo.ask(version_request(d.node), partial(decode_version, node_id=d.node))
         if d.version is None:
             d.reason = f"no Get_Version reply in {attempts} tries"
-        elif d.table is None:
-            d.reason = "no endpoint table (endpoints_json) for this node"
         else:
             d.reason = d.table.mismatch(d.version)
     for d in drives:  # read and check all: a refusal leaves every drive as it was
