@@ -279,7 +279,9 @@ def run_session(
             client.refuse_if_estopped()  # before a reset could restart the firmware
             params = None
             if b.attach:  # drives of someone else's: check their configuration (by SDO)
-                params = _check_parameters(client, bus, host, settings, log, notice)
+                # said on real drives, or where a table asked for it; always in metrics.json
+                say = notice if b.hardware or host.endpoint_tables else None
+                params = _check_parameters(client, bus, host, settings, log, say)
             if sim:  # reset first (it restarts the drives' firmware too), then bring up
                 client.sim_reset(ref.q[0] + np.asarray(initial_error), ref.dq[0], seed=0)
             q_arm, hold = _gravity_hold(client, host, sim)
