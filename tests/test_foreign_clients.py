@@ -180,7 +180,12 @@ async def _drive_with_odrive_can(bus: can.BusABC, watch: can.BusABC) -> dict[str
         await asyncio.sleep(0.1)
     end = time.monotonic()
     got["velocity_window"] = [f for f in feedback if f[0] > end - 1.0]
-    got["estimates"] = await drv.get_encoder_estimates()
+    # Estimates from the cyclic frames (the feedback callback, as odrive-can's examples read
+    # them), never by RTR: odrive-can queues every frame with the requested ID as an answer,
+    # so a cyclic estimate arriving beside the answer stays queued and becomes the answer to
+    # its next request (a race of the client's, with a real ODrive as here). Iq and the bus
+    # voltage are not cyclic in this scenario: their RTR answers are the only such frames.
+    got["estimates"] = {"Vel_Estimate": feedback[-1][2]}
     got["iq"] = await drv.get_iq()
     got["bus"] = await drv.get_bus_voltage_current()
     await drv.set_axis_state("IDLE")
@@ -199,7 +204,7 @@ async def _drive_with_odrive_can(bus: can.BusABC, watch: can.BusABC) -> dict[str
         drv.set_input_pos(target)
         await asyncio.sleep(2.5)
         drv.check_errors()
-        got["positions"].append((target, (await drv.get_encoder_estimates())["Pos_Estimate"]))
+        got["positions"].append((target, feedback[-1][1]))
     got["traj_done"] = (
         drv._last_heartbeat.data["Trajectory_Done_Flag"] if drv._last_heartbeat else None
     )
