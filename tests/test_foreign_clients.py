@@ -18,6 +18,7 @@ import signal
 import struct
 import subprocess
 import sys
+import threading
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -224,6 +225,29 @@ def _next_heartbeat_state(watch: can.BusABC, after: float) -> int | None:
     return None
 
 
+def _lines_of(proc: subprocess.Popen[str]) -> list[str]:
+    """The lines ``proc`` prints, collected by a thread as they come (the list grows)."""
+    lines: list[str] = []
+
+    def read() -> None:
+        assert proc.stdout is not None
+        for line in proc.stdout:
+            lines.append(line)
+
+    threading.Thread(target=read, daemon=True).start()
+    return lines
+
+
+def _wait_for_line(lines: list[str], text: str, timeout: float) -> bool:
+    """Whether a line containing ``text`` arrives within ``timeout`` s (a start timeout)."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if any(text in line for line in lines):
+            return True
+        time.sleep(0.05)
+    return False
+
+
 @pytest.mark.crossprocess
 def test_odrive_can_client_drives_canarm_drive(tmp_path: Path) -> None:
     """odrive-can's ODriveCAN on canarm_udp: closed loop reached, the measured velocity on
@@ -277,17 +301,20 @@ def test_odrive_can_cli_position_demo_and_inspect(tmp_path: Path) -> None:
     cli = [sys.executable, "-m", "odrive_can.cli"]
     with emulator(tmp_path, local) as summary_path:
         watch = can.Bus(interface="canarm_udp", channel=local.group, port=local.port)
+        demo = subprocess.Popen(
+            [*cli, "demo", "position", "--axis-id", "0", "--amplitude", "5"],
+            env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+        )  # fmt: skip
+        inspect = subprocess.Popen(
+            [*cli, "inspect"], env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+            text=True,
+        )  # fmt: skip
         try:
-            demo = subprocess.Popen(
-                [*cli, "demo", "position", "--axis-id", "0", "--amplitude", "5"],
-                env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-            )  # fmt: skip
-            inspect = subprocess.Popen(
-                [*cli, "inspect"], env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                text=True,
-            )  # fmt: skip
+            demo_lines = _lines_of(demo)
+            running = _wait_for_line(demo_lines, "Running position control", START_S)
+            assert running, "".join(demo_lines)  # it never saw a heartbeat, or never armed
             positions = []
-            until = time.monotonic() + 5.0  # its first setpoint holds 2 s + SETTLE_TIME 5 s
+            until = time.monotonic() + 3.0  # its first setpoint holds 2 s + SETTLE_TIME 5 s
             while time.monotonic() < until:
                 msg = watch.recv(5.0)
                 assert msg is not None
@@ -295,12 +322,16 @@ def test_odrive_can_cli_position_demo_and_inspect(tmp_path: Path) -> None:
                     positions.append(struct.unpack("<f", msg.data[:4])[0])
             for proc in (demo, inspect):
                 proc.send_signal(signal.SIGINT)
-            demo_out, _ = demo.communicate(timeout=60)
+            demo.wait(timeout=60)
             inspect_out, _ = inspect.communicate(timeout=60)
+            demo_out = "".join(demo_lines)
             state = _next_heartbeat_state(watch, after=time.monotonic())
         finally:
             watch.shutdown()
-    assert "Running position control" in demo_out, demo_out
+            for proc in (demo, inspect):
+                if proc.poll() is None:
+                    proc.kill()
+                    proc.wait(timeout=60)
     assert abs(positions[-1] - 5.0) < POS_TOL, positions[-20:]
     assert state == 1  # its finally: drv.stop()
     assert demo.returncode == 0 and inspect.returncode == 0, (demo_out, inspect_out)

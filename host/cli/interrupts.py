@@ -9,6 +9,8 @@ from typing import Any
 
 import click
 
+from host.drives.unsplit import interrupt
+
 __all__ = ["InterruptShield"]
 
 
@@ -53,7 +55,8 @@ class InterruptShield:
         if self.phase == "running":
             self.phase = "closing"
             _say("canarm: interrupted; closing the run safely")
-            raise KeyboardInterrupt
+            interrupt()  # now, or as the frame being sent or received is counted and logged
+            return
         if self.phase == "closing":
             _say("canarm: still closing the run safely (drives to IDLE, the emulator stopped)")
             return

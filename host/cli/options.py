@@ -17,6 +17,7 @@ from typing import Any
 
 import click
 
+from host.drives.unsplit import interrupt
 from host.errors import CanarmError
 
 __all__ = [
@@ -126,7 +127,7 @@ def prepare_out(out: Path) -> None:
 
 
 def _terminate(signum: int, frame: object) -> None:
-    raise KeyboardInterrupt  # a run stopped from outside ends like Ctrl-C: safely, results kept
+    interrupt()  # a run stopped from outside ends like Ctrl-C: safely, results kept
 
 
 @contextlib.contextmanager

@@ -35,6 +35,7 @@ from host.drives.keepalive import HOST_ALIVE_ID, KEEPALIVE_PERIOD_S, KeepAlive
 from host.drives.presence import PresenceWait
 from host.drives.protocol import DriveProtocol, TorqueNotEncoded
 from host.drives.stepwait import check_peer, wait_notice
+from host.drives.unsplit import UNSPLIT
 from host.errors import BusError, DriveNotFound
 
 __all__ = ["ArmClient", "AxisView", "ClientStats"]
@@ -72,9 +73,8 @@ class ArmClient:
         self._receive = proto.receive
         self._log = log
         self._log_queue: list[can.Message] = []
-        """Frames sent and received, in order, not yet handed to ``log``: written while the
-        client waits for the next frame (``poll``) or at ``flush_log``, so the log's line
-        formatting is never between a frame's arrival and the control loop's answer."""
+        """Frames sent and received, in order, not yet handed to ``log`` (written while the
+        client waits: the log's formatting is never between a frame and the loop's answer)."""
         self._channel_name = channel_name
         # Only a bus that hands our frames back needs them recorded (udp_multicast without
         # canarm's kernel echo filter does).
@@ -123,20 +123,21 @@ class ArmClient:
         cmsg.channel = self._channel_name
         cmsg.timestamp = time.time()
         lock = self._send_lock
-        try:
-            if lock is None:
-                self.bus.send(cmsg)
-            else:
-                with lock:
+        with UNSPLIT:  # sent, counted and logged together
+            try:
+                if lock is None:
                     self.bus.send(cmsg)
-        except can.CanError as exc:
-            self.stats.send_errors += 1
-            raise BusError(f"sending a frame failed: {exc}") from exc
-        self.stats.frames_sent += 1
-        if self._echo is not None:
-            self._echo.sent(frame.arbitration_id, frame.data, frame.is_remote)
-        if self._log is not None:
-            self._to_log(cmsg)
+                else:
+                    with lock:
+                        self.bus.send(cmsg)
+            except can.CanError as exc:
+                self.stats.send_errors += 1
+                raise BusError(f"sending a frame failed: {exc}") from exc
+            self.stats.frames_sent += 1
+            if self._echo is not None:
+                self._echo.sent(frame.arbitration_id, frame.data, frame.is_remote)
+            if self._log is not None:
+                self._to_log(cmsg)
 
     def _send_frames(self, frames: Sequence[Frame]) -> None:
         send = self._send_frame
@@ -157,9 +158,10 @@ class ArmClient:
         self._take_keepalives()
         queue, log = self._log_queue, self._log
         if queue and log is not None:
-            self._log_queue = []
-            for cmsg in queue:
-                log(cmsg)
+            with UNSPLIT:
+                self._log_queue = []
+                for cmsg in queue:
+                    log(cmsg)
 
     def poll(self, timeout: float) -> object | None:
         """Receive and handle at most one frame; return its decoded message (or None).
@@ -176,23 +178,22 @@ class ArmClient:
             raise BusError(f"receiving from the bus failed: {exc}") from exc
         if cmsg is None:
             return None
-        keepalive = self._keepalive
-        if keepalive is not None:
-            self._take_keepalives()  # logged in the order sent and received
-            if cmsg.arbitration_id == HOST_ALIVE_ID and bytes(cmsg.data[:4]) == keepalive.sender:
-                self.stats.echoes_dropped += 1  # our own keep-alive, back from the bus
+        with UNSPLIT:  # counted and logged together
+            keepalive, own = self._keepalive, False
+            if keepalive is not None:
+                self._take_keepalives()  # logged in the order sent and received
+                own = HOST_ALIVE_ID == cmsg.arbitration_id and cmsg.data[:4] == keepalive.sender
+            echo = self._echo
+            if not own and echo is not None:
+                own = echo.is_echo(cmsg.arbitration_id, bytes(cmsg.data), cmsg.is_remote_frame)
+            if own:
+                self.stats.echoes_dropped += 1  # our own frame (or keep-alive), back from the bus
                 return None
-        echo = self._echo
-        if echo is not None and echo.is_echo(
-            cmsg.arbitration_id, bytes(cmsg.data), cmsg.is_remote_frame
-        ):
-            self.stats.echoes_dropped += 1
-            return None
-        self.stats.frames_received += 1
-        if self._log is not None:
-            if self._channel_name is not None:
-                cmsg.channel = self._channel_name
-            self._to_log(cmsg)
+            self.stats.frames_received += 1
+            if self._log is not None:
+                if self._channel_name is not None:
+                    cmsg.channel = self._channel_name
+                self._to_log(cmsg)
         return self._receive(frame_from_message(cmsg), time.monotonic())
 
     def _pump_until(self, done: Callable[[], bool], timeout: float) -> bool:
@@ -491,7 +492,8 @@ class ArmClient:
         keepalive = self._keepalive
         if keepalive is None:
             return
-        for cmsg in keepalive.take_sent():
-            self.stats.frames_sent += 1
-            if self._log is not None:
-                self._to_log(cmsg)
+        with UNSPLIT:
+            for cmsg in keepalive.take_sent():
+                self.stats.frames_sent += 1
+                if self._log is not None:
+                    self._to_log(cmsg)
