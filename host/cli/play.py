@@ -399,6 +399,7 @@ def _play(o: PlayOptions) -> int:
                     o.out,
                     o.initial_error,
                     progress=tick,
+                    record_diagnostics=True,  # the controller's own signals, for run.mcap
                     log_format=o.log_format,
                     meanwhile=load_result_modules,
                     loop_ended=shield.closing,

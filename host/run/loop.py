@@ -64,7 +64,7 @@ from host.errors import CanarmError
 from host.run.hold import FeedbackHold
 from host.run.script import Script, ScriptRun, script_summary
 
-__all__ = ["RunSettings", "RunRecord", "run_loop"]
+__all__ = ["CycleObserver", "RunSettings", "RunRecord", "run_loop"]
 
 SAMPLE_WAIT_S = 1.0
 """Lockstep: how long a scripted sample waits for the heartbeats it asked for (the emulator
@@ -128,6 +128,8 @@ class RunRecord:
     """Everything recorded, one row per control cycle (rows beyond ``cycles`` unused)."""
 
     t: np.ndarray
+    wall_t: np.ndarray
+    """(N,) the wall clock (``time.time()``, s) at each cycle's start: the bus log's clock."""
     q_ref: np.ndarray
     dq_ref: np.ndarray
     q: np.ndarray
@@ -183,6 +185,7 @@ class RunRecord:
         z = lambda: np.full((n, 2), np.nan)  # noqa: E731
         return cls(
             t=np.zeros(n),
+            wall_t=np.full(n, np.nan),
             q_ref=z(),
             dq_ref=z(),
             q=z(),
@@ -198,6 +201,7 @@ class RunRecord:
         n = self.cycles
         return RunRecord(
             t=self.t[:n],
+            wall_t=self.wall_t[:n],
             q_ref=self.q_ref[:n],
             dq_ref=self.dq_ref[:n],
             q=self.q[:n],
@@ -227,6 +231,10 @@ class RunRecord:
         )
 
 
+CycleObserver = Callable[[RunRecord, int, ArmClient], None]
+"""What ``run_loop`` calls after each recorded cycle: (the record, the cycle's row, the client)."""
+
+
 def run_loop(
     client: ArmClient,
     controller: Controller,
@@ -236,6 +244,7 @@ def run_loop(
     progress: Callable[[int], None] | None = None,
     record_diagnostics: bool = False,
     truth_on_bus: bool = True,
+    observe: CycleObserver | None = None,
 ) -> RunRecord:
     """Run the control loop over the whole reference; never raises for run-time failures.
 
@@ -245,6 +254,9 @@ def run_loop(
     With ``truth_on_bus`` off (lockstep), the steps ask the emulator to keep their truth
     frames off the bus; the record's true state is NaN wherever none came over the bus,
     for the caller to fill from the emulator's truth record (``host.run.truth``).
+
+    ``observe(rec, k, client)`` is called once row ``k`` of the record is complete (the
+    live view); it must return at once and never raise.
     """
     n = len(ref.t)
     rec = RunRecord.empty(n)
@@ -279,6 +291,7 @@ def run_loop(
     q_true = np.zeros(2)
     dq_true = np.zeros(2)
     perf = time.perf_counter
+    wall = time.time
     last_start = None
     jitter: list[float] = []
     hold = FeedbackHold(client, settings)
@@ -300,6 +313,7 @@ def run_loop(
                 if last_start is not None:
                     jitter.append((now - last_start - dt) * 1e6)
                 last_start = now
+                rec.wall_t[k] = wall()
                 while client.poll(0.0) is not None:
                     pass
                 silent = client.stale_feedback(settings.feedback_timeout)
@@ -308,6 +322,8 @@ def run_loop(
                     break
                 if script is not None and script.watching(ref.t[k]):
                     script.observe(ref.t[k], client.axis_states())
+            if lockstep:
+                rec.wall_t[k] = wall()
             client.measured(q_meas, dq_meas)
             lost = hold.update(q_meas, dq_meas, rec.held[k])
             if lost is not None:
@@ -403,6 +419,8 @@ def run_loop(
             if fault is not None:
                 rec.stop("drive-fault", f"drive fault at t = {ref.t[k]:.3f} s: {fault}")
                 break
+            if observe is not None:
+                observe(rec, k, client)
             if progress is not None:
                 progress(k + 1)
             # The collector's turn (dbc.transport.gcpause): between steps in lockstep; in real time

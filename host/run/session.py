@@ -34,7 +34,7 @@ from host.drives.client import ArmClient, ClientStats
 from host.drives.params import DriveTargets, ParamsReport, check_drive_parameters
 from host.drives.spawn import EmulatorProcess, fresh_local_bus
 from host.errors import BusError, CanarmError
-from host.run.loop import RunRecord, RunSettings, run_loop
+from host.run.loop import CycleObserver, RunRecord, RunSettings, run_loop
 from host.run.plausibility import arming_check
 from host.run.rtsched import CpuWakeupLatency
 from host.run.truth import fill_truth, read_truth_record
@@ -200,6 +200,7 @@ def run_session(
     meanwhile: Callable[[], None] | None = None,
     loop_ended: Callable[[], None] | None = None,
     notice: Callable[[str], None] | None = _notice,
+    observe: CycleObserver | None = None,
 ) -> SessionResult:
     """Run once; raises CanarmError if the run cannot start, KeyboardInterrupt if stopped
     before it started. Failures during the run end it early and are in the record.
@@ -211,7 +212,8 @@ def run_session(
     called as soon as the control loop has ended, however it ended, before the drives are
     made safe and the bus and emulator are closed: a caller that must not lose the record
     to a second interrupt shields itself from then on (canarm play). ``notice`` gets the
-    lines that report a long lockstep wait for the emulator (default: stderr)."""
+    lines that report a long lockstep wait for the emulator (default: stderr). ``observe``
+    is the control loop's per-cycle observer (``host.run.loop.run_loop``)."""
     b = bus_choice
     sim = not b.hardware
     started = time.monotonic()
@@ -314,6 +316,7 @@ def run_session(
                     progress=progress,
                     record_diagnostics=record_diagnostics,
                     truth_on_bus=truth_record is None,
+                    observe=observe,
                 )
             if check is not None:
                 rec.arming = check.summary()
