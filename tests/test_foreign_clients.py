@@ -210,17 +210,18 @@ async def _drive_with_odrive_can(bus: can.BusABC, watch: can.BusABC) -> dict[str
         drv._last_heartbeat.data["Trajectory_Done_Flag"] if drv._last_heartbeat else None
     )
     drv.stop()  # Set_Axis_State IDLE
-    got["state_after_stop"] = _next_heartbeat_state(watch, after=time.monotonic() + 0.2)
+    got["state_after_stop"] = _next_heartbeat_state(watch, after=time.time() + 0.2)
     return got
 
 
 def _next_heartbeat_state(watch: can.BusABC, after: float) -> int | None:
-    """Node 0's state in the first heartbeat received after ``after`` (monotonic)."""
-    for _ in range(10_000):
+    """Node 0's state in the first heartbeat that reached ``watch`` after ``after`` (wall
+    clock, ``time.time()``: frames queued in its socket meanwhile carry their arrival time)."""
+    for _ in range(100_000):
         msg = watch.recv(5.0)
         if msg is None:
             return None
-        if msg.arbitration_id == 0x001 and time.monotonic() > after:
+        if msg.arbitration_id == 0x001 and msg.timestamp > after:
             return int(msg.data[4])
     return None
 
@@ -325,7 +326,7 @@ def test_odrive_can_cli_position_demo_and_inspect(tmp_path: Path) -> None:
             demo.wait(timeout=60)
             inspect_out, _ = inspect.communicate(timeout=60)
             demo_out = "".join(demo_lines)
-            state = _next_heartbeat_state(watch, after=time.monotonic())
+            state = _next_heartbeat_state(watch, after=time.time())
         finally:
             watch.shutdown()
             for proc in (demo, inspect):
