@@ -113,10 +113,10 @@ def test_a_frame_interrupted_as_it_is_logged_is_counted_and_logged() -> None:
     try:
         client = ArmClient(host_bus, HostConfig().joints, log=log)
         beat = Codec().encode(Heartbeat(0, 0, 8, 0, False))
+        frame = can.Message(arbitration_id=beat.arbitration_id, data=beat.data)
+        frame.is_extended_id = False
         for _ in range(3):
-            drive_bus.send(
-                can.Message(arbitration_id=beat.arbitration_id, data=beat.data, is_extended_id=False)
-            )
+            drive_bus.send(frame)
         for _ in range(3):
             assert client.poll(1.0) is not None
         with pytest.raises(KeyboardInterrupt):
