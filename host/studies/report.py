@@ -26,6 +26,7 @@ from host.studies.compare.matrix import (
 from host.studies.inputs import PAPER, StudyInputs
 from host.studies.report_figures import figures, window_text
 from host.studies.runner import UNSTABLE_ERROR_M, WINDOW_S
+from host.studies.view_links import VIEW_NOTE, view_link
 
 __all__ = ["write_report", "PAPER_REPORTED_M"]
 
@@ -48,7 +49,15 @@ def _f(value: Any, scale: float = 1.0, digits: int = 3) -> str:
     return f"{float(value) * scale:.{digits}f}"
 
 
-def _table(rows: Sequence[dict[str, Any]], smc_tv: float | None = None) -> list[str]:
+def _label(row: dict[str, Any], out: Path | None) -> str:
+    """The row's label, linked to its run's view if the run kept a trace."""
+    link = view_link(out, str(row.get("run_id"))) if out is not None else None
+    return f"[{row_label(row)}]({link})" if link else row_label(row)
+
+
+def _table(
+    rows: Sequence[dict[str, Any]], smc_tv: float | None = None, out: Path | None = None
+) -> list[str]:
     head = (
         "| controller | status | RMS e_x (mm) | max e_x (mm) | RMS e_x full (mm) | "
         "TV rate (N·m/s) | HF power > 10 Hz | RMS τ (N·m) | in layer | step (µs) |"
@@ -60,7 +69,7 @@ def _table(rows: Sequence[dict[str, Any]], smc_tv: float | None = None) -> list[
         if smc_tv and tv not in (None, "") and not math.isnan(float(tv)):
             tv_text += f" ({float(tv) / smc_tv:.3g}× smc)"
         lines.append(
-            f"| {row_label(r)} | {r['status']} | {_f(r.get('rms_cartesian_error_m'), 1e3)} | "
+            f"| {_label(r, out)} | {r['status']} | {_f(r.get('rms_cartesian_error_m'), 1e3)} | "
             f"{_f(r.get('max_cartesian_error_m'), 1e3)} | "
             f"{_f(r.get('rms_cartesian_error_full_m'), 1e3)} | {tv_text} | "
             f"{_f(r.get('hf_torque_power_fraction'), 1.0, 3)} | "
@@ -220,6 +229,8 @@ def write_report(
         "time of the host's measurement read-out plus controller step, measured under the "
         "compare's own parallel load.",
         "",
+        VIEW_NOTE.format(out=out),
+        "",
         "## Headline: case 2, a2 = 2.285, model error 0.1",
         "",
     ]
@@ -230,7 +241,7 @@ def write_report(
         if r["controller"] == "smc" and r.get("torque_tv_rate_nm_s") not in (None, "")
     ]
     smc_tv = float(smc[0]["torque_tv_rate_nm_s"]) if smc else None
-    lines += _table(head, smc_tv)
+    lines += _table(head, smc_tv, out)
     if inputs.is_paper:  # the paper's numbers are of its own world, path and arm only
         lines += _against_paper(head)
     lines += ["", "## Where each controller wins and loses", ""]
@@ -270,7 +281,7 @@ def write_report(
             {**r, "preset": names.get(r.get("overrides", ""), r.get("overrides", ""))}
             for r in ablations
         ]
-        lines += _table(rows_ab)
+        lines += _table(rows_ab, out=out)
     lines += ["", "## All cells", ""]
     for case in CASES:
         for amp in AMPLITUDES:
@@ -279,7 +290,7 @@ def write_report(
                 if not cell:
                     continue
                 lines += [f"### case {case}, {amp} = {AMPLITUDES[amp]}, model error {me:g}", ""]
-                lines += _table(cell)
+                lines += _table(cell, out=out)
                 lines.append("")
     lines += ["## Figures", ""]
     for name, caption in figures(out, rows, arm, window):

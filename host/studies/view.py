@@ -140,7 +140,9 @@ def load_run_dir(run_dir: Path, host_config: Path | None = None) -> RunView:
     an empty or unreadable one)."""
     trace = run_dir / "trace.csv"
     if not trace.is_file():
-        raise ViewError(f"{run_dir} is not a run directory: it has no trace.csv")
+        raise ViewError(
+            f"{run_dir} is neither a run directory (no trace.csv) nor a study folder (no runs/)"
+        )
     try:
         cols = read_trace(trace)
     except (OSError, ValueError, IndexError) as exc:

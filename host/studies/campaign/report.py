@@ -11,6 +11,7 @@ from typing import Any
 
 from host.studies.campaign.runs import CONTROLLER, FOLLOWING_ERROR_RAD, SURVIVE_ERROR_M, TRAJECTORY
 from host.studies.inputs import PAPER, StudyInputs
+from host.studies.view_links import VIEW_NOTE, view_link
 
 __all__ = ["write_report"]
 
@@ -67,9 +68,12 @@ def write_report(
         "degraded: completed outside the bound with nothing noticing; crashed: anything "
         "else. Times in simulated seconds from the onset; errors of the true arm state.",
         "",
+        VIEW_NOTE.format(out=out),
+        "",
         "| fault | level | mode | status | detect (ms) | safe (ms) | RMS e_x (mm) | "
-        "max e_x (mm) | RMS vs fault-free | frames lost | injected | held cycles | retries |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "max e_x (mm) | RMS vs fault-free | frames lost | injected | held cycles | retries | "
+        "view |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         ratio = r.get("rms_ratio")
@@ -85,6 +89,7 @@ def write_report(
             f"{ratio:.2f}×" if ratio is not None else "–",
             *(_fmt(r.get(k)) for k in ("frames_lost", "faults_injected", "held_cycles")),
             _fmt(r.get("step_retries")),
+            f"[view]({link})" if (link := view_link(out, r["run_id"])) else "–",
         ]
         lines.append("| " + " | ".join(str(c) for c in cells) + " |")
     stops = [r for r in rows if r.get("stop_reason")]
