@@ -281,7 +281,7 @@ def test_a_studys_report_links_each_run_to_its_view(tmp_path: Path) -> None:
     assert row.endswith(f"| [view]({link}) |")
     crashed = next(line for line in report.splitlines() if line.startswith("| delay "))
     assert crashed.endswith("| – |")  # no trace kept: no link
-    assert f"`canarm view {study}` writes them" in report
+    assert "which `canarm view` of this report's folder writes" in report
     assert report.count("\n| ") == 3  # the header and the two runs: no line more
 
     res = _canarm("view", str(study))

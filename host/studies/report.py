@@ -229,7 +229,7 @@ def write_report(
         "time of the host's measurement read-out plus controller step, measured under the "
         "compare's own parallel load.",
         "",
-        VIEW_NOTE.format(out=out),
+        VIEW_NOTE,
         "",
         "## Headline: case 2, a2 = 2.285, model error 0.1",
         "",

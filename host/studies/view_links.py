@@ -15,10 +15,10 @@ __all__ = ["VIEW_DIR", "VIEW_NOTE", "VIEW_REPORT", "study_view_dir", "view_link"
 VIEW_DIR = "view"
 VIEW_REPORT = "report.html"
 VIEW_NOTE = (
-    "Each run's link opens its view (animation and interactive plots); `canarm view {out}` "
-    "writes them."
+    "Each run's link opens its view (animation and interactive plots), which `canarm view` "
+    "of this report's folder writes; a run that kept no trace has none."
 )
-"""What a study report says of its links (format with the study's folder)."""
+"""What a study report says of its links."""
 
 
 def study_view_dir(study: Path, run_id: str) -> Path:

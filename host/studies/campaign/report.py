@@ -68,7 +68,7 @@ def write_report(
         "degraded: completed outside the bound with nothing noticing; crashed: anything "
         "else. Times in simulated seconds from the onset; errors of the true arm state.",
         "",
-        VIEW_NOTE.format(out=out),
+        VIEW_NOTE,
         "",
         "| fault | level | mode | status | detect (ms) | safe (ms) | RMS e_x (mm) | "
         "max e_x (mm) | RMS vs fault-free | frames lost | injected | held cycles | retries | "
