@@ -12,7 +12,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import shutil
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -324,14 +324,14 @@ def _limits(points: Sequence[np.ndarray], reach: float) -> tuple[tuple[float, fl
 
 
 def write_animation(view: RunView, path: Path, options: ViewOptions) -> tuple[FramePlan, Path]:
-    """The arm's motion as ``path`` (GIF by Pillow, MP4 by ffmpeg): both links from the drawn
-    angles, the reference path, the end effector's path so far, the Cartesian error and the
-    simulated time of each frame."""
+    """The arm's motion as ``path`` (GIF by Pillow, MP4 by matplotlib's ffmpeg writer): both
+    links from the drawn angles, the reference path, the end effector's path so far, the
+    Cartesian error and the simulated time of each frame."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from matplotlib.animation import FFMpegWriter, PillowWriter
+    from matplotlib.animation import FFMpegWriter
 
     if options.fmt == "mp4" and shutil.which("ffmpeg") is None:
         raise ViewError("--format mp4 needs an ffmpeg program on PATH; none found (use gif)")
@@ -349,25 +349,67 @@ def write_animation(view: RunView, path: Path, options: ViewOptions) -> tuple[Fr
     ax.set(xlim=xlim, ylim=ylim, xlabel="x [m]", ylabel="y [m]", aspect="equal")
     ax.set_title(f"{view.name}: {view.metrics.get('controller', '')}", fontsize=10)
     ax.plot(ref[:, 0], ref[:, 1], "-", color="tab:red", lw=4, alpha=0.3, label="reference")
-    (trail,) = ax.plot([], [], "-", color="tab:blue", lw=1.0, label="end effector")
-    (links,) = ax.plot([], [], "-o", color="0.2", lw=3, ms=5, label="arm")
+    gif = options.fmt == "gif"  # drawn over a saved background: only what moves, each frame
+    (trail,) = ax.plot([], [], "-", color="tab:blue", lw=1.0, label="end effector", animated=gif)
+    (links,) = ax.plot([], [], "-o", color="0.2", lw=3, ms=5, label="arm", animated=gif)
     text = ax.text(0.02, 0.97, "", transform=ax.transAxes, va="top", fontsize=9, family="monospace")
+    text.set_animated(gif)
     ax.legend(loc="lower right", fontsize=8)
-    # matplotlib's writers take a float fps (Pillow: 1000 / fps ms a frame); its stubs say int
-    writer = (PillowWriter if options.fmt == "gif" else FFMpegWriter)(fps=plan.fps)  # type: ignore[arg-type]
     stride = max(1, len(view.t_s) // 4000)  # the trail: at most ~4000 points drawn
+
+    def show(k: int) -> None:
+        trail.set_data(tip[: k + 1 : stride, 0], tip[: k + 1 : stride, 1])
+        links.set_data([0.0, elbow[k, 0], tip[k, 0]], [0.0, elbow[k, 1], tip[k, 1]])
+        label = " (measured angles)" if measured[k] else ""
+        text.set_text(f"t = {view.t_s[k]:6.2f} s\n|e| = {err_mm[k]:7.2f} mm{label}")
+
     try:
-        with writer.saving(fig, str(path), dpi=100):
-            for k in plan.indices:
-                k = int(k)
-                trail.set_data(tip[: k + 1 : stride, 0], tip[: k + 1 : stride, 1])
-                links.set_data([0.0, elbow[k, 0], tip[k, 0]], [0.0, elbow[k, 1], tip[k, 1]])
-                label = " (measured angles)" if measured[k] else ""
-                text.set_text(f"t = {view.t_s[k]:6.2f} s\n|e| = {err_mm[k]:7.2f} mm{label}")
-                writer.grab_frame()
+        if gif:
+            _write_gif(fig, (trail, links, text), show, plan, path)
+        else:
+            # matplotlib's writers take a float fps (1000 / fps ms a frame); its stubs say int
+            writer = FFMpegWriter(fps=plan.fps)  # type: ignore[arg-type]
+            with writer.saving(fig, str(path), dpi=100):
+                for k in plan.indices:
+                    show(int(k))
+                    writer.grab_frame()
     finally:
         plt.close(fig)
     return plan, path
+
+
+def _write_gif(
+    fig: Any, moving: Sequence[Any], show: Callable[[int], None], plan: FramePlan, path: Path
+) -> None:
+    """The frames as a GIF: the still figure drawn once, each frame only its ``moving``
+    artists over it; every frame on one 64-colour palette (that of the last frame, whose
+    trail is the whole path), so colours do not flicker and no frame is held as RGBA."""
+    from PIL import Image
+
+    canvas = fig.canvas
+    canvas.draw()
+    still = canvas.copy_from_bbox(fig.bbox)
+    size = canvas.get_width_height()
+
+    def render(k: int) -> Any:
+        show(k)
+        canvas.restore_region(still)
+        for artist in moving:
+            fig.axes[0].draw_artist(artist)
+        return Image.frombuffer("RGBA", size, canvas.buffer_rgba()).convert("RGB")
+
+    palette = render(int(plan.indices[-1])).quantize(colors=64)
+    frames = [
+        render(int(k)).quantize(palette=palette, dither=Image.Dither.NONE) for k in plan.indices
+    ]
+    frames[0].save(
+        path,
+        format="GIF",
+        save_all=True,
+        append_images=frames[1:],
+        duration=round(1000 / plan.fps),
+        loop=0,
+    )
 
 
 # --- everything ---------------------------------------------------------------------------
