@@ -348,3 +348,44 @@ def test_view_of_a_fault_campaign_through_the_bench(tmp_path: Path) -> None:
     assert res.returncode == 0, res.stderr
     assert "10 frames" in res.stdout  # 0.5 s x 20 fps
     _assert_no_empty_axes((out / link).read_text(encoding="utf-8"), {"joint 1", "end effector"})
+
+
+def _run_log(path: Path, n: int) -> None:
+    """A ``run.mcap`` with host.run.channels' topics: /arm/state (joint 2 held on cycles
+    300-309) and a controller's diagnostics (a scalar and a joint-wise pair)."""
+    from mcap.writer import Writer
+
+    from host.run.channels import TOPIC_STATE, controller_topic, schema
+
+    with open(path, "wb") as fh:
+        w = Writer(fh)
+        w.start()
+        state_schema = json.dumps(schema(TOPIC_STATE)).encode()
+        state = w.register_channel(
+            TOPIC_STATE, "json", w.register_schema("state", "jsonschema", state_schema)
+        )
+        ctrl = w.register_channel(
+            controller_topic("ctpd"), "json", w.register_schema("ctpd", "jsonschema", b"{}")
+        )
+        for k in range(n):
+            t_ns = k * 1_000_000
+            held = k - 299 if 300 <= k < 310 else 0
+            msg = {"t": k * PERIOD_S, "q1": 0.0, "held1": 0, "held2": held}
+            w.add_message(state, t_ns, json.dumps(msg).encode(), t_ns)
+            diag = {"t": k * PERIOD_S, "s_norm": math.sin(k / 100), "u_1": 1.0, "u_2": None}
+            w.add_message(ctrl, t_ns, json.dumps(diag).encode(), t_ns)
+        w.finish()
+
+
+def test_the_run_log_adds_the_held_feedback_and_the_diagnostics(tmp_path: Path) -> None:
+    run = _synthetic_run(tmp_path / "run", duration_s=0.5)
+    _run_log(run / "run.mcap", 500)
+    res = _canarm("view", str(run))
+    assert res.returncode == 0, res.stderr
+    page = (run / "view" / "report.html").read_text(encoding="utf-8")
+    assert "no run.mcap" not in page and "cannot be read" not in page
+    # u_2 is all null: its panel would be empty, and is left out (said so)
+    _assert_no_empty_axes(page, {"held feedback", "ctpd.s_norm", "ctpd.u_1"})
+    assert "no finite data for ctpd.u_2 (left out)" in page
+    held = next(d for data, _ in _plotly_figures(page) for d in data if d.get("name") == "joint 2")
+    assert _decode(held["y"]).max() == 10 and np.count_nonzero(_decode(held["y"])) == 10
