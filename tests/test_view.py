@@ -347,7 +347,9 @@ def test_view_of_a_fault_campaign_through_the_bench(tmp_path: Path) -> None:
     res = _canarm("view", str(out))
     assert res.returncode == 0, res.stderr
     assert "10 frames" in res.stdout  # 0.5 s x 20 fps
-    _assert_no_empty_axes((out / link).read_text(encoding="utf-8"), {"joint 1", "end effector"})
+    page = (out / link).read_text(encoding="utf-8")
+    _assert_no_empty_axes(page, {"joint 1", "end effector"})
+    assert "the arm the run recorded (the default host config: links 1 m and 1 m)" in page
 
 
 def _run_log(path: Path, n: int) -> None:
