@@ -178,6 +178,7 @@ class AT2FSMC:
         self._s = (0.0, 0.0)
         self._layer = (True, True)
         self._dt: float | None = None
+        self._diag_calls = 0
 
     def _coefficients(self, dt: float) -> None:
         self._dt = dt
@@ -270,13 +271,37 @@ class AT2FSMC:
         self._layer = (abs(s1) <= psi1, abs(s2) <= psi2)
         return tau
 
+    FUZZY_EVERY = 20
+    """Every this many ``diagnostics()`` calls (cycles) it also gives the fuzzy system's
+    per-rule signals (``fuzzy/...``): 50 Hz at 1 kHz, within run.mcap's size budget."""
+
     def diagnostics(self) -> dict[str, np.ndarray]:
-        return {
+        """The last cycle's internal signals (called after ``step`` when a run records them;
+        computed here only, so ``step`` pays nothing): s, ṡ_f, ψ, u_r, K̄ per joint; every
+        ``FUZZY_EVERY``-th call also, under ``fuzzy/``, the inputs x (joint, input), the
+        rules' lower/upper firing strengths f_lo/f_hi (joint, rule), the consequents q_hat
+        (joint, rule) and the type-reduced interval y_l/y_r with the consequents after
+        the cycle's adaptation."""
+        out = {
             "psi": self.psi,
             "k_bar": np.max(np.abs(self._q_hat), axis=1),
             "u_r": self.u_r,
             "s": self.s,
+            "sdot_f": np.array(self._sdot_f),
         }
+        calls = self._diag_calls
+        self._diag_calls = calls + 1
+        if calls % self.FUZZY_EVERY == 0:
+            x = np.array(self._x)
+            f_lo, f_hi = self.fls.firing(x)
+            fls_out = self.fls.evaluate(x, self._q_hat)
+            out["fuzzy/x"] = x
+            out["fuzzy/f_lo"] = np.asarray(f_lo)
+            out["fuzzy/f_hi"] = np.asarray(f_hi)
+            out["fuzzy/q_hat"] = np.array(self._q_hat)
+            out["fuzzy/y_l"] = np.asarray(fls_out.y_l, dtype=float)
+            out["fuzzy/y_r"] = np.asarray(fls_out.y_r, dtype=float)
+        return out
 
 
 PRESETS: dict[str, AT2FSMCConfig] = {

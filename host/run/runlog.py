@@ -1,0 +1,339 @@
+"""``run.mcap``: one MCAP file per run, everything Foxglove or PlotJuggler needs to look at it.
+
+Written after the run from its record and its bus log (so it costs the control loop
+nothing), zstd chunks, every channel JSON with a JSON schema (each field's unit in its
+description): ``/can/frames`` (every frame of the bus log, as python-can's ``.mcap`` format:
+dbc.transport.mcap), the decoded DBC topics (host.run.can_topics), the per-cycle topics of
+host.run.channels (``/arm/state`` ...), the controller's diagnostics (``/controller/NAME``,
+a ``SUB/field`` diagnostic on ``/controller/NAME/SUB`` at the cycles it was recorded),
+``/drives/state`` at each heartbeat, ``/faults`` (the emulator's summary) and ``/run/info``;
+the run's metadata also as MCAP Metadata records.
+
+Timelines: log_time is simulated time, anchored at the wall clock of the run's first cycle
+(log_time = wall_t[0] + t_sim, ns); publish_time is the wall clock at which the host sent,
+received or recorded it. A bus frame's simulated time comes from its wall timestamp through
+the cycles' wall clocks (``RunRecord.wall_t``): in cycle k, t_k + min(wall - wall_t[k],
+0.999 period); before the first cycle or after the last, its offset from that cycle.
+"""
+
+from __future__ import annotations
+
+import heapq
+import json
+import os
+import platform
+from collections.abc import Iterable, Iterator, Mapping, Sequence
+from dataclasses import dataclass
+from importlib.metadata import PackageNotFoundError, version
+from pathlib import Path
+from typing import Any
+
+import can
+import numpy as np
+from mcap.writer import CompressionType, Writer
+
+from dbc.transport.mcap import FRAME_SCHEMA, FRAME_SCHEMA_NAME, FRAMES_TOPIC, frame_json
+from host.run import channels
+from host.run.can_topics import DecodedTopics, decoded_schema
+from host.run.loop import RunRecord
+
+__all__ = [
+    "FAULTS_TOPIC",
+    "RUN_INFO_TOPIC",
+    "RUN_MCAP",
+    "Timeline",
+    "library_versions",
+    "write_run_mcap",
+]
+
+RUN_MCAP = "run.mcap"
+FAULTS_TOPIC = "/faults"
+RUN_INFO_TOPIC = "/run/info"
+
+# One item to write: (log_time ns, order, publish_time ns, topic, schema maker, data).
+_Item = tuple[int, int, int, str, Any, bytes]
+
+
+@dataclass(frozen=True, slots=True)
+class Timeline:
+    """The run's two clocks: simulated time (t_k, s) and each cycle's wall clock (s)."""
+
+    t: np.ndarray
+    wall: np.ndarray
+    period_s: float
+    anchor_ns: int
+    """log_time of simulated time 0: the first cycle's wall clock, ns."""
+
+    @classmethod
+    def of(cls, rec: RunRecord, period_s: float, fallback_wall_s: float) -> Timeline:
+        n = rec.cycles
+        wall = np.asarray(rec.wall_t[:n], dtype=float)
+        t = np.asarray(rec.t[:n], dtype=float)
+        start = float(wall[0] - t[0]) if n and np.isfinite(wall[0]) else fallback_wall_s
+        return cls(t, wall, period_s, round(start * 1e9))
+
+    def log_ns(self, t_sim_s: float) -> int:
+        return self.anchor_ns + round(t_sim_s * 1e9)
+
+    def sim_times(self, walls_s: np.ndarray) -> np.ndarray:
+        """Simulated times (s) of wall-clock instants (s), by the cycle each falls in."""
+        n = len(self.wall)
+        if n == 0:
+            return walls_s - self.anchor_ns * 1e-9
+        k = np.searchsorted(self.wall, walls_s, side="right") - 1
+        kk = np.clip(k, 0, n - 1)
+        off = walls_s - self.wall[kk]
+        free = (k < 0) | (k >= n - 1)
+        return np.asarray(self.t[kk] + np.where(free, off, np.minimum(off, 0.999 * self.period_s)))
+
+
+def library_versions() -> dict[str, str]:
+    """The versions of canarm and the packages a run's numbers depend on."""
+    out = {"python": platform.python_version()}
+    for name in ("canarm", "python-can", "numpy", "pymunk", "cantools", "mcap"):
+        try:
+            out[name] = version(name)
+        except PackageNotFoundError:
+            out[name] = "not installed"
+    return out
+
+
+def write_run_mcap(
+    path: Path,
+    rec: RunRecord,
+    *,
+    bus_log: Path | None,
+    metadata: Mapping[str, Mapping[str, Any]],
+    emulator_summary: Mapping[str, Any] | None,
+    node_ids: Sequence[int],
+    controller: str,
+    period_s: float,
+) -> dict[str, Any]:
+    """Write ``path`` (atomically: a partial file never stays); returns what it holds
+    (counts, also written as its ``run_mcap`` metadata). ``metadata``: name -> record of
+    the MCAP Metadata records (values made strings), also the ``/run/info`` message.
+    Raises OSError (the file cannot be written) or ValueError (the bus log cannot be read)."""
+    frames = _read_bus_log(bus_log) if bus_log is not None else []
+    first_frame = float(frames[0].timestamp) if frames else 0.0
+    line = Timeline.of(rec, period_s, first_frame)
+    decoder = DecodedTopics()
+    counts: dict[str, Any] = {"frames": len(frames), "cycles": rec.cycles}
+    sources = [
+        _frame_items(frames, line, decoder, node_ids),
+        _cycle_items(rec, line, controller),
+        _fault_items(emulator_summary, line),
+        _info_items(metadata, line),
+    ]
+    part = path.with_name(path.name + ".part")
+    try:
+        with open(part, "wb") as fh:
+            writer = Writer(fh, compression=CompressionType.ZSTD)
+            writer.start(profile="", library=_library())
+            per_topic = _write_items(writer, heapq.merge(*sources, key=lambda x: (x[0], x[1])))
+            counts.update(decoder.counts)
+            counts["decoded_signals"] = decoder.signals
+            counts["messages"] = sum(per_topic.values())
+            counts["topics"] = len(per_topic)
+            for name, record in metadata.items():
+                writer.add_metadata(name, {str(k): _text(v) for k, v in record.items()})
+            writer.add_metadata("run_mcap", {k: _text(v) for k, v in counts.items()})
+            writer.finish()
+        os.replace(part, path)
+    except BaseException:
+        part.unlink(missing_ok=True)
+        raise
+    return counts
+
+
+def _library() -> str:
+    try:
+        return f"canarm {version('canarm')}"
+    except PackageNotFoundError:
+        return "canarm"
+
+
+def _text(value: Any) -> str:
+    return value if isinstance(value, str) else json.dumps(value, default=str)
+
+
+def _read_bus_log(path: Path) -> list[can.Message]:
+    try:
+        with can.LogReader(str(path)) as reader:
+            return list(reader)
+    except (OSError, ValueError) as exc:
+        raise ValueError(f"cannot read the bus log {path.name}: {exc}") from None
+
+
+def _write_items(writer: Writer, items: Iterable[_Item]) -> dict[str, int]:
+    """Register each topic as it first comes; every message gets its channel's count."""
+    ids: dict[str, int] = {}
+    seq: dict[str, int] = {}
+    for log_ns, _order, pub_ns, topic, schema, data in items:
+        cid = ids.get(topic)
+        if cid is None:
+            title, body = schema() if callable(schema) else schema
+            sid = writer.register_schema(title, "jsonschema", json.dumps(body).encode())
+            cid = ids[topic] = writer.register_channel(topic, "json", sid)
+            seq[topic] = 0
+        writer.add_message(cid, log_ns, data, pub_ns, seq[topic])
+        seq[topic] += 1
+    return seq
+
+
+def _dumps(obj: Any) -> bytes:
+    return json.dumps(obj, separators=(",", ":"), allow_nan=False).encode()
+
+
+def _frame_items(
+    frames: list[can.Message], line: Timeline, decoder: DecodedTopics, node_ids: Sequence[int]
+) -> Iterator[_Item]:
+    """``/can/frames``, the decoded topics and ``/drives/state``, frame by frame."""
+    if not frames:
+        return
+    walls = np.array([float(m.timestamp) for m in frames])
+    sims = np.round(line.sim_times(walls), 6)  # to the µs, the bus log's resolution
+    frame_schema = (FRAME_SCHEMA_NAME, FRAME_SCHEMA)
+    drives_schema = ("canarm.drives.state", channels.drives_schema(node_ids))
+    states: dict[int, Any] = {node: None for node in node_ids}
+    for i, msg in enumerate(frames):
+        t = float(sims[i])
+        log_ns = line.log_ns(t)
+        pub_ns = round(float(walls[i]) * 1e9)
+        yield log_ns, 0, pub_ns, FRAMES_TOPIC, frame_schema, frame_json(msg)
+        decoded = decoder.decode(msg)
+        if decoded is None:
+            continue
+        head = f'{{"t":{t!r},"is_rx":{str(msg.is_rx).lower()}'
+        body = (head + ("," + decoded.json_fields if decoded.json_fields else "") + "}").encode()
+        message, topic = decoded.message, decoded.topic
+        yield (
+            log_ns, 0, pub_ns, topic,
+            lambda m=message, tp=topic: ("canarm" + tp.replace("/", "."), decoded_schema(m, tp)),
+            body,
+        )  # fmt: skip
+        if decoded.heartbeat is not None and decoded.heartbeat[0] in states:
+            states[decoded.heartbeat[0]] = decoded.heartbeat[1]
+            yield (
+                log_ns, 0, pub_ns, channels.TOPIC_DRIVES, drives_schema,
+                _dumps(channels.drives_message(t, states)),
+            )  # fmt: skip
+
+
+def _cycle_items(rec: RunRecord, line: Timeline, controller: str) -> Iterator[_Item]:
+    """The per-cycle topics and the controller's diagnostics, cycle by cycle."""
+    cycle_schemas = {tp: (f"canarm{tp.replace('/', '.')}", channels.schema(tp)) for tp in
+                     channels.CYCLE_TOPICS}  # fmt: skip
+    groups = _diagnostic_groups(rec.diagnostics, controller)
+    for k in range(rec.cycles):
+        t = float(rec.t[k])
+        log_ns = line.log_ns(t)
+        wall = float(rec.wall_t[k])
+        pub_ns = round(wall * 1e9) if np.isfinite(wall) else log_ns
+        for topic, msg in channels.cycle_messages(rec, k).items():
+            yield log_ns, 1, pub_ns, topic, cycle_schemas[topic], _dumps(msg)
+        for topic, (schema, values, every) in groups.items():
+            if every is not None and not _recorded(values, k):
+                continue
+            yield log_ns, 1, pub_ns, topic, schema, _dumps(channels.controller_message(t, values, k))
+
+
+def _diagnostic_groups(
+    diagnostics: Mapping[str, np.ndarray], controller: str
+) -> dict[str, tuple[tuple[str, dict[str, Any]], dict[str, np.ndarray], int | None]]:
+    """Topic -> (schema, arrays, decimated?) of the diagnostics: ``SUB/name`` keys go to
+    ``/controller/NAME/SUB``, written only at the cycles they were recorded (not NaN)."""
+    by_topic: dict[str, dict[str, np.ndarray]] = {}
+    for key, arr in diagnostics.items():
+        sub, _, name = key.rpartition("/")
+        topic = channels.controller_topic(controller) + (f"/{sub}" if sub else "")
+        by_topic.setdefault(topic, {})[name] = arr
+    out: dict[str, Any] = {}
+    for topic, values in by_topic.items():
+        shapes = {name: tuple(np.shape(arr)[1:]) for name, arr in values.items()}
+        label = topic.removeprefix("/controller/").replace("/", ".")
+        schema = channels.controller_schema(label, shapes)
+        sub_topic = topic != channels.controller_topic(controller)
+        if sub_topic:
+            schema["description"] = (
+                f"{label}: written at the cycles the controller recorded it (decimated)"
+            )
+        out[topic] = ((schema["title"], schema), values, 1 if sub_topic else None)
+    return out
+
+
+def _recorded(values: Mapping[str, np.ndarray], k: int) -> bool:
+    return any(not np.isnan(np.asarray(arr[k], dtype=float)).all() for arr in values.values())
+
+
+def _fault_items(summary: Mapping[str, Any] | None, line: Timeline) -> Iterator[_Item]:
+    """``/faults``: at t = 0 the faults configured and how many of each were injected; one
+    message per disarm (the emulator's summary, ``emulator.json``)."""
+    if not summary:
+        return
+    schema = ("canarm.faults", _faults_schema())
+    configured = summary.get("faults") or {}
+    counts = summary.get("fault_counts") or {}
+    first = {
+        "t": 0.0,
+        "event": "summary",
+        "configured": json.dumps(configured, sort_keys=True),
+        **{f"count_{k}": int(v) for k, v in counts.items() if isinstance(v, int | float)},
+    }
+    items: list[_Item] = [(line.log_ns(0.0), 2, line.log_ns(0.0), FAULTS_TOPIC, schema,
+                           _dumps(first))]  # fmt: skip
+    for d in summary.get("disarms") or []:
+        t = float(d.get("t_s") or 0.0)
+        body = {"t": t, "event": "disarm", "node": d.get("node"), "errors": d.get("errors"),
+                "reason": str(d.get("reason", ""))}  # fmt: skip
+        items.append((line.log_ns(t), 2, line.log_ns(t), FAULTS_TOPIC, schema, _dumps(body)))
+    yield from sorted(items, key=lambda x: x[0])
+
+
+def _faults_schema() -> dict[str, Any]:
+    return {
+        "$schema": "https://json-schema.org/draft/2020-12/schema",
+        "title": "canarm.faults",
+        "description": "The emulator's injected faults (its summary): a 'summary' event at "
+        "t = 0 with the faults configured and count_KIND, how many of each it injected in "
+        "the run; a 'disarm' event when an axis disarmed.",
+        "type": "object",
+        "properties": {
+            "t": {"type": "number", "description": "s, simulated time"},
+            "event": {"type": "string", "description": "summary or disarm"},
+            "configured": {"type": "string", "description": "faults configured, JSON"},
+            "node": {"type": ["integer", "null"], "description": "disarm: the axis's node"},
+            "errors": {"type": ["integer", "null"], "description": "disarm: its error bits"},
+            "reason": {"type": "string", "description": "disarm: why"},
+        },
+        "patternProperties": {"^count_": {"type": "integer", "description": "injected"}},
+        "required": ["t", "event"],
+    }
+
+
+def _info_items(metadata: Mapping[str, Mapping[str, Any]], line: Timeline) -> Iterator[_Item]:
+    props = {
+        name: {"type": "object", "description": f"the run's {name} (also a Metadata record)"}
+        for name in metadata
+    }
+    schema = {
+        "$schema": "https://json-schema.org/draft/2020-12/schema",
+        "title": "canarm.run.info",
+        "type": "object",
+        "properties": {"t": {"type": "number", "description": "s, simulated time"}, **props},
+        "required": ["t", *props],
+    }
+    body = {"t": 0.0, **{name: dict(record) for name, record in metadata.items()}}
+    data = json.dumps(_jsonable(body), separators=(",", ":"), default=str).encode()
+    yield line.log_ns(0.0), -1, line.log_ns(0.0), RUN_INFO_TOPIC, ("canarm.run.info", schema), data
+
+
+def _jsonable(value: Any) -> Any:
+    if isinstance(value, float):
+        return value if np.isfinite(value) else None
+    if isinstance(value, np.generic):
+        return _jsonable(value.item())
+    if isinstance(value, Mapping):
+        return {str(k): _jsonable(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_jsonable(v) for v in value]
+    return value
