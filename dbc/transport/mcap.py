@@ -15,7 +15,7 @@ from __future__ import annotations
 import json
 from collections.abc import Iterator
 from pathlib import Path
-from typing import IO, Any
+from typing import IO, Any, BinaryIO, cast
 
 import can
 from can.io.generic import BinaryIOMessageReader, BinaryIOMessageWriter
@@ -125,9 +125,9 @@ def _library() -> str:
 class McapWriter(BinaryIOMessageWriter):
     """python-can's writer of ``.mcap`` files: every frame on ``/can/frames``, zstd chunks."""
 
-    def __init__(self, file: str | Path | IO[bytes], **kwargs: Any) -> None:
+    def __init__(self, file: str | Path | BinaryIO, **kwargs: Any) -> None:
         super().__init__(file, mode="wb")
-        self._writer = Writer(self.file, compression=CompressionType.ZSTD)
+        self._writer = Writer(cast(IO[Any], self.file), compression=CompressionType.ZSTD)
         self._writer.start(profile="", library=_library())
         schema_id = self._writer.register_schema(
             FRAME_SCHEMA_NAME, "jsonschema", json.dumps(FRAME_SCHEMA).encode()
@@ -155,11 +155,11 @@ class McapReader(BinaryIOMessageReader):
     """python-can's reader of ``.mcap`` files: the frames of ``/can/frames``, in sequence
     order (file order where sequences tie; canarm's files write them in that order)."""
 
-    def __init__(self, file: str | Path | IO[bytes], **kwargs: Any) -> None:
+    def __init__(self, file: str | Path | BinaryIO, **kwargs: Any) -> None:
         super().__init__(file, mode="rb")
 
     def __iter__(self) -> Iterator[can.Message]:
-        reader = make_reader(self.file)
+        reader = make_reader(cast(IO[bytes], self.file))
         records: list[tuple[int, bytes]] = []
         ordered = True
         last = -1

@@ -1,5 +1,6 @@
 """``canarm replay``: a lockstep run's host frames replayed into a fresh emulator, whose
-answers must equal the recorded ones bit for bit."""
+answers must equal the recorded ones bit for bit. The recording is the run's bus log or its
+``run.mcap`` (the same frames)."""
 
 from __future__ import annotations
 
@@ -28,7 +29,9 @@ __all__ = ["replay_cmd"]
     help="Where the replay's emulator log and truth go (default: replay/ beside the log).",
 )
 def replay_cmd(bus_log: Path, scenario: str | None, seed: int | None, out: Path | None) -> None:
-    """Replay a lockstep run's host frames into a fresh emulator; check it answers bit for bit."""
+    """Replay a lockstep run's host frames into a fresh emulator; check it answers bit for bit.
+
+    BUS_LOG is the run's bus log (bus.log, bus.asc, bus.blf) or its run.mcap."""
     import json
 
     from host.studies.replay import replay

@@ -103,13 +103,14 @@ class DecodedTopics:
             return None
         message, node = found
         try:
-            values = message.decode(bytes(msg.data), decode_choices=True, allow_truncated=False)
+            decoded: Any = message.decode(bytes(msg.data), decode_choices=True)
+            values: dict[str, Any] = dict(decoded)
         except Exception:  # cantools raises several kinds for a payload that does not fit
             self.counts["undecodable"] += 1
             return None
         parts = []
         for name, fmt, choices in self._format(message):
-            v = values[name]  # type: ignore[index]
+            v = values[name]
             if choices and hasattr(v, "name"):
                 parts.append(f'"{name}":{int(v.value)},"{name}_name":"{v.name}"')
             elif choices:
@@ -118,9 +119,9 @@ class DecodedTopics:
                 parts.append(f'"{name}":{fmt(v)}')
         self.counts["decoded"] += 1
         self.signals += len(parts)
-        beat = None
+        beat: tuple[int, AxisState | int] | None = None
         if node is not None and cmd_id_of(message.frame_id) == CMD_HEARTBEAT:
-            raw = values["Axis_State"]  # type: ignore[index]
+            raw = values["Axis_State"]
             number = int(getattr(raw, "value", raw))
             try:
                 beat = (node, AxisState(number))

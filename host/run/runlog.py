@@ -30,7 +30,7 @@ from typing import Any
 
 import can
 import numpy as np
-from mcap.writer import CompressionType, Writer
+from mcap.writer import CompressionType, IndexType, Writer
 
 from dbc.transport.mcap import FRAME_SCHEMA, FRAME_SCHEMA_NAME, FRAMES_TOPIC, frame_json
 from host.run import channels
@@ -49,6 +49,10 @@ __all__ = [
 RUN_MCAP = "run.mcap"
 FAULTS_TOPIC = "/faults"
 RUN_INFO_TOPIC = "/run/info"
+
+_INDEXES = IndexType.ALL & ~IndexType.MESSAGE
+"""No Message Index records (optional in MCAP): 16 uncompressed bytes a message would make
+them the file's largest part; readers find messages through the chunk indexes."""
 
 # One item to write: (log_time ns, order, publish_time ns, topic, schema maker, data).
 _Item = tuple[int, int, int, str, Any, bytes]
@@ -127,7 +131,7 @@ def write_run_mcap(
     part = path.with_name(path.name + ".part")
     try:
         with open(part, "wb") as fh:
-            writer = Writer(fh, compression=CompressionType.ZSTD)
+            writer = Writer(fh, compression=CompressionType.ZSTD, index_types=_INDEXES)
             writer.start(profile="", library=_library())
             per_topic = _write_items(writer, heapq.merge(*sources, key=lambda x: (x[0], x[1])))
             counts.update(decoder.counts)
@@ -184,6 +188,29 @@ def _dumps(obj: Any) -> bytes:
     return json.dumps(obj, separators=(",", ":"), allow_nan=False).encode()
 
 
+def _dumps_short(obj: Mapping[str, Any]) -> bytes:
+    """A flat message with its floats (``t`` aside) to 9 significant digits: derived or
+    internal signals, where the 17 digits of an exact double would only fill the file."""
+    parts = []
+    for key, v in obj.items():
+        if v is None:
+            text = "null"
+        elif isinstance(v, float) and key != "t":
+            text = _SHORT.format(v)
+        else:
+            text = json.dumps(v)
+        parts.append(f'"{key}":{text}')
+    return ("{" + ",".join(parts) + "}").encode()
+
+
+_SHORT = "{:.9g}"
+_US = 1000  # ns: publish times to the µs (the bus log's resolution)
+
+
+def _wall_ns(wall_s: float) -> int:
+    return round(wall_s * 1e6) * _US
+
+
 def _frame_items(
     frames: list[can.Message], line: Timeline, decoder: DecodedTopics, node_ids: Sequence[int]
 ) -> Iterator[_Item]:
@@ -198,7 +225,7 @@ def _frame_items(
     for i, msg in enumerate(frames):
         t = float(sims[i])
         log_ns = line.log_ns(t)
-        pub_ns = round(float(walls[i]) * 1e9)
+        pub_ns = _wall_ns(float(walls[i]))
         yield log_ns, 0, pub_ns, FRAMES_TOPIC, frame_schema, frame_json(msg)
         decoded = decoder.decode(msg)
         if decoded is None:
@@ -228,13 +255,15 @@ def _cycle_items(rec: RunRecord, line: Timeline, controller: str) -> Iterator[_I
         t = float(rec.t[k])
         log_ns = line.log_ns(t)
         wall = float(rec.wall_t[k])
-        pub_ns = round(wall * 1e9) if np.isfinite(wall) else log_ns
+        pub_ns = _wall_ns(wall) if np.isfinite(wall) else log_ns
         for topic, msg in channels.cycle_messages(rec, k).items():
-            yield log_ns, 1, pub_ns, topic, cycle_schemas[topic], _dumps(msg)
+            data = _dumps_short(msg) if topic == channels.TOPIC_ERROR else _dumps(msg)
+            yield log_ns, 1, pub_ns, topic, cycle_schemas[topic], data
         for topic, (schema, values, every) in groups.items():
             if every is not None and not _recorded(values, k):
                 continue
-            yield log_ns, 1, pub_ns, topic, schema, _dumps(channels.controller_message(t, values, k))
+            data = _dumps_short(channels.controller_message(t, values, k))
+            yield log_ns, 1, pub_ns, topic, schema, data
 
 
 def _diagnostic_groups(

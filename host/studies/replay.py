@@ -3,11 +3,12 @@ check that it answers with exactly the frames recorded.
 
 The determinism test of a firmware-in-the-loop bench: the same scenario, seed and host
 commands must give the same drive traffic bit for bit. Every frame the host sent (``T`` in
-``bus.log``) is sent again in the recorded order; after each ``Sim_Reset`` and ``Sim_Step``
-the emulator's answer (its frames up to ``Sim_Reset_Ack`` / ``Sim_Step_Done``) is compared,
-frame by frame (identifier and payload), with the answer recorded for that reset or step
-(heartbeats included for steps, where they follow simulated time; not for resets, where
-a heartbeat is a late answer to a presence request).
+``bus.log``; a run.mcap's ``/can/frames`` holds the same frames and replays the same) is
+sent again in the recorded order; after each ``Sim_Reset`` and ``Sim_Step`` the emulator's
+answer (its frames up to ``Sim_Reset_Ack`` / ``Sim_Step_Done``) is compared, frame by frame
+(identifier and payload), with the answer recorded for that reset or step (heartbeats
+included for steps, where they follow simulated time; not for resets, where a heartbeat is
+a late answer to a presence request).
 When a step was asked for more than once in the recording (a retry on a lossy bus), the
 last answer is the one compared. The first difference is reported.
 """
@@ -34,6 +35,7 @@ from dbc import (
     SimStepDone,
 )
 from dbc.ids import CMD_HEARTBEAT
+from dbc.transport.mcap import McapReader
 from dbc.transport.message import frame_from_message, message_from_frame
 from host.drives.bus import open_bus
 from host.drives.spawn import EmulatorProcess, fresh_local_bus
@@ -57,7 +59,11 @@ class ReplayResult:
 
 
 def _read(log: Path) -> list[can.Message]:
+    """The recorded frames: a bus log python-can reads, or a run.mcap's ``/can/frames``."""
     try:
+        if log.suffix.lower() == ".mcap":
+            with McapReader(log) as reader:
+                return list(reader)
         return list(can.LogReader(str(log)))
     except (OSError, ValueError) as exc:
         raise CanarmError(f"cannot read bus log {log}: {exc}") from None
