@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import heapq
 import json
+import math
 import os
 import platform
 from collections.abc import Iterable, Iterator, Mapping, Sequence
@@ -66,7 +67,7 @@ class Timeline:
     wall: np.ndarray
     period_s: float
     anchor_ns: int
-    """log_time of simulated time 0: the first cycle's wall clock, ns."""
+    """log_time of simulated time 0: the first cycle's wall clock (to the µs), ns."""
 
     @classmethod
     def of(cls, rec: RunRecord, period_s: float, fallback_wall_s: float) -> Timeline:
@@ -74,7 +75,7 @@ class Timeline:
         wall = np.asarray(rec.wall_t[:n], dtype=float)
         t = np.asarray(rec.t[:n], dtype=float)
         start = float(wall[0] - t[0]) if n and np.isfinite(wall[0]) else fallback_wall_s
-        return cls(t, wall, period_s, round(start * 1e9))
+        return cls(t, wall, period_s, round(start * 1e6) * 1000)  # to the µs
 
     def log_ns(self, t_sim_s: float) -> int:
         return self.anchor_ns + round(t_sim_s * 1e9)
@@ -259,39 +260,48 @@ def _cycle_items(rec: RunRecord, line: Timeline, controller: str) -> Iterator[_I
         for topic, msg in channels.cycle_messages(rec, k).items():
             data = _dumps_short(msg) if topic == channels.TOPIC_ERROR else _dumps(msg)
             yield log_ns, 1, pub_ns, topic, cycle_schemas[topic], data
-        for topic, (schema, values, every) in groups.items():
-            if every is not None and not _recorded(values, k):
-                continue
-            data = _dumps_short(channels.controller_message(t, values, k))
-            yield log_ns, 1, pub_ns, topic, schema, data
+        for topic, (schema, rows, recorded) in groups.items():
+            if recorded[k]:
+                yield log_ns, 1, pub_ns, topic, schema, f'{{"t":{t!r},{rows[k]}}}'.encode()
 
 
-def _diagnostic_groups(
-    diagnostics: Mapping[str, np.ndarray], controller: str
-) -> dict[str, tuple[tuple[str, dict[str, Any]], dict[str, np.ndarray], int | None]]:
-    """Topic -> (schema, arrays, decimated?) of the diagnostics: ``SUB/name`` keys go to
-    ``/controller/NAME/SUB``, written only at the cycles they were recorded (not NaN)."""
+_Group = tuple[tuple[str, dict[str, Any]], list[str], np.ndarray]
+
+
+def _diagnostic_groups(diagnostics: Mapping[str, np.ndarray], controller: str) -> dict[str, _Group]:
+    """Topic -> (schema, each cycle's fields as JSON members, which cycles were recorded)
+    of the diagnostics (``channels.controller_message``'s fields, floats to 9 significant
+    digits): ``SUB/name`` keys go to ``/controller/NAME/SUB``, written only at the cycles
+    the controller recorded them (not all NaN)."""
     by_topic: dict[str, dict[str, np.ndarray]] = {}
     for key, arr in diagnostics.items():
         sub, _, name = key.rpartition("/")
         topic = channels.controller_topic(controller) + (f"/{sub}" if sub else "")
-        by_topic.setdefault(topic, {})[name] = arr
-    out: dict[str, Any] = {}
+        by_topic.setdefault(topic, {})[name] = np.asarray(arr, dtype=float)
+    out: dict[str, _Group] = {}
     for topic, values in by_topic.items():
         shapes = {name: tuple(np.shape(arr)[1:]) for name, arr in values.items()}
         label = topic.removeprefix("/controller/").replace("/", ".")
         schema = channels.controller_schema(label, shapes)
         sub_topic = topic != channels.controller_topic(controller)
         if sub_topic:
-            schema["description"] = (
-                f"{label}: written at the cycles the controller recorded it (decimated)"
+            schema["description"] = f"{label}: at the cycles the controller recorded it"
+        names = list(schema["properties"])[1:]  # after t: the flattened fields, in order
+        n = len(next(iter(values.values())))
+        matrix = np.column_stack([arr.reshape(n, -1) for arr in values.values()])
+        finite = np.isfinite(matrix)
+        heads = [f'"{name}":' for name in names]
+        short = _SHORT.format
+        rows = [
+            ",".join(
+                h + (short(v) if abs(v) < math.inf else "null")  # NaN fails it too: null
+                for h, v in zip(heads, row, strict=True)
             )
-        out[topic] = ((schema["title"], schema), values, 1 if sub_topic else None)
+            for row in matrix.tolist()
+        ]
+        recorded = finite.any(axis=1) if sub_topic else np.ones(n, dtype=bool)
+        out[topic] = ((schema["title"], schema), rows, recorded)
     return out
-
-
-def _recorded(values: Mapping[str, np.ndarray], k: int) -> bool:
-    return any(not np.isnan(np.asarray(arr[k], dtype=float)).all() for arr in values.values())
 
 
 def _fault_items(summary: Mapping[str, Any] | None, line: Timeline) -> Iterator[_Item]:
