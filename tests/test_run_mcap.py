@@ -25,7 +25,9 @@ from drive_emulator.inprocess import EmulatedDrives
 from host.api import play
 from host.run import channels
 from host.run.can_topics import DecodedTopics
+from host.run.loop import RunRecord
 from host.run.output import read_trace
+from host.run.runlog import Timeline
 
 ROOT = Path(__file__).resolve().parents[1]
 CANARM = [sys.executable, "-c", "from host.cli.main import main; main()"]
@@ -314,3 +316,20 @@ def test_a_60_s_run_mcap_stays_within_its_budget(tmp_path: Path) -> None:
     by_topic = {summary.channels[c].topic: n for c, n in
                 summary.statistics.channel_message_counts.items()}  # fmt: skip
     assert by_topic[channels.TOPIC_STATE] == 60000
+
+
+def test_a_frames_simulated_time_stays_in_its_cycle() -> None:
+    rec = RunRecord.empty(3)
+    rec.t[:] = [0.0, 0.001, 0.002]
+    rec.wall_t[:] = [100.0, 100.0105, 100.0107]  # cycle 0 took 10.5 ms of wall time
+    rec.cycles = 3
+    line = Timeline.of(rec, 0.001, 0.0)
+    assert line.anchor_ns == 100_000_000_000
+    walls = np.array([99.9995, 100.0002, 100.009, 100.0106, 100.0108, 100.5])
+    np.testing.assert_allclose(
+        line.sim_times(walls),
+        [-0.0005, 0.0002, 0.000999, 0.0011, 0.0021, 0.4913],  # capped at 0.999 of a period
+        rtol=0,
+        atol=1e-9,  # float rounding of the wall clocks' differences only
+    )
+    assert line.log_ns(0.002) == 100_002_000_000

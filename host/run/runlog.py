@@ -74,7 +74,11 @@ class Timeline:
         n = rec.cycles
         wall = np.asarray(rec.wall_t[:n], dtype=float)
         t = np.asarray(rec.t[:n], dtype=float)
-        start = float(wall[0] - t[0]) if n and np.isfinite(wall[0]) else fallback_wall_s
+        known = bool(n) and bool(np.isfinite(wall).all())
+        start = float(wall[0] - t[0]) if known else fallback_wall_s
+        if not known:  # no cycles' wall clocks: the frames' offsets from the anchor
+            wall = wall[:0]
+            t = t[:0]
         return cls(t, wall, period_s, round(start * 1e6) * 1000)  # to the µs
 
     def log_ns(self, t_sim_s: float) -> int:
