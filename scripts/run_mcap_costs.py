@@ -6,7 +6,9 @@ them, in interleaved runs; and the wall time of writing each run's run.mcap.
 Usage: .venv/bin/python scripts/run_mcap_costs.py [PAIRS] [DURATION_S] [OUT_DIR]
 (defaults 3, 20, runs/mcap-costs; prints one line a run, then the medians). Each run is
 ``canarm play --controller at2fsmc --duration DURATION_S``; "off" runs are the same with
-``record_diagnostics`` forced off (``canarm play`` records them always).
+``record_diagnostics`` forced off (``canarm play`` records them always). First it times
+the AT2FSMC's ``step`` and ``diagnostics()`` alone, in this process, on a circle (the
+machine's load moves the real-time factors far more than the diagnostics do).
 """
 
 from __future__ import annotations
@@ -32,7 +34,43 @@ main()
 """
 
 
+def time_diagnostics(cycles: int = 20000) -> None:
+    """Median µs of the AT2FSMC's step, and of its diagnostics() after it, per cycle."""
+    import time
+
+    import numpy as np
+
+    from host.config import HostConfig
+    from host.controllers import make_controller
+    from host.controllers.base import JointState, Reference
+
+    ctrl = make_controller("at2fsmc", "paper", HostConfig().arm)
+    ctrl.reset()
+    step_us, diag_us = [], []
+    for k in range(cycles):
+        t = k * 1e-3
+        ref = Reference(np.array([np.sin(t), np.cos(t)]), np.array([np.cos(t), -np.sin(t)]),
+                        np.array([-np.sin(t), -np.cos(t)]))  # fmt: skip
+        meas = JointState(ref.q + 0.01, ref.dq.copy())
+        t0 = time.perf_counter()
+        ctrl.step(ref, meas, 1e-3)
+        t1 = time.perf_counter()
+        ctrl.diagnostics()  # type: ignore[attr-defined]
+        t2 = time.perf_counter()
+        step_us.append((t1 - t0) * 1e6)
+        diag_us.append((t2 - t1) * 1e6)
+    every = ctrl.FUZZY_EVERY  # type: ignore[attr-defined]
+    wide = statistics.median(diag_us[::every])
+    rest = statistics.median([d for i, d in enumerate(diag_us) if i % every])
+    print(
+        f"at2fsmc step median {statistics.median(step_us):.1f} us; diagnostics() median "
+        f"{rest:.1f} us, {wide:.1f} us on the fuzzy cycles (1 in {every})",
+        flush=True,
+    )
+
+
 def main() -> None:
+    time_diagnostics()
     pairs = int(sys.argv[1]) if len(sys.argv) > 1 else 3
     duration = sys.argv[2] if len(sys.argv) > 2 else "20"
     out = Path(sys.argv[3] if len(sys.argv) > 3 else "runs/mcap-costs")

@@ -214,8 +214,16 @@ def test_state_views() -> None:
     psi = c.psi
     psi[:] = 99.0  # a fresh array: the controller's psi is not changed through it
     assert (c.psi != 99.0).all()
-    d = c.diagnostics()
-    assert set(d) == {"psi", "k_bar", "u_r", "s"} and all(v.shape == (2,) for v in d.values())
+    d = c.diagnostics()  # the first call of a run: the fuzzy system's wide signals too
+    joint = {"psi", "k_bar", "u_r", "s", "sdot_f"}
+    assert {k for k in d if not k.startswith("fuzzy/")} == joint
+    assert all(d[k].shape == (2,) for k in joint)
+    assert {k: d[k].shape for k in d if k.startswith("fuzzy/")} == {
+        "fuzzy/x": (2, 2), "fuzzy/f_lo": (2, 25), "fuzzy/f_hi": (2, 25),
+        "fuzzy/q_hat": (2, 25), "fuzzy/y_l": (2,), "fuzzy/y_r": (2,),
+    }  # fmt: skip
+    assert (d["fuzzy/f_lo"] <= d["fuzzy/f_hi"]).all() and (d["fuzzy/y_l"] <= d["fuzzy/y_r"]).all()
+    assert set(c.diagnostics()) == joint  # then only every FUZZY_EVERY-th call
 
 
 def test_a_copied_controller_steps_like_the_original() -> None:

@@ -333,3 +333,13 @@ def test_a_frames_simulated_time_stays_in_its_cycle() -> None:
         atol=1e-9,  # float rounding of the wall clocks' differences only
     )
     assert line.log_ns(0.002) == 100_002_000_000
+
+
+@pytest.mark.crossprocess
+def test_canarm_replay_takes_the_run_mcap(run_dir: Path, tmp_path: Path) -> None:
+    done = subprocess.run(
+        [*CANARM, "replay", str(run_dir / "run.mcap"), "--out", str(tmp_path / "replay")],
+        capture_output=True, text=True, timeout=300, cwd=ROOT,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    assert "replay identical: 1 reset(s), 500 steps" in done.stdout
