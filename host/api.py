@@ -124,6 +124,7 @@ def play(
             model_error=model_error,
             truth_source="encoder" if hardware else "simulation",
             figure=figure and out is not None,
+            mcap=out is not None,
         )
         metrics = json.loads((where / "metrics.json").read_text(encoding="utf-8"))
         trace = read_trace(where / "trace.csv")

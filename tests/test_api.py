@@ -86,7 +86,9 @@ def test_the_callers_bus_stays_open_and_a_second_play_repeats_the_first(
             heard = listener.recv(5.0)
         assert heard is not None and bytes(heard.data) == b"open"
     assert first.out_dir == tmp_path / "a"
-    assert {p.name for p in first.out_dir.iterdir()} == {"trace.csv", "metrics.json", "bus.log"}
+    assert {p.name for p in first.out_dir.iterdir()} == {
+        "trace.csv", "metrics.json", "bus.log", "run.mcap"
+    }  # fmt: skip
     assert first.trace.keys() == second.trace.keys()
     for column, values in first.trace.items():  # a fresh simulation reset each time
         np.testing.assert_array_equal(values, second.trace[column], err_msg=column)

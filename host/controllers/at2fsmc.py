@@ -274,6 +274,9 @@ class AT2FSMC:
     FUZZY_EVERY = 20
     """Every this many ``diagnostics()`` calls (cycles) it also gives the fuzzy system's
     per-rule signals (``fuzzy/...``): 50 Hz at 1 kHz, within run.mcap's size budget."""
+    diagnostics_every = {"fuzzy": FUZZY_EVERY}
+    """The run record stores the ``fuzzy/`` signals once per FUZZY_EVERY cycles
+    (``RunRecord.diagnostics_every``)."""
 
     def diagnostics(self) -> dict[str, np.ndarray]:
         """The last cycle's internal signals (called after ``step`` when a run records them;

@@ -154,7 +154,11 @@ class RunRecord:
     period_jitter_us: list[float] = field(default_factory=list)
     step_time_us: np.ndarray = field(default_factory=lambda: np.zeros(0))
     diagnostics: dict[str, np.ndarray] = field(default_factory=dict)
-    """Per-cycle internal signals of the controller (its ``diagnostics()``), if recorded."""
+    """Per-cycle internal signals of the controller (its ``diagnostics()``), if recorded;
+    a key in ``diagnostics_every`` has one row per m cycles (cycles 0, m, 2m, ...)."""
+    diagnostics_every: dict[str, int] = field(default_factory=dict)
+    """Diagnostics the controller gives every m-th cycle only, by key (its
+    ``diagnostics_every``, by the part of the key before its "/"): stored m times denser."""
     emulator: dict[str, Any] | None = None
     """The emulator's own summary (its counts, faults injected, disarms), when the session
     started it and it wrote one."""
@@ -220,7 +224,11 @@ class RunRecord:
             deadline_misses=self.deadline_misses,
             period_jitter_us=self.period_jitter_us,
             step_time_us=self.step_time_us[:n],
-            diagnostics={k: v[:n] for k, v in self.diagnostics.items()},
+            diagnostics={
+                k: v[: -(-n // self.diagnostics_every.get(k, 1))]
+                for k, v in self.diagnostics.items()
+            },
+            diagnostics_every=self.diagnostics_every,
             emulator=self.emulator,
             cpu_wakeup_latency=self.cpu_wakeup_latency,
             script=self.script,
@@ -280,6 +288,7 @@ def run_loop(
     setpoint = interface != "torque"
     overruns = 0  # consecutive
     diag = getattr(controller, "diagnostics", None) if record_diagnostics else None
+    every = dict(getattr(controller, "diagnostics_every", {})) if diag is not None else {}
     layer = hasattr(controller, "in_boundary_layer") and record_diagnostics
     dt = settings.period_s
     dt_us = settings.period_us
@@ -379,7 +388,7 @@ def run_loop(
                     break
                 _record(rec, k, ref, q_true, dq_true, q_meas, dq_meas, tau)
                 if diag is not None:
-                    _diagnostics(rec, diag(), k, n)
+                    _diagnostics(rec, diag(), k, n, every)
                 rec.cycles = k + 1
             else:
                 try:
@@ -392,7 +401,7 @@ def run_loop(
                 tau = client.clip_torques(raw)  # type: ignore[arg-type]
                 _record(rec, k, ref, q_true, dq_true, q_meas, dq_meas, tau)
                 if diag is not None:
-                    _diagnostics(rec, diag(), k, n)
+                    _diagnostics(rec, diag(), k, n, every)
                 if layer:
                     if "in_boundary_layer" not in rec.diagnostics:
                         rec.diagnostics["in_boundary_layer"] = np.zeros((n, 2))
@@ -464,12 +473,20 @@ def _record(
     rec.tau[k] = tau
 
 
-def _diagnostics(rec: RunRecord, values: dict[str, Any], k: int, n: int) -> None:
-    """Row ``k`` of the controller's own signals (arrays of ``n`` rows made as they come)."""
+def _diagnostics(
+    rec: RunRecord, values: dict[str, Any], k: int, n: int, every: dict[str, int]
+) -> None:
+    """Row ``k`` of the controller's own signals (arrays of ``n`` rows made as they come; a
+    signal given every m-th cycle only, ``every[part before its "/"] = m``, n / m rows)."""
     for key, value in values.items():
+        m = every.get(key.partition("/")[0], 1) if "/" in key else 1
+        if k % m:
+            continue  # not a cycle it belongs to
         if key not in rec.diagnostics:
-            rec.diagnostics[key] = np.full((n, *np.shape(value)), np.nan)
-        rec.diagnostics[key][k] = value
+            rec.diagnostics[key] = np.full((-(-n // m), *np.shape(value)), np.nan)
+            if m > 1:
+                rec.diagnostics_every[key] = m
+        rec.diagnostics[key][k // m] = value
 
 
 def _sleep_until(client: ArmClient, deadline: float) -> None:

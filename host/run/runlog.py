@@ -255,7 +255,7 @@ def _cycle_items(rec: RunRecord, line: Timeline, controller: str) -> Iterator[_I
     """The per-cycle topics and the controller's diagnostics, cycle by cycle."""
     cycle_schemas = {tp: (f"canarm{tp.replace('/', '.')}", channels.schema(tp)) for tp in
                      channels.CYCLE_TOPICS}  # fmt: skip
-    groups = _diagnostic_groups(rec.diagnostics, controller)
+    groups = _diagnostic_groups(rec.diagnostics, rec.diagnostics_every, controller)
     for k in range(rec.cycles):
         t = float(rec.t[k])
         log_ns = line.log_ns(t)
@@ -264,24 +264,29 @@ def _cycle_items(rec: RunRecord, line: Timeline, controller: str) -> Iterator[_I
         for topic, msg in channels.cycle_messages(rec, k).items():
             data = _dumps_short(msg) if topic == channels.TOPIC_ERROR else _dumps(msg)
             yield log_ns, 1, pub_ns, topic, cycle_schemas[topic], data
-        for topic, (schema, rows, recorded) in groups.items():
-            if recorded[k]:
-                yield log_ns, 1, pub_ns, topic, schema, f'{{"t":{t!r},{rows[k]}}}'.encode()
+        for topic, (schema, rows, recorded, m) in groups.items():
+            if k % m == 0 and recorded[k // m]:
+                yield log_ns, 1, pub_ns, topic, schema, f'{{"t":{t!r},{rows[k // m]}}}'.encode()
 
 
-_Group = tuple[tuple[str, dict[str, Any]], list[str], np.ndarray]
+_Group = tuple[tuple[str, dict[str, Any]], list[str], np.ndarray, int]
 
 
-def _diagnostic_groups(diagnostics: Mapping[str, np.ndarray], controller: str) -> dict[str, _Group]:
-    """Topic -> (schema, each cycle's fields as JSON members, which cycles were recorded)
-    of the diagnostics (``channels.controller_message``'s fields, floats to 9 significant
-    digits): ``SUB/name`` keys go to ``/controller/NAME/SUB``, written only at the cycles
-    the controller recorded them (not all NaN)."""
+def _diagnostic_groups(
+    diagnostics: Mapping[str, np.ndarray], every: Mapping[str, int], controller: str
+) -> dict[str, _Group]:
+    """Topic -> (schema, each row's fields as JSON members, which rows were recorded, the
+    cycles per row) of the diagnostics (``channels.controller_message``'s fields, floats to
+    9 significant digits): ``SUB/name`` keys go to ``/controller/NAME/SUB``, written only at
+    the cycles the controller recorded them (not all NaN; one row per ``every[key]``
+    cycles, ``RunRecord.diagnostics_every``)."""
     by_topic: dict[str, dict[str, np.ndarray]] = {}
+    stride: dict[str, int] = {}
     for key, arr in diagnostics.items():
         sub, _, name = key.rpartition("/")
         topic = channels.controller_topic(controller) + (f"/{sub}" if sub else "")
         by_topic.setdefault(topic, {})[name] = np.asarray(arr, dtype=float)
+        stride[topic] = max(stride.get(topic, 1), int(every.get(key, 1)))
     out: dict[str, _Group] = {}
     for topic, values in by_topic.items():
         shapes = {name: tuple(np.shape(arr)[1:]) for name, arr in values.items()}
@@ -304,7 +309,7 @@ def _diagnostic_groups(diagnostics: Mapping[str, np.ndarray], controller: str) -
             for row in matrix.tolist()
         ]
         recorded = finite.any(axis=1) if sub_topic else np.ones(n, dtype=bool)
-        out[topic] = ((schema["title"], schema), rows, recorded)
+        out[topic] = ((schema["title"], schema), rows, recorded, stride[topic])
     return out
 
 

@@ -116,7 +116,10 @@ def execute(spec: RunSpec, out: Path) -> dict[str, Any]:
         "q": rec.q.astype(np.float32),
         "tau": rec.tau.astype(np.float32),
     }
-    arrays.update({f"diag_{k}": v.astype(np.float32) for k, v in rec.diagnostics.items()})
+    arrays.update(
+        {f"diag_{k}": v.astype(np.float32) for k, v in rec.diagnostics.items()
+         if k not in rec.diagnostics_every}  # the per-cycle ones (not the sparse fuzzy/...)
+    )  # fmt: skip
     save_trace(runs / f"{spec.run_id}.npz", arrays)
     row = summarise(spec, rec, host.arm, result.wall_total_s)
     if spec.kind == "closed":
