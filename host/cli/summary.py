@@ -110,6 +110,8 @@ def print_summary(metrics: dict[str, Any], out: Path, bus_log: str = "bus.log") 
     console.print(table)
     for line in metrics.get("emulator_warnings") or []:
         console.print(f"emulator warning: {line}", markup=False, highlight=False, soft_wrap=True)
-    names = ("metrics.json", "trace.csv", bus_log, "tracking.png")
+    names = ("metrics.json", "trace.csv", bus_log, "tracking.png", "run.mcap")
     present = ", ".join(n for n in names if (out / n).exists())
     console.print(f"results in [bold]{out}[/bold]: {present}")
+    if str(metrics.get("run_mcap", "")).startswith("not written"):
+        console.print(f"run.mcap {metrics['run_mcap']}", markup=False, highlight=False)
