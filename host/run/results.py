@@ -7,6 +7,7 @@ and the pytest plugin (host/testing) both write here, so a test's run directory 
 
 from __future__ import annotations
 
+import contextlib
 import sys
 import time
 from collections.abc import Mapping, Sequence
@@ -122,6 +123,8 @@ def _write_mcap(
     else:
         why = ""
     if why:
+        with contextlib.suppress(OSError):  # an earlier run's file is not this run's
+            (out / RUN_MCAP).unlink(missing_ok=True)
         metrics["run_mcap"] = why
         print(f"canarm: run.mcap {why}", file=sys.stderr, flush=True)
         return
