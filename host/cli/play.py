@@ -41,6 +41,7 @@ from host.config import (
 from host.controllers.overrides import parse_assignments
 from host.drives.client import PEER_TIMEOUT_S
 from host.errors import CanarmError
+from host.live.view import LiveView, live_view
 from host.run.loop import RunSettings
 from host.run.output import write_metrics
 from host.run.plan import plan_run
@@ -223,6 +224,12 @@ __all__ = ["PlayOptions", "play_cmd"]
     help="Scripted events (TOML): commands and drive faults at stated times, expectations on "
     "the drives' state within a bound (docs/testing.md); a failed expectation exits 3.",
 )
+@click.option("--live", is_flag=True, help="Stream the run as it plays (docs/live-view.md).")
+@click.option(
+    "--live-port",
+    type=click.IntRange(0, 65535),
+    help="The live view's Foxglove WebSocket port (implies --live; default 8765; 0: any free).",
+)
 @click.option("--quiet", "-q", is_flag=True, help="No progress bar or table.")
 def play_cmd(**options: Any) -> None:
     """Play TRAJECTORY (a built-in name or a CSV file) through the bench and record the run.
@@ -279,6 +286,8 @@ class PlayOptions:
     compiled_emulator: bool | None
     checks: tuple[str, ...]
     script: Path | None
+    live: bool
+    live_port: int | None
     quiet: bool
 
 
@@ -380,14 +389,16 @@ def _play(o: PlayOptions) -> int:
         approach_s=o.approach,
         faults=",".join(filter(None, (o.fault, *(script.faults if script else ())))) or None,
         pace_bitrate=o.pace_bitrate,
-        # Lockstep runs as fast as the emulator steps: its compiled kernel is the default
-        # there. In real time the emulator only has to keep up, which Python does.
+        # Lockstep runs as fast as the emulator steps: compiled there; in real time, Python.
         compiled_emulator=(
             not o.attach
             and (o.compiled_emulator if o.compiled_emulator is not None else o.mode == "lockstep")
         ),
     )
-    with InterruptShield() as shield:
+    live = live_view(config, ctrl, o.live, o.live_port)  # before the run: a port in use is
+    if live is not None:  # one line, and no run
+        click.echo(live.line(), err=True)
+    with InterruptShield() as shield, live or contextlib.nullcontext():
         try:
             with _progress(len(ref.t), o.quiet) as tick:
                 result = run_session(
@@ -403,13 +414,14 @@ def _play(o: PlayOptions) -> int:
                     log_format=o.log_format,
                     meanwhile=load_result_modules,
                     loop_ended=shield.closing,
+                    observe=None if live is None else live.observer,
                 )
         except KeyboardInterrupt:  # only the first interrupt raises, and only before the loop
             click.echo("canarm: interrupted before the run started; drives set to IDLE", err=True)
             return EXIT_INTERRUPTED
         shield.writing()
         try:
-            return _write_results(o, result, plan.name, preset, traj.name, config, checks)
+            return _write_results(o, result, plan.name, preset, traj.name, config, checks, live)
         except KeyboardInterrupt:
             click.echo("canarm: writing the results abandoned; they may be incomplete", err=True)
             return EXIT_INTERRUPTED
@@ -431,8 +443,8 @@ def _write_results(
     trajectory: str,
     config: HostConfig,
     checks: list[Check],
+    live: LiveView | None = None,
 ) -> int:
-    rec = result.record
     metrics = write_run_results(
         result,
         o.out,
@@ -447,6 +459,8 @@ def _write_results(
         seed=o.seed,
         emulator_started=not o.attach,
     )
+    if live is not None:  # the results are written: the view has nothing more to show
+        click.echo(live.stop_into(metrics), err=True)
     results = evaluate(checks, metrics)
     passed = record_checks(metrics, results)
     write_metrics(o.out / "metrics.json", metrics)  # again, with the verdicts
@@ -457,12 +471,11 @@ def _write_results(
     for r in results:
         if not r.passed:
             click.echo(f"canarm: check failed: {r.why}", err=True)
-    expectations = (metrics.get("script") or {}).get("expectations") or []
-    for e in expectations:
+    for e in (metrics.get("script") or {}).get("expectations") or []:
         if not e["passed"]:
             click.echo(f"canarm: expectation failed: {e['message']}", err=True)
             passed = False
-    if rec.partial:  # a run that stopped early is exit 1, whatever its checks say
+    if result.record.partial:  # a run that stopped early is exit 1, whatever its checks say
         click.echo(f"canarm: run stopped early ({metrics['stop_reason']}); results kept", err=True)
         return EXIT_PARTIAL
     return 0 if passed else EXIT_CHECK_FAILED
