@@ -48,6 +48,8 @@ LIVE_HOST = "127.0.0.1"
 DEFAULT_WS_PORT = 8765
 """Foxglove's own default for a WebSocket connection (0: any free port)."""
 TOPIC_DRIVES = "/drives/state"
+DRIVES_EVERY_S = 1.0
+"""The drives' states are sent when they change, else once per simulated second."""
 _PAGE_FILES = {
     "/": ("index.html", "text/html; charset=utf-8"),
     "/index.html": ("index.html", "text/html; charset=utf-8"),
@@ -145,6 +147,8 @@ class LiveView:
             raise
         self.page_url = f"http://{LIVE_HOST}:{self._http.server_address[1]}/"
         self._controller_channel: foxglove.Channel | None = None
+        self._drives_sent: dict[int, AxisState | int | None] | None = None
+        self._drives_sent_t = -float("inf")
         self._stopping = threading.Event()
         self._stats: LiveStats | None = None
         self.failed = 0
@@ -214,7 +218,9 @@ class LiveView:
             node: None if s is None else _axis_state(s[0]) for node, s in frame.states.items()
         }
         t = float(rec.t[k])
-        self._channels[TOPIC_DRIVES].log(drives_message(t, states), log_time=log_time_ns)
+        if states != self._drives_sent or t - self._drives_sent_t >= DRIVES_EVERY_S:
+            self._channels[TOPIC_DRIVES].log(drives_message(t, states), log_time=log_time_ns)
+            self._drives_sent, self._drives_sent_t = states, t
         diagnostics = dict(rec.diagnostics)  # the loop may add a signal at its first cycle
         if diagnostics:
             if self._controller_channel is None:

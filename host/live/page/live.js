@@ -1,6 +1,8 @@
 // canarm's live page: a small client of the run's Foxglove WebSocket server (its own
 // protocol: serverInfo/advertise as text, subscribe, binary message data frames), drawing
-// the arm, its paths, torques, errors and the drives' states on one canvas, <= 30 redraws/s.
+// the arm, its paths, torques, errors and the drives' states, <= 30 redraws/s. Three stacked
+// canvases keep a redraw cheap: the static frame drawn once, the paths only by their new
+// segments, and only the arm, the strip charts and the states redrawn whole.
 // Every /arm/state update received is kept in window.canarmUpdates (for tests).
 "use strict";
 
@@ -11,10 +13,15 @@ window.canarmUpdates = [];
   const OP_MESSAGE_DATA = 0x01;
   const REDRAW_MS = 1000 / 30;
   const WINDOW_S = 10; // the strip charts' span of simulated time
-  const PATH_POINTS = 4000;
+  // /arm/error is q_meas - q_ref of the other two: drawn from them, one message fewer per update
+  const DRAWN = new Set(["/arm/state", "/arm/reference", "/arm/torque", "/drives/state"]);
+  const decoder = new TextDecoder();
 
   const canvas = document.getElementById("view");
   const g = canvas.getContext("2d");
+  const gs = document.getElementById("static").getContext("2d");
+  const gp = document.getElementById("paths").getContext("2d");
+  const ARM_BOX = [0, 0, 600, 600];
   const statusEl = document.getElementById("status");
   const clockEl = document.getElementById("clock");
 
@@ -23,13 +30,15 @@ window.canarmUpdates = [];
     state: null,
     reference: null,
     drives: null,
-    measPath: [],
-    refPath: [],
+    newMeas: [], // end-effector points not yet drawn on the paths' canvas
+    newRef: [],
+    lastMeas: null,
+    lastRef: null,
     series: [], // {t, tau1, tau2, e1, e2}
     torque: null,
-    error: null,
-    dirty: false,
-    lastDraw: 0,
+    drawPending: false,
+    lastDraw: -Infinity,
+    lastClock: -Infinity,
   };
   const topicsBySub = new Map();
   let nextSub = 1;
@@ -44,35 +53,31 @@ window.canarmUpdates = [];
     return [l1 * Math.cos(q1) + l2 * Math.cos(q1 + q2), l1 * Math.sin(q1) + l2 * Math.sin(q1 + q2)];
   }
 
-  function push(arr, item, max) {
-    arr.push(item);
-    if (arr.length > max) arr.splice(0, arr.length - max);
-  }
 
   function onMessage(topic, msg) {
     const wall = performance.timeOrigin + performance.now();
     if (topic === "/arm/state") {
       window.canarmUpdates.push({ t: msg.t, q1_meas: msg.q1_meas, q2_meas: msg.q2_meas, wall_ms: wall });
       st.state = msg;
-      if (msg.q1_meas !== null && msg.q2_meas !== null) push(st.measPath, tip(msg.q1_meas, msg.q2_meas), PATH_POINTS);
+      if (msg.q1_meas !== null && msg.q2_meas !== null) st.newMeas.push(tip(msg.q1_meas, msg.q2_meas));
     } else if (topic === "/arm/reference") {
       st.reference = msg;
-      if (msg.q1 !== null && msg.q2 !== null) push(st.refPath, tip(msg.q1, msg.q2), PATH_POINTS);
+      if (msg.q1 !== null && msg.q2 !== null) st.newRef.push(tip(msg.q1, msg.q2));
     } else if (topic === "/arm/torque") {
       st.torque = msg;
-    } else if (topic === "/arm/error") {
-      st.error = msg;
     } else if (topic === "/drives/state") {
       st.drives = msg;
     }
-    if ((topic === "/arm/torque" || topic === "/arm/error") && st.torque && st.error && st.torque.t === st.error.t) {
+    const a = st.state, r = st.reference, tq = st.torque;
+    if (a && r && tq && a.t === r.t && a.t === tq.t) {
       const s = st.series;
-      if (!s.length || s[s.length - 1].t !== msg.t) {
-        s.push({ t: msg.t, tau1: st.torque.tau1, tau2: st.torque.tau2, e1: st.error.e1_meas, e2: st.error.e2_meas });
-        while (s.length && s[0].t < msg.t - WINDOW_S) s.shift();
+      if (!s.length || s[s.length - 1].t !== a.t) {
+        const e = (m, ref) => (m === null || ref === null ? null : m - ref);
+        s.push({ t: a.t, tau1: tq.tau1, tau2: tq.tau2, e1: e(a.q1_meas, r.q1), e2: e(a.q2_meas, r.q2) });
+        while (s.length && s[0].t < a.t - WINDOW_S) s.shift();
       }
     }
-    st.dirty = true;
+    schedule();
   }
 
   function connect() {
@@ -87,7 +92,7 @@ window.canarmUpdates = [];
         if (m.op === "advertise") {
           const subs = [];
           for (const ch of m.channels) {
-            if (ch.encoding !== "json") continue;
+            if (ch.encoding !== "json" || !DRAWN.has(ch.topic)) continue; // only what is drawn
             const id = nextSub++;
             topicsBySub.set(id, ch.topic);
             subs.push({ id: id, channelId: ch.id });
@@ -101,33 +106,56 @@ window.canarmUpdates = [];
       const topic = topicsBySub.get(view.getUint32(1, true));
       if (topic === undefined) return;
       // bytes 5..12: the log time (uint64 ns, the cycle's wall clock); the payload follows
-      const text = new TextDecoder().decode(new Uint8Array(ev.data, 13));
+      const text = decoder.decode(new Uint8Array(ev.data, 13));
       onMessage(topic, JSON.parse(text));
     };
   }
 
   // ---- drawing ----
-  function drawArm(x0, y0, w, h) {
+  function toPx() {
+    const [x0, y0, w, h] = ARM_BOX;
     const reach = st.info.l1_m + st.info.l2_m;
-    const s = Math.min(w, h) / (2.2 * reach);
+    const sc = Math.min(w, h) / (2.2 * reach);
     const cx = x0 + w / 2, cy = y0 + h / 2;
-    const P = (p) => [cx + p[0] * s, cy - p[1] * s];
-    g.strokeStyle = "#eee";
-    g.beginPath();
-    g.arc(cx, cy, reach * s, 0, 2 * Math.PI);
-    g.stroke();
-    const path = (pts, colour, dash) => {
-      if (pts.length < 2) return;
-      g.strokeStyle = colour;
-      g.setLineDash(dash);
-      g.lineWidth = 1.2;
-      g.beginPath();
-      pts.forEach((p, i) => { const [x, y] = P(p); if (i) g.lineTo(x, y); else g.moveTo(x, y); });
-      g.stroke();
-      g.setLineDash([]);
-    };
-    path(st.refPath, "#d33", [5, 4]);
-    path(st.measPath, "#1f77b4", []);
+    return (p) => [cx + p[0] * sc, cy - p[1] * sc];
+  }
+
+  function drawStatic() {
+    const [x0, y0, w, h] = ARM_BOX;
+    const reach = st.info.l1_m + st.info.l2_m;
+    const sc = Math.min(w, h) / (2.2 * reach);
+    gs.font = "12px system-ui, sans-serif";
+    gs.strokeStyle = "#eee";
+    gs.beginPath();
+    gs.arc(x0 + w / 2, y0 + h / 2, reach * sc, 0, 2 * Math.PI);
+    gs.stroke();
+    gs.fillStyle = "#222";
+    gs.fillText("arm from measured angles q_meas (grey: reference)", x0 + 8, y0 + 16);
+    gs.fillStyle = "#1f77b4";
+    gs.fillText("— measured end-effector path", x0 + 8, y0 + 32);
+    gs.fillStyle = "#d33";
+    gs.fillText("- - reference path", x0 + 8, y0 + 48);
+  }
+
+  function drawNewPath(points, last, colour, dash) {
+    if (!points.length) return last;
+    const P = toPx();
+    gp.strokeStyle = colour;
+    gp.setLineDash(dash);
+    gp.lineWidth = 1.2;
+    gp.beginPath();
+    let from = last || points[0];
+    gp.moveTo(...P(from));
+    for (const p of points) gp.lineTo(...P(p));
+    gp.stroke();
+    gp.setLineDash([]);
+    const end = points[points.length - 1];
+    points.length = 0;
+    return end;
+  }
+
+  function drawArm() {
+    const P = toPx();
     const arm = (q1, q2, colour, width) => {
       const l1 = st.info.l1_m;
       const elbow = [l1 * Math.cos(q1), l1 * Math.sin(q1)];
@@ -142,13 +170,9 @@ window.canarmUpdates = [];
       g.fillStyle = colour;
       pts.forEach(([x, y]) => { g.beginPath(); g.arc(x, y, width, 0, 2 * Math.PI); g.fill(); });
     };
-    if (st.reference && st.reference.q1 !== null) arm(st.reference.q1, st.reference.q2, "rgba(211,51,51,0.35)", 3);
+    if (st.reference && st.reference.q1 !== null) arm(st.reference.q1, st.reference.q2, "rgba(120,120,120,0.35)", 3);
     if (st.state && st.state.q1_meas !== null) arm(st.state.q1_meas, st.state.q2_meas, "#333", 5);
     g.lineWidth = 1;
-    g.fillStyle = "#222";
-    g.fillText("arm from measured angles q_meas (grey: reference)", x0 + 8, y0 + 16);
-    g.fillStyle = "#1f77b4"; g.fillText("— measured end-effector path", x0 + 8, y0 + 32);
-    g.fillStyle = "#d33"; g.fillText("- - reference path", x0 + 8, y0 + 48);
   }
 
   function drawStrip(x0, y0, w, h, title, keys, unitScale, unit) {
@@ -202,31 +226,39 @@ window.canarmUpdates = [];
   }
 
   function draw() {
+    st.lastRef = drawNewPath(st.newRef, st.lastRef, "#d33", [5, 4]);
+    st.lastMeas = drawNewPath(st.newMeas, st.lastMeas, "#1f77b4", []);
     g.clearRect(0, 0, canvas.width, canvas.height);
     g.font = "12px system-ui, sans-serif";
-    drawArm(0, 0, 600, 600);
+    drawArm();
     const x = 620, w = canvas.width - x - 10;
     drawStrip(x, 10, w, 250, "joint torque sent", ["tau1", "tau2"], 1, "N m");
     drawStrip(x, 275, w, 250, "joint error, measured", ["e1", "e2"], 1000, "mrad");
     drawDrives(x, 550);
-    if (st.state) clockEl.textContent = "t = " + st.state.t.toFixed(3) + " s (simulated), " + window.canarmUpdates.length + " updates";
+    if (st.state && st.lastDraw - st.lastClock >= 250) { // the DOM's text: 4 times a second
+      st.lastClock = st.lastDraw;
+      clockEl.textContent = "t = " + st.state.t.toFixed(3) + " s (simulated), " + window.canarmUpdates.length + " updates";
+    }
   }
 
-  function frame(now) {
-    if (st.dirty && now - st.lastDraw >= REDRAW_MS) {
-      st.dirty = false;
-      st.lastDraw = now;
+  // One redraw per REDRAW_MS at most, and none while nothing new came: no idle wake-ups.
+  function schedule() {
+    if (st.drawPending) return;
+    st.drawPending = true;
+    const wait = Math.max(0, st.lastDraw + REDRAW_MS - performance.now());
+    setTimeout(() => requestAnimationFrame(() => {
+      st.drawPending = false;
+      st.lastDraw = performance.now();
       draw();
-    }
-    requestAnimationFrame(frame);
+    }), wait);
   }
 
   fetch("info.json")
     .then((r) => r.json())
     .then((info) => {
       st.info = info;
+      drawStatic();
       connect();
-      requestAnimationFrame(frame);
     })
     .catch(() => setStatus("cannot load info.json: is the run still playing?", true));
 })();
