@@ -3,11 +3,15 @@
 the live view, A/B, interleaved.
 
 Usage: .venv/bin/python scripts/bench_live.py [--pairs 3] [--duration 20] [--out DIR]
+       [--no-browser | --browser-nice N]
 
 Each pair is one ``canarm play`` run without ``--live`` (A) and one with it (B), their order
 alternating from pair to pair (so a drift of the machine's load falls on both). For the B
 runs a headless Chromium (Debian's, through chromium-driver, started once) has the live page
-open: the page is loaded as soon as the run prints its address, before its loop starts. The
+open: the page is loaded as soon as the run prints its address, before its loop starts
+(``--no-browser``: no client at all, the view's own cost in canarm's process;
+``--browser-nice N``: the browser's processes at that nice value, re-applied before each
+page load to its new processes). The
 figure is each run's metrics.json ``real_time_factor`` (simulated s / wall s of the control
 loop); the cost is 1 - median(B) / median(A). Prints a table and one JSON line.
 """
@@ -43,9 +47,31 @@ def _browser() -> Any:
     return webdriver.Chrome(options=opts, service=Service("/usr/bin/chromedriver"))
 
 
-def _run(out: Path, duration: float, driver: Any | None) -> dict[str, Any]:
+def _renice_browser(driver: Any, nice: int) -> None:
+    """Every process under chromedriver (the browser, its zygotes and renderers) to ``nice``."""
+    children: dict[int, list[int]] = {}
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                ppid = int((entry / "stat").read_text().rsplit(")", 1)[1].split()[1])
+            except (OSError, IndexError, ValueError):
+                continue
+            children.setdefault(ppid, []).append(int(entry.name))
+    todo = [driver.service.process.pid]
+    while todo:
+        pid = todo.pop()
+        todo += children.get(pid, [])
+        try:
+            os.setpriority(os.PRIO_PROCESS, pid, nice)
+        except OSError:
+            pass
+
+
+def _run(
+    out: Path, duration: float, live: bool, driver: Any | None, nice: int | None
+) -> dict[str, Any]:
     args = [sys.executable, "-c", ENTRY, "play", "--out", str(out), "--duration", str(duration)]
-    args += ["--quiet"] + (["--live", "--live-port", "0"] if driver is not None else [])
+    args += ["--quiet"] + (["--live", "--live-port", "0"] if live else [])
     proc = subprocess.Popen(
         args, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True
     )
@@ -57,6 +83,8 @@ def _run(out: Path, duration: float, driver: Any | None) -> dict[str, Any]:
         if not m:
             proc.kill()
             raise SystemExit(f"bench_live: no live view line: {line!r}")
+        if nice is not None:
+            _renice_browser(driver, nice)
         driver.get(m.group(1))
     rest = proc.stderr.read()
     if proc.wait() != 0:
@@ -66,7 +94,7 @@ def _run(out: Path, duration: float, driver: Any | None) -> dict[str, Any]:
         driver.get("about:blank")
     metrics = json.loads((out / "metrics.json").read_text())
     return {
-        "live": driver is not None,
+        "live": live,
         "rtf": metrics["real_time_factor"],
         "wall_time_s": metrics["wall_time_s"],
         "live_view": metrics.get("live_view"),
@@ -79,10 +107,12 @@ def main() -> None:
     ap.add_argument("--pairs", type=int, default=3)
     ap.add_argument("--duration", type=float, default=20.0)
     ap.add_argument("--out", type=Path, default=None)
+    ap.add_argument("--no-browser", action="store_true", help="B runs with no page open")
+    ap.add_argument("--browser-nice", type=int, default=None, help="the browser's nice value")
     a = ap.parse_args()
     base = a.out or Path(tempfile.mkdtemp(prefix="bench-live-"))
     load_before = os.getloadavg()
-    driver = _browser()
+    driver = None if a.no_browser else _browser()
     runs: list[dict[str, Any]] = []
     started = time.time()
     try:
@@ -90,7 +120,7 @@ def main() -> None:
             order = (False, True) if i % 2 == 0 else (True, False)
             for live in order:
                 out = base / f"pair{i}-{'B-live' if live else 'A-plain'}"
-                r = _run(out, a.duration, driver if live else None)
+                r = _run(out, a.duration, live, driver if live else None, a.browser_nice)
                 r["pair"] = i
                 runs.append(r)
                 print(
@@ -99,13 +129,16 @@ def main() -> None:
                     + (
                         f", {r['live_view']['sent']} sent, {r['live_view']['dropped']} dropped, "
                         f"{r['page_updates']} on the page"
+                        if live and driver is not None
+                        else f", {r['live_view']['sent']} sent (no page)"
                         if live
                         else ""
                     ),
                     flush=True,
                 )
     finally:
-        driver.quit()
+        if driver is not None:
+            driver.quit()
     a_rtf = [r["rtf"] for r in runs if not r["live"]]
     b_rtf = [r["rtf"] for r in runs if r["live"]]
     pair_ratios = [
@@ -117,8 +150,10 @@ def main() -> None:
     summary = {
         "method": (
             f"{a.pairs} interleaved pairs of lockstep `canarm play --duration {a.duration:g}` "
-            "(circle, ctpd, default scenario), A without --live, B with --live and the page "
-            "open in headless Chromium; RTF = metrics.json real_time_factor"
+            "(circle, ctpd, default scenario), A without --live, B with --live and "
+            + ("no client connected" if a.no_browser else "the page open in headless Chromium")
+            + (f" at nice {a.browser_nice}" if a.browser_nice is not None else "")
+            + "; RTF = metrics.json real_time_factor"
         ),
         "machine": {
             "cpus": os.cpu_count(),

@@ -34,7 +34,7 @@ LIVE_LINE = re.compile(
     r"^canarm: live view at (http://127\.0\.0\.1:\d+/) \(Foxglove: (ws://127\.0\.0\.1:\d+)\)$"
 )
 RUN_ARGS = ("--duration", "20", "--quiet")
-MIN_RATE_PER_S = 20.0  # the bound; the view publishes at up to 50/s
+MIN_RATE_PER_S = 20.0  # the bound; the view publishes at 30/s (VIEW_PERIOD_S)
 
 
 class _States:

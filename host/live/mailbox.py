@@ -1,7 +1,7 @@
 """The live view's observer of the control loop: O(1) per cycle, never blocking, never raising.
 
 ``run_loop`` calls the observer after every recorded cycle. At most once per view period
-(1/50 s of wall time) it notes the cycle's row and the drives' states in a one-slot mailbox
+(1/30 s of wall time) it notes the cycle's row and the drives' states in a one-slot mailbox
 and wakes the publisher thread, which does the encoding and the sending. A view frame that
 the publisher has not taken when the next one is due is replaced (counted as dropped); so
 is one the observer cannot post at once. Control frames are never delayed for the view.
@@ -17,8 +17,9 @@ from typing import Any, Protocol
 
 __all__ = ["VIEW_PERIOD_S", "ViewFrame", "ViewObserver", "StatesSource"]
 
-VIEW_PERIOD_S = 1.0 / 50.0
-"""Wall time between two view frames: 50 updates/s, above the page's ~30 redraws/s."""
+VIEW_PERIOD_S = 1.0 / 30.0
+"""Wall time between two view frames: 30 updates/s (what the view costs a lockstep run is
+the client's work per update: docs/live-view.md)."""
 
 
 class StatesSource(Protocol):

@@ -1,6 +1,6 @@
 // canarm's live page: a small client of the run's Foxglove WebSocket server (its own
 // protocol: serverInfo/advertise as text, subscribe, binary message data frames), drawing
-// the arm, its paths, torques, errors and the drives' states, <= 30 redraws/s. Three stacked
+// the arm, its paths, torques, errors and the drives' states, <= 15 redraws/s. Three stacked
 // canvases keep a redraw cheap: the static frame drawn once, the paths only by their new
 // segments, and only the arm, the strip charts and the states redrawn whole.
 // Every /arm/state update received is kept in window.canarmUpdates (for tests).
@@ -11,7 +11,7 @@ window.canarmUpdates = [];
 (function () {
   const SUBPROTOCOLS = ["foxglove.sdk.v1", "foxglove.websocket.v1"];
   const OP_MESSAGE_DATA = 0x01;
-  const REDRAW_MS = 1000 / 30;
+  const REDRAW_MS = 1000 / 15; // the browser's work is what a lockstep run pays (docs/live-view.md)
   const WINDOW_S = 10; // the strip charts' span of simulated time
   // /arm/error is q_meas - q_ref of the other two: drawn from them, one message fewer per update
   const DRAWN = new Set(["/arm/state", "/arm/reference", "/arm/torque", "/drives/state"]);
