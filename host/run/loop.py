@@ -30,6 +30,7 @@ than that from the reference (a drive's following-error window).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from collections.abc import Callable
@@ -176,6 +177,8 @@ class RunRecord:
     "position"/"velocity" (setpoints for the drives' own loops; ``tau`` is the joint torque
     feed-forward sent with them, after clipping)."""
     tau_ff_limited: np.ndarray = field(default_factory=lambda: np.zeros(2, dtype=np.int64))
+    gains: dict[str, Any] = field(default_factory=dict)
+    """The controller's gains as it ran (its ``config`` dataclass's fields), for the run log."""
     """Position/velocity control: per joint, the cycles whose torque feed-forward the host
     clipped (to the joint's ``torque_limit_nm``)."""
 
@@ -236,6 +239,7 @@ class RunRecord:
             drive_parameters=self.drive_parameters,
             command_interface=self.command_interface,
             tau_ff_limited=self.tau_ff_limited,
+            gains=self.gains,
         )
 
 
@@ -269,6 +273,7 @@ def run_loop(
     n = len(ref.t)
     rec = RunRecord.empty(n)
     name = controller_name(controller)
+    rec.gains = _gains(controller)
     try:
         controller.reset()
     except Exception as exc:  # a controller's bug ends its run, never the host
@@ -487,6 +492,14 @@ def _diagnostics(
             if m > 1:
                 rec.diagnostics_every[key] = m
         rec.diagnostics[key][k // m] = value
+
+
+def _gains(controller: Controller) -> dict[str, Any]:
+    """The fields of the controller's ``config`` dataclass (none if it has no such thing)."""
+    config = getattr(controller, "config", None)
+    if config is None or not dataclasses.is_dataclass(config) or isinstance(config, type):
+        return {}
+    return {f.name: getattr(config, f.name) for f in dataclasses.fields(config)}
 
 
 def _sleep_until(client: ArmClient, deadline: float) -> None:

@@ -48,8 +48,8 @@ def write_run_results(
     holds, before JSON's NaN to null). ``arm`` is the host's true arm (the Cartesian errors
     are computed on it); ``emulator_started``: the session started the emulator
     (run_metrics). run.mcap is written last, from ``bus_log`` (default: the newest of
-    bus.log / bus.asc / bus.blf in ``out``), with ``gains`` (the controller's, for its
-    metadata) and ``node_ids`` (default: the emulator's, else 0 and 1); metrics'
+    bus.log / bus.asc / bus.blf in ``out``), with ``gains`` (default: ``RunRecord.gains``;
+    for its metadata) and ``node_ids`` (default: the emulator's, else 0 and 1); metrics'
     ``run_mcap`` is its name, or why it was not written (said on stderr too)."""
     rec = result.record
     metrics = run_metrics(
@@ -100,7 +100,7 @@ def _write_mcap(
                 "duration_s", "cycles", "partial", "stop_reason")  # fmt: skip
     metadata = {
         "run": {k: metrics.get(k) for k in run_keys},
-        "gains": dict(gains or {}),
+        "gains": dict(gains if gains is not None else rec.gains),
         "versions": library_versions(),
         "metrics": {k: v for k, v in metrics.items() if not isinstance(v, dict)},
     }
