@@ -1,18 +1,22 @@
 """CAN frames in MCAP: python-can's ``.mcap`` log format, and the frame encoding canarm's
 ``run.mcap`` shares.
 
-Frames are JSON messages (schema encoding ``jsonschema``) on the topic ``/can/frames``; each
-holds every field of ``can.Message`` (``timestamp`` as the exact float python-can had, so a
-file converts back to any other log format unchanged). The writer sets log_time and
-publish_time to the timestamp in ns and ``sequence`` to a running count; the reader yields
-the frames of ``/can/frames`` of any MCAP (other topics ignored) in sequence order. Both are
-registered with python-can (pyproject.toml's ``can.io.message_writer`` / ``_reader``):
-``can.Logger("x.mcap")``, ``can.LogReader("x.mcap")``, ``python -m can.logconvert``.
+A frame is a JSON message (schema encoding ``jsonschema``) holding every field of
+``can.Message`` (``timestamp`` as the exact float python-can had, so a file converts back to
+any other log format unchanged); its schema carries the keyword ``"canarm_frame": true``.
+This module's writer puts every frame on ``/can/frames``, log and publish time the timestamp
+in ns. The MCAP ``sequence`` of a frame-carrying message is the frame's place in the log, one
+counter across all such topics (run.mcap puts a decoded frame on its DBC topic, with its
+signals beside the frame's fields, and only the rest on ``/can/frames``). The reader yields
+the frames of every topic whose schema is so marked (and of ``/can/frames``), in sequence
+order. Both are registered with python-can (pyproject.toml's ``can.io.message_writer`` /
+``_reader``): ``can.Logger("x.mcap")``, ``can.LogReader("x.mcap")``, ``can.logconvert``.
 """
 
 from __future__ import annotations
 
 import json
+import math
 from collections.abc import Iterator
 from pathlib import Path
 from typing import IO, Any, BinaryIO, cast
@@ -20,81 +24,107 @@ from typing import IO, Any, BinaryIO, cast
 import can
 from can.io.generic import BinaryIOMessageReader, BinaryIOMessageWriter
 from mcap.reader import make_reader
+from mcap.records import Schema
 from mcap.writer import CompressionType, Writer
 
 __all__ = [
+    "FRAME_FIELDS",
+    "FRAME_MARK",
+    "FRAME_PROPERTIES",
     "FRAME_SCHEMA",
     "FRAME_SCHEMA_NAME",
     "FRAMES_TOPIC",
     "McapReader",
     "McapWriter",
+    "carries_frames",
     "frame_json",
+    "frame_members",
     "message_from_json",
 ]
 
 FRAMES_TOPIC = "/can/frames"
 FRAME_SCHEMA_NAME = "canarm.can.Frame"
+FRAME_MARK = "canarm_frame"
+"""The schema keyword (value ``true``) of a topic whose messages are frames (and the MCAP
+``sequence`` their place in the log)."""
 
 _BOOL = {"type": "boolean"}
+FRAME_PROPERTIES: dict[str, Any] = {
+    "timestamp": {
+        "type": "number",
+        "description": "s, python-can's Message.timestamp (the host's wall clock for canarm's "
+        "logs), exactly",
+    },
+    "arbitration_id": {"type": "integer", "description": "CAN identifier"},
+    "is_extended_id": {**_BOOL, "description": "29-bit identifier"},
+    "is_remote_frame": {**_BOOL, "description": "remote transmission request (RTR)"},
+    "is_error_frame": {**_BOOL, "description": "error frame"},
+    "is_rx": {**_BOOL, "description": "received (true) or sent (false) by the logger"},
+    "dlc": {"type": "integer", "description": "data length code (bytes)"},
+    "data": {"type": "string", "description": "payload, hex (lower case), 2 digits a byte"},
+    "channel": {
+        "type": ["string", "integer", "null"],
+        "description": "python-can channel (can0, 1, ...), null if none",
+    },
+    "is_fd": {**_BOOL, "description": "CAN FD frame"},
+    "bitrate_switch": {**_BOOL, "description": "CAN FD bitrate switch"},
+    "error_state_indicator": {**_BOOL, "description": "CAN FD error state indicator"},
+}
+FRAME_FIELDS = tuple(FRAME_PROPERTIES)
 FRAME_SCHEMA: dict[str, Any] = {
     "$schema": "https://json-schema.org/draft/2020-12/schema",
     "title": FRAME_SCHEMA_NAME,
-    "description": "One CAN frame as python-can's can.Message holds it.",
+    "description": "One CAN frame as python-can's can.Message holds it; the message's MCAP "
+    "sequence is its place in the log.",
+    FRAME_MARK: True,
     "type": "object",
-    "properties": {
-        "timestamp": {
-            "type": "number",
-            "description": "s, python-can's Message.timestamp (the host's wall clock for canarm's "
-            "logs), exactly",
-        },
-        "arbitration_id": {"type": "integer", "description": "CAN identifier"},
-        "is_extended_id": {**_BOOL, "description": "29-bit identifier"},
-        "is_remote_frame": {**_BOOL, "description": "remote transmission request (RTR)"},
-        "is_error_frame": {**_BOOL, "description": "error frame"},
-        "is_rx": {**_BOOL, "description": "received (true) or sent (false) by the logger"},
-        "dlc": {"type": "integer", "description": "data length code (bytes)"},
-        "data": {"type": "string", "description": "payload, hex (lower case), 2 digits a byte"},
-        "channel": {
-            "type": ["string", "integer", "null"],
-            "description": "python-can channel (can0, 1, ...), null if none",
-        },
-        "is_fd": {**_BOOL, "description": "CAN FD frame"},
-        "bitrate_switch": {**_BOOL, "description": "CAN FD bitrate switch"},
-        "error_state_indicator": {**_BOOL, "description": "CAN FD error state indicator"},
-    },
-    "required": [
-        "timestamp", "arbitration_id", "is_extended_id", "is_remote_frame", "is_error_frame",
-        "is_rx", "dlc", "data", "channel", "is_fd", "bitrate_switch", "error_state_indicator",
-    ],
-}  # fmt: skip
+    "properties": FRAME_PROPERTIES,
+    "required": list(FRAME_FIELDS),
+}
+
+_CHANNELS: dict[Any, str] = {None: "null"}
+
+
+def _channel_json(channel: Any) -> str:
+    if isinstance(channel, bool):  # not cached: True and 1 are one key
+        return json.dumps(channel)
+    if channel is not None and not isinstance(channel, str | int):
+        channel = str(channel)
+    text = _CHANNELS.get(channel)
+    if text is None:
+        text = json.dumps(channel)
+        if len(_CHANNELS) < 64:
+            _CHANNELS[channel] = text
+    return text
+
+
+def _bool(flag: Any) -> str:
+    return "true" if flag else "false"
+
+
+def frame_members(msg: can.Message) -> str:
+    """The frame's fields (``FRAME_PROPERTIES``) as JSON object members, without braces."""
+    ts = float(msg.timestamp)
+    stamp = repr(ts) if abs(ts) < math.inf else json.dumps(ts)
+    return (
+        f'"timestamp":{stamp},"arbitration_id":{int(msg.arbitration_id)},'
+        f'"is_extended_id":{_bool(msg.is_extended_id)},'
+        f'"is_remote_frame":{_bool(msg.is_remote_frame)},'
+        f'"is_error_frame":{_bool(msg.is_error_frame)},"is_rx":{_bool(msg.is_rx)},'
+        f'"dlc":{int(msg.dlc)},"data":"{bytes(msg.data).hex()}",'
+        f'"channel":{_channel_json(msg.channel)},"is_fd":{_bool(msg.is_fd)},'
+        f'"bitrate_switch":{_bool(msg.bitrate_switch)},'
+        f'"error_state_indicator":{_bool(msg.error_state_indicator)}'
+    )
 
 
 def frame_json(msg: can.Message) -> bytes:
     """The JSON of one frame (``FRAME_SCHEMA``)."""
-    channel = msg.channel
-    if channel is not None and not isinstance(channel, str | int):
-        channel = str(channel)
-    return json.dumps(
-        {
-            "timestamp": float(msg.timestamp),
-            "arbitration_id": msg.arbitration_id,
-            "is_extended_id": bool(msg.is_extended_id),
-            "is_remote_frame": bool(msg.is_remote_frame),
-            "is_error_frame": bool(msg.is_error_frame),
-            "is_rx": bool(msg.is_rx),
-            "dlc": msg.dlc,
-            "data": bytes(msg.data).hex(),
-            "channel": channel,
-            "is_fd": bool(msg.is_fd),
-            "bitrate_switch": bool(msg.bitrate_switch),
-            "error_state_indicator": bool(msg.error_state_indicator),
-        },
-        separators=(",", ":"),
-    ).encode()
+    return ("{" + frame_members(msg) + "}").encode()
 
 
 def message_from_json(data: bytes) -> can.Message:
-    """The ``can.Message`` of one frame's JSON (``FRAME_SCHEMA``)."""
+    """The ``can.Message`` of one frame's JSON (``FRAME_SCHEMA``; other fields ignored)."""
     d = json.loads(data)
     return can.Message(
         timestamp=d["timestamp"],
@@ -111,6 +141,20 @@ def message_from_json(data: bytes) -> can.Message:
         error_state_indicator=d.get("error_state_indicator", False),
         check=False,
     )
+
+
+def carries_frames(schema: Schema | None, topic: str) -> bool:
+    """Whether a channel's messages are frames: ``/can/frames``, or a JSON schema marked
+    ``"canarm_frame": true``."""
+    if topic == FRAMES_TOPIC:
+        return True
+    if schema is None or schema.encoding != "jsonschema":
+        return False
+    try:
+        body = json.loads(schema.data)
+    except ValueError:
+        return False
+    return isinstance(body, dict) and body.get(FRAME_MARK) is True
 
 
 def _library() -> str:
@@ -152,21 +196,32 @@ class McapWriter(BinaryIOMessageWriter):
 
 
 class McapReader(BinaryIOMessageReader):
-    """python-can's reader of ``.mcap`` files: the frames of ``/can/frames``, in sequence
-    order (file order where sequences tie; canarm's files write them in that order)."""
+    """python-can's reader of ``.mcap`` files: the frames of every frame-carrying topic
+    (``carries_frames``), in sequence order (file order where sequences tie)."""
 
     def __init__(self, file: str | Path | BinaryIO, **kwargs: Any) -> None:
         super().__init__(file, mode="rb")
 
     def __iter__(self) -> Iterator[can.Message]:
-        reader = make_reader(cast(IO[bytes], self.file))
         records: list[tuple[int, bytes]] = []
         ordered = True
         last = -1
         try:
-            for _schema, _channel, message in reader.iter_messages(
-                topics=[FRAMES_TOPIC], log_time_order=False
+            reader = make_reader(cast(IO[bytes], self.file))
+            summary = reader.get_summary()
+            topics = None
+            if summary is not None:  # only the frames' channels' messages
+                topics = [c.topic for c in summary.channels.values()
+                          if carries_frames(summary.schemas.get(c.schema_id), c.topic)]  # fmt: skip
+            known: dict[int, bool] = {}
+            for schema, channel, message in reader.iter_messages(
+                topics=topics, log_time_order=False
             ):
+                frames = known.get(channel.id)
+                if frames is None:
+                    frames = known[channel.id] = carries_frames(schema, channel.topic)
+                if not frames:
+                    continue
                 if message.sequence < last:
                     ordered = False
                 last = message.sequence

@@ -1,7 +1,8 @@
 """The bus's frames as decoded topics for ``run.mcap``: one topic per node and DBC message
 (``/can/axis0/Get_Encoder_Estimates``, ``/can/sim/Step``, ``/can/sim/axis1/Truth``), each
-signal a field in its DBC unit (the unit in the schema's description), an enum as its number
-and its name (``Axis_State`` and ``Axis_State_name``).
+message the frame itself (dbc.transport.mcap's frame fields, so the file holds each frame
+once) and its signals, each a field in its DBC unit (the unit in the schema's description),
+an enum as its number and its name (``Axis_State`` and ``Axis_State_name``).
 
 A node the DBC does not list decodes with node 0's layout (as canarm.dbc says); a remote
 frame, an id the DBC does not know and a payload that does not decode are not decoded
@@ -20,6 +21,7 @@ from cantools.database.can import Message as DbcMessage
 
 from dbc import AxisState, is_sim_id, load_database
 from dbc.ids import CMD_HEARTBEAT, MAX_NODE_ID, cmd_id_of, node_id_of
+from dbc.transport.mcap import FRAME_FIELDS, FRAME_MARK, FRAME_PROPERTIES
 
 __all__ = ["DecodedFrame", "DecodedTopics", "decoded_schema", "topic_of"]
 
@@ -43,14 +45,15 @@ def topic_of(name: str, node: int | None = None) -> str:
 
 
 def decoded_schema(message: DbcMessage, topic: str) -> dict[str, Any]:
-    """The JSON schema of a decoded topic: its signals with their units and comments."""
+    """The JSON schema of a decoded topic: the frame's fields, then its signals with their
+    units and comments; marked as carrying frames (``FRAME_MARK``)."""
     props: dict[str, Any] = {
         "t": {
             "type": "number",
             "description": "s, simulated time of the frame, to the µs (its wall clock is the "
-            "message's publish_time)",
+            "message's publish_time and its timestamp)",
         },
-        "is_rx": {"type": "boolean", "description": "received (true) or sent by the host"},
+        **FRAME_PROPERTIES,
     }
     for sig in message.signals:
         unit = sig.unit or "no unit"
@@ -64,11 +67,17 @@ def decoded_schema(message: DbcMessage, topic: str) -> dict[str, Any]:
     return {
         "$schema": "https://json-schema.org/draft/2020-12/schema",
         "title": "canarm" + topic.replace("/", "."),
-        "description": f"DBC message {message.name} (frame id 0x{message.frame_id:X}), decoded",
+        "description": f"DBC message {message.name} (frame id 0x{message.frame_id:X}): the "
+        "frame (its MCAP sequence its place in the bus log) and its signals, decoded",
+        FRAME_MARK: True,
         "type": "object",
         "properties": props,
         "required": list(props),
     }
+
+
+_RESERVED = frozenset({"t", *FRAME_FIELDS})
+"""Field names a signal cannot have (a DBC signal is CamelCase: ``Pos_Estimate``)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -92,16 +101,26 @@ class DecodedTopics:
     )
     signals: int = 0
     _formats: dict[int, list[tuple[str, Callable[[Any], str], bool]]] = field(default_factory=dict)
+    _found: dict[tuple[int, bool], tuple[DbcMessage, int | None, str] | None] = field(
+        default_factory=dict
+    )
 
     def decode(self, msg: can.Message) -> DecodedFrame | None:
         if msg.is_remote_frame or msg.is_error_frame:
             self.counts["remote"] += 1
             return None
-        found = self._lookup(msg.arbitration_id, msg.is_extended_id)
+        key = (msg.arbitration_id, bool(msg.is_extended_id))
+        if key in self._found:
+            found = self._found[key]
+        else:
+            hit = self._lookup(*key)
+            found = self._found[key] = (
+                None if hit is None else (*hit, topic_of(hit[0].name, hit[1]))
+            )
         if found is None:
             self.counts["unknown_id"] += 1
             return None
-        message, node = found
+        message, node, topic = found
         try:
             decoded: Any = message.decode(bytes(msg.data), decode_choices=True)
             values: dict[str, Any] = dict(decoded)
@@ -127,9 +146,7 @@ class DecodedTopics:
                 beat = (node, AxisState(number))
             except ValueError:
                 beat = (node, number)
-        return DecodedFrame(
-            topic_of(message.name, node), message, ",".join(parts), len(parts), beat
-        )
+        return DecodedFrame(topic, message, ",".join(parts), len(parts), beat)
 
     def _lookup(self, arbitration_id: int, extended: bool) -> tuple[DbcMessage, int | None] | None:
         db = self.database
@@ -154,6 +171,8 @@ class DecodedTopics:
         if fmts is None:
             fmts = []
             for sig in message.signals:
+                if sig.name in _RESERVED or sig.name.removesuffix("_name") in _RESERVED:
+                    raise ValueError(f"DBC signal {message.name}.{sig.name}: a frame field's name")
                 if sig.is_float and sig.length == 32:
                     fmt: Callable[[Any], str] = _float32
                 elif sig.is_float or sig.scale != int(sig.scale) or sig.offset != int(sig.offset):

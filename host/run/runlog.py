@@ -2,12 +2,14 @@
 
 Written after the run from its record and its bus log (so it costs the control loop
 nothing), zstd chunks, every channel JSON with a JSON schema (each field's unit in its
-description): ``/can/frames`` (every frame of the bus log, as python-can's ``.mcap`` format:
-dbc.transport.mcap), the decoded DBC topics (host.run.can_topics), the per-cycle topics of
-host.run.channels (``/arm/state`` ...), the controller's diagnostics (``/controller/NAME``,
-a ``SUB/field`` diagnostic on ``/controller/NAME/SUB`` at the cycles it was recorded),
-``/drives/state`` at each heartbeat, ``/faults`` (the emulator's summary) and ``/run/info``;
-the run's metadata also as MCAP Metadata records.
+description). Each frame of the bus log is one message: on its decoded DBC topic
+(host.run.can_topics: the frame's fields and its signals), or on ``/can/frames`` if it does
+not decode; the MCAP ``sequence`` of these is the frame's place in the bus log, which
+python-can's ``.mcap`` reader (dbc.transport.mcap) follows to give bus.log back. Then the
+per-cycle topics of host.run.channels (``/arm/state`` ...), the controller's diagnostics
+(``/controller/NAME``, a ``SUB/field`` diagnostic on ``/controller/NAME/SUB`` at the cycles
+it was recorded), ``/drives/state`` at each heartbeat, ``/faults`` (the emulator's summary)
+and ``/run/info``, their ``sequence`` 0 (unused); the run's metadata also as MCAP Metadata.
 
 Timelines: log_time is simulated time, anchored at the wall clock of the run's first cycle
 (log_time = wall_t[0] + t_sim, ns); publish_time is the wall clock at which the host sent,
@@ -33,7 +35,13 @@ import can
 import numpy as np
 from mcap.writer import CompressionType, IndexType, Writer
 
-from dbc.transport.mcap import FRAME_SCHEMA, FRAME_SCHEMA_NAME, FRAMES_TOPIC, frame_json
+from dbc.transport.mcap import (
+    FRAME_SCHEMA,
+    FRAME_SCHEMA_NAME,
+    FRAMES_TOPIC,
+    frame_json,
+    frame_members,
+)
 from host.run import channels
 from host.run.can_topics import DecodedTopics, decoded_schema
 from host.run.loop import RunRecord
@@ -55,8 +63,9 @@ _INDEXES = IndexType.ALL & ~IndexType.MESSAGE
 """No Message Index records (optional in MCAP): 16 uncompressed bytes a message would make
 them the file's largest part; readers find messages through the chunk indexes."""
 
-# One item to write: (log_time ns, order, publish_time ns, topic, schema maker, data).
-_Item = tuple[int, int, int, str, Any, bytes]
+# One item to write: (log_time ns, order, publish_time ns, topic, schema maker, data,
+# sequence: a frame's place in the bus log, else 0).
+_Item = tuple[int, int, int, str, Any, bytes, int]
 
 
 @dataclass(frozen=True, slots=True)
@@ -174,19 +183,20 @@ def _read_bus_log(path: Path) -> list[can.Message]:
 
 
 def _write_items(writer: Writer, items: Iterable[_Item]) -> dict[str, int]:
-    """Register each topic as it first comes; every message gets its channel's count."""
+    """Register each topic as it first comes; returns each topic's message count."""
     ids: dict[str, int] = {}
-    seq: dict[str, int] = {}
-    for log_ns, _order, pub_ns, topic, schema, data in items:
+    count: dict[str, int] = {}
+    add = writer.add_message
+    for log_ns, _order, pub_ns, topic, schema, data, seq in items:
         cid = ids.get(topic)
         if cid is None:
             title, body = schema() if callable(schema) else schema
             sid = writer.register_schema(title, "jsonschema", json.dumps(body).encode())
             cid = ids[topic] = writer.register_channel(topic, "json", sid)
-            seq[topic] = 0
-        writer.add_message(cid, log_ns, data, pub_ns, seq[topic])
-        seq[topic] += 1
-    return seq
+            count[topic] = 0
+        add(cid, log_ns, data, pub_ns, seq)
+        count[topic] += 1
+    return count
 
 
 def _dumps(obj: Any) -> bytes:
@@ -219,7 +229,8 @@ def _wall_ns(wall_s: float) -> int:
 def _frame_items(
     frames: list[can.Message], line: Timeline, decoder: DecodedTopics, node_ids: Sequence[int]
 ) -> Iterator[_Item]:
-    """``/can/frames``, the decoded topics and ``/drives/state``, frame by frame."""
+    """Each frame on its decoded topic (or ``/can/frames``), sequence its place in the
+    bus log; ``/drives/state`` at each heartbeat."""
     if not frames:
         return
     walls = np.array([float(m.timestamp) for m in frames])
@@ -231,23 +242,23 @@ def _frame_items(
         t = float(sims[i])
         log_ns = line.log_ns(t)
         pub_ns = _wall_ns(float(walls[i]))
-        yield log_ns, 0, pub_ns, FRAMES_TOPIC, frame_schema, frame_json(msg)
         decoded = decoder.decode(msg)
         if decoded is None:
+            yield log_ns, 0, pub_ns, FRAMES_TOPIC, frame_schema, frame_json(msg), i
             continue
-        head = f'{{"t":{t!r},"is_rx":{str(msg.is_rx).lower()}'
-        body = (head + ("," + decoded.json_fields if decoded.json_fields else "") + "}").encode()
+        signals = "," + decoded.json_fields if decoded.json_fields else ""
+        body = f'{{"t":{t!r},{frame_members(msg)}{signals}}}'.encode()
         message, topic = decoded.message, decoded.topic
         yield (
             log_ns, 0, pub_ns, topic,
             lambda m=message, tp=topic: ("canarm" + tp.replace("/", "."), decoded_schema(m, tp)),
-            body,
+            body, i,
         )  # fmt: skip
         if decoded.heartbeat is not None and decoded.heartbeat[0] in states:
             states[decoded.heartbeat[0]] = decoded.heartbeat[1]
             yield (
                 log_ns, 0, pub_ns, channels.TOPIC_DRIVES, drives_schema,
-                _dumps(channels.drives_message(t, states)),
+                _dumps(channels.drives_message(t, states)), 0,
             )  # fmt: skip
 
 
@@ -263,10 +274,11 @@ def _cycle_items(rec: RunRecord, line: Timeline, controller: str) -> Iterator[_I
         pub_ns = _wall_ns(wall) if np.isfinite(wall) else log_ns
         for topic, msg in channels.cycle_messages(rec, k).items():
             data = _dumps_short(msg) if topic == channels.TOPIC_ERROR else _dumps(msg)
-            yield log_ns, 1, pub_ns, topic, cycle_schemas[topic], data
+            yield log_ns, 1, pub_ns, topic, cycle_schemas[topic], data, 0
         for topic, (schema, rows, recorded, m) in groups.items():
             if k % m == 0 and recorded[k // m]:
-                yield log_ns, 1, pub_ns, topic, schema, f'{{"t":{t!r},{rows[k // m]}}}'.encode()
+                row = f'{{"t":{t!r},{rows[k // m]}}}'.encode()
+                yield log_ns, 1, pub_ns, topic, schema, row, 0
 
 
 _Group = tuple[tuple[str, dict[str, Any]], list[str], np.ndarray, int]
@@ -328,12 +340,12 @@ def _fault_items(summary: Mapping[str, Any] | None, line: Timeline) -> Iterator[
         **{f"count_{k}": int(v) for k, v in counts.items() if isinstance(v, int | float)},
     }
     items: list[_Item] = [(line.log_ns(0.0), 2, line.log_ns(0.0), FAULTS_TOPIC, schema,
-                           _dumps(first))]  # fmt: skip
+                           _dumps(first), 0)]  # fmt: skip
     for d in summary.get("disarms") or []:
         t = float(d.get("t_s") or 0.0)
         body = {"t": t, "event": "disarm", "node": d.get("node"), "errors": d.get("errors"),
                 "reason": str(d.get("reason", ""))}  # fmt: skip
-        items.append((line.log_ns(t), 2, line.log_ns(t), FAULTS_TOPIC, schema, _dumps(body)))
+        items.append((line.log_ns(t), 2, line.log_ns(t), FAULTS_TOPIC, schema, _dumps(body), 0))
     yield from sorted(items, key=lambda x: x[0])
 
 
@@ -372,7 +384,8 @@ def _info_items(metadata: Mapping[str, Mapping[str, Any]], line: Timeline) -> It
     }
     body = {"t": 0.0, **{name: dict(record) for name, record in metadata.items()}}
     data = json.dumps(_jsonable(body), separators=(",", ":"), default=str).encode()
-    yield line.log_ns(0.0), -1, line.log_ns(0.0), RUN_INFO_TOPIC, ("canarm.run.info", schema), data
+    info = ("canarm.run.info", schema)
+    yield line.log_ns(0.0), -1, line.log_ns(0.0), RUN_INFO_TOPIC, info, data, 0
 
 
 def _jsonable(value: Any) -> Any:
