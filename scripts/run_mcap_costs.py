@@ -9,6 +9,10 @@ Usage: .venv/bin/python scripts/run_mcap_costs.py [PAIRS] [DURATION_S] [OUT_DIR]
 ``record_diagnostics`` forced off (``canarm play`` records them always). First it times
 the AT2FSMC's ``step`` and ``diagnostics()`` alone, in this process, on a circle (the
 machine's load moves the real-time factors far more than the diagnostics do).
+
+``scripts/run_mcap_costs.py --topics RUN.mcap``: where a file's bytes go, each topic's
+messages and its payloads compressed alone (zstd's default level, as the chunks are),
+beside the file's size.
 """
 
 from __future__ import annotations
@@ -69,7 +73,29 @@ def time_diagnostics(cycles: int = 20000) -> None:
     )
 
 
+def topic_sizes(path: Path) -> None:
+    """Each topic's messages and its payloads' size, zstd-compressed alone (MB)."""
+    import zstandard
+    from mcap.reader import make_reader
+
+    payloads: dict[str, list[bytes]] = {}
+    with open(path, "rb") as fh:
+        for _schema, channel, message in make_reader(fh).iter_messages(log_time_order=False):
+            payloads.setdefault(channel.topic, []).append(message.data)
+    sizes = {tp: len(zstandard.compress(b"".join(d))) / 1e6 for tp, d in payloads.items()}
+    for topic, mb in sorted(sizes.items(), key=lambda x: -x[1]):
+        print(f"{mb:6.2f} MB {len(payloads[topic]):8d} messages  {topic}")
+    total = sum(len(d) for d in payloads.values())
+    print(
+        f"{sum(sizes.values()):6.2f} MB {total:8d} messages  payloads, each topic alone; the "
+        f"file: {path.stat().st_size / 1e6:.2f} MB"
+    )
+
+
 def main() -> None:
+    if sys.argv[1:2] == ["--topics"] and len(sys.argv) == 3:
+        topic_sizes(Path(sys.argv[2]))
+        return
     time_diagnostics()
     pairs = int(sys.argv[1]) if len(sys.argv) > 1 else 3
     duration = sys.argv[2] if len(sys.argv) > 2 else "20"

@@ -1,8 +1,8 @@
 """run.mcap (host.run.runlog) and python-can's ``.mcap`` format (dbc.transport.mcap): every
-channel's messages valid against its JSON schema, every frame of bus.log (converted back, byte
-for byte), every DBC signal of every decodable frame, the per-cycle topics equal to trace.csv,
-the metadata, the reader through python-can, a file that cannot be written, and the size of
-a 60 s run."""
+channel's messages valid against its JSON schema, every frame of bus.log once (on its decoded
+topic or /can/frames; converted back, byte for byte, in order by its sequence), every DBC
+signal of every decodable frame, the per-cycle topics equal to trace.csv, the metadata, the
+reader through python-can, a file that cannot be written, and the size of a 60 s run."""
 
 from __future__ import annotations
 
@@ -18,9 +18,19 @@ import can
 import numpy as np
 import pytest
 from mcap.reader import make_reader
+from mcap.writer import Writer
 
 from dbc import load_database
-from dbc.transport.mcap import FRAMES_TOPIC, McapReader, McapWriter
+from dbc.transport.mcap import (
+    FRAME_FIELDS,
+    FRAME_MARK,
+    FRAME_SCHEMA,
+    FRAMES_TOPIC,
+    McapReader,
+    McapWriter,
+    carries_frames,
+    frame_json,
+)
 from drive_emulator.inprocess import EmulatedDrives
 from host.api import play
 from host.run import channels
@@ -31,10 +41,11 @@ from host.run.runlog import Timeline
 
 ROOT = Path(__file__).resolve().parents[1]
 CANARM = [sys.executable, "-c", "from host.cli.main import main; main()"]
-SIZE_BUDGET_MB = 40.0
-"""A 60 s, 1 kHz AT2FSMC run's run.mcap: about 17 messages a cycle (6 frames, their 6
-decoded messages, 4 per-cycle topics, the controller's), ~30 bytes each after zstd; the
-exact doubles of the per-cycle topics are most of it (docs/run-logs.md, measured 33 MB)."""
+SIZE_BUDGET_MB = 31.0
+"""A 60 s, 1 kHz AT2FSMC run's run.mcap: about 11 messages a cycle (6 frames on their decoded
+topics, 4 per-cycle topics, the controller's); the per-cycle topics' exact doubles and the
+MCAP message records' own times and frame sequences are most of it (docs/run-logs.md,
+measured 29.7 MB)."""
 
 
 def _play(out: Path, *args: str) -> None:
@@ -143,11 +154,20 @@ def test_every_signal_of_every_decodable_frame_is_on_its_topic(run_dir: Path) ->
         want[dbc_msg.name] += len(dbc_msg.decode(bytes(msg.data)))
     topics = _messages(run_dir / "run.mcap")
     got: Counter[str] = Counter()
+    carrying: dict[str, int] = {}  # topic -> frames on it
+    sequences: list[int] = []
     for topic, items in topics.items():
+        if carries_frames(items[0][0], topic):
+            carrying[topic] = len(items)
+            sequences += [m.sequence for _, _, m in items]
+        else:
+            assert {m.sequence for _, _, m in items} == {0}, topic  # unused: 0
         if topic.startswith("/can/") and topic != FRAMES_TOPIC:
+            assert topic in carrying, topic
             for _, _, m in items:
                 fields = json.loads(m.data)
-                got[topic] += sum(1 for k in fields if k not in ("t", "is_rx")
+                assert set(FRAME_FIELDS) <= fields.keys(), topic  # the frame itself
+                got[topic] += sum(1 for k in fields if k != "t" and k not in FRAME_FIELDS
                                   and not k.endswith("_name"))  # fmt: skip
     assert sum(got.values()) == sum(want.values()) > 0
     assert got["/can/axis1/Get_Encoder_Estimates"] == want["Axis1_Get_Encoder_Estimates"]
@@ -156,7 +176,12 @@ def test_every_signal_of_every_decodable_frame_is_on_its_topic(run_dir: Path) ->
     counts = {k: int(v) for k, v in meta["run_mcap"].items()}
     assert counts["decoded_signals"] == sum(want.values())
     assert counts["decoded"] + counts["remote"] + counts["unknown_id"] + counts["undecodable"] \
-        == counts["frames"] == len(topics[FRAMES_TOPIC])  # fmt: skip
+        == counts["frames"] == sum(carrying.values())  # fmt: skip
+    # each frame once: /can/frames holds the frames that do not decode, the sequences count
+    # the bus log's frames
+    assert len(topics[FRAMES_TOPIC]) == counts["frames"] - counts["decoded"] > 0
+    assert sorted(sequences) == list(range(counts["frames"]))
+    assert all(json.loads(m.data)["is_remote_frame"] for _, _, m in topics[FRAMES_TOPIC])
 
 
 @pytest.mark.crossprocess
@@ -242,6 +267,27 @@ def test_the_python_can_writer_and_reader_round_trip_every_field(tmp_path: Path)
         found = list(make_reader(fh).iter_messages(log_time_order=False))
     assert [m.sequence for _, _, m in found] == list(range(5))
     assert found[1][2].log_time == found[1][2].publish_time == 1797889035_200000000
+
+
+def test_the_reader_takes_the_frames_of_every_marked_topic_in_sequence_order(
+    tmp_path: Path,
+) -> None:
+    sent = _handmade()
+    marked = {**FRAME_SCHEMA, "title": "mine"}
+    unmarked = {k: v for k, v in FRAME_SCHEMA.items() if k != FRAME_MARK}
+    with open(tmp_path / "z.mcap", "wb") as fh:
+        w = Writer(fh)
+        w.start(profile="", library="test")
+        ids = []
+        for topic, schema in (("/a", marked), ("/b", marked), ("/c", unmarked)):
+            sid = w.register_schema(str(schema["title"]), "jsonschema", json.dumps(schema).encode())
+            ids.append(w.register_channel(topic, "json", sid))
+        # frames 4, 0, 2 on /a, then 3, 1 on /b, written with log times backwards
+        for n, (cid, i) in enumerate([(0, 4), (0, 0), (0, 2), (1, 3), (1, 1), (2, 0)]):
+            w.add_message(ids[cid], 10**9 - n, frame_json(sent[i]), 0, i)
+        w.finish()
+    back = list(McapReader(tmp_path / "z.mcap"))
+    assert [m.timestamp for m in back] == [m.timestamp for m in sent]  # /c ignored
 
 
 def test_python_can_finds_the_format_by_its_suffix(tmp_path: Path) -> None:

@@ -59,6 +59,9 @@ RUN_MCAP = "run.mcap"
 FAULTS_TOPIC = "/faults"
 RUN_INFO_TOPIC = "/run/info"
 
+_CHUNK_BYTES = 256 * 1024
+"""Uncompressed chunk size: zstd's default level compressed a 60 s run's file 1.3 % smaller
+in 256 KiB chunks than in the writer's default 1 MiB (and larger in 4 MiB ones)."""
 _INDEXES = IndexType.ALL & ~IndexType.MESSAGE
 """No Message Index records (optional in MCAP): 16 uncompressed bytes a message would make
 them the file's largest part; readers find messages through the chunk indexes."""
@@ -145,7 +148,9 @@ def write_run_mcap(
     part = path.with_name(path.name + ".part")
     try:
         with open(part, "wb") as fh:
-            writer = Writer(fh, compression=CompressionType.ZSTD, index_types=_INDEXES)
+            writer = Writer(
+                fh, _CHUNK_BYTES, compression=CompressionType.ZSTD, index_types=_INDEXES
+            )
             writer.start(profile="", library=_library())
             per_topic = _write_items(writer, heapq.merge(*sources, key=lambda x: (x[0], x[1])))
             counts.update(decoder.counts)
