@@ -365,7 +365,8 @@ def test_checks_pass_fail_and_are_recorded(tmp_path: Path) -> None:
     # (and "script", which a scripted run's metrics have: tests/test_script.py)
     # and the feed-forward counts, which a setpoint controller's run has (test_setpoint_controllers)
     setpoint_only = {"feedforward_limited_cycles", "feedforward_limited_share"}
-    assert FIGURES | NOT_FIGURES == set(m) | {"script"} | setpoint_only
+    live_only = {"live_view"}  # a --live run's (tests/test_live_view.py)
+    assert FIGURES | NOT_FIGURES == set(m) | {"script"} | setpoint_only | live_only
     assert not FIGURES & NOT_FIGURES
 
     bad = _play(tmp_path / "b", "--check", "cycles==300", "--check", "rms_cartesian_error_m<=0")

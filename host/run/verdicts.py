@@ -61,16 +61,19 @@ FIGURES = frozenset(
         "faults_injected", "emulator",
         "torque_limited_cycles", "torque_limited_share", "drive_limits", "script",
         "feedforward_limited_cycles", "feedforward_limited_share",
+        "run_mcap_write_s", "run_mcap_frames_not_decoded", "live_view",
     }
 )  # fmt: skip
 """The ``metrics.json`` keys a check may name: numbers and booleans (and lists and dicts of
-them, reached by ``[i]`` and ``.KEY``; ``script`` is there in a scripted run only)."""
+them, reached by ``[i]`` and ``.KEY``; ``script`` is there in a scripted run only,
+``live_view`` in a ``--live`` one)."""
 
 NOT_FIGURES = frozenset(
     {
         "controller", "preset", "trajectory", "scenario", "mode", "seed", "stop_reason",
         "stop_kind", "error_source", "cpu_wakeup_latency", "machine", "faults",
         "drive_limits_source", "emulator_warnings", "degraded", "checks", "checks_passed",
+        "run_mcap",
     }
 )  # fmt: skip
 """The other ``metrics.json`` keys: what ran, texts, and the verdicts themselves."""
