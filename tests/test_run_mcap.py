@@ -41,11 +41,10 @@ from host.run.runlog import Timeline
 
 ROOT = Path(__file__).resolve().parents[1]
 CANARM = [sys.executable, "-c", "from host.cli.main import main; main()"]
-SIZE_BUDGET_MB = 31.0
-"""A 60 s, 1 kHz AT2FSMC run's run.mcap: about 11 messages a cycle (6 frames on their decoded
-topics, 4 per-cycle topics, the controller's); the per-cycle topics' exact doubles and the
-MCAP message records' own times and frame sequences are most of it (docs/run-logs.md,
-measured 29.7 MB)."""
+SIZE_BUDGET_MB = 25.0
+"""A 60 s, 1 kHz AT2FSMC run's run.mcap at most (measured 23.1 MB): about 11 messages a
+cycle (6 frames on their decoded topics, 4 per-cycle topics, the controller's); the
+payloads and the MCAP message records' own times and frame sequences (docs/run-logs.md)."""
 
 
 def _play(out: Path, *args: str) -> None:
@@ -196,11 +195,19 @@ def test_the_per_cycle_topics_equal_the_trace_row_by_row(run_dir: Path) -> None:
 
     assert len(topics[channels.TOPIC_STATE]) == n == 500
     np.testing.assert_array_equal(np.round(column(channels.TOPIC_STATE, "t"), 6), trace["t"])
+
+    def same(got: np.ndarray, want: np.ndarray, name: str) -> None:
+        """run.mcap's floats have 9 significant digits: a relative error of at most 5e-9."""
+        np.testing.assert_allclose(got, want, rtol=5e-9, atol=0.0, err_msg=name)
+        assert np.array_equal(np.isnan(got), np.isnan(want)), name
+
     for name in ("q1", "q2", "dq1", "dq2", "q1_meas", "q2_meas", "dq1_meas", "dq2_meas"):
-        np.testing.assert_array_equal(column(channels.TOPIC_STATE, name), trace[name], name)
+        same(column(channels.TOPIC_STATE, name), trace[name], name)
     for j in ("1", "2"):
-        np.testing.assert_array_equal(column(channels.TOPIC_REFERENCE, f"q{j}"), trace[f"q{j}_ref"])
-        np.testing.assert_array_equal(column(channels.TOPIC_TORQUE, f"tau{j}"), trace[f"tau{j}"])
+        same(column(channels.TOPIC_REFERENCE, f"q{j}"), trace[f"q{j}_ref"], f"q{j}_ref")
+        same(column(channels.TOPIC_TORQUE, f"tau{j}"), trace[f"tau{j}"], f"tau{j}")
+        e = column(channels.TOPIC_ERROR, f"e{j}")
+        same(e, trace[f"q{j}"] - trace[f"q{j}_ref"], f"e{j}")
     # log_time: the first cycle's wall clock + simulated time; publish_time: each one's
     state = [m for _, _, m in topics[channels.TOPIC_STATE]]
     steps = np.diff([m.log_time for m in state])
@@ -389,3 +396,19 @@ def test_canarm_replay_takes_the_run_mcap(run_dir: Path, tmp_path: Path) -> None
     )  # fmt: skip
     assert done.returncode == 0, done.stderr
     assert "replay identical: 1 reset(s), 500 steps" in done.stdout
+
+
+def test_the_chunks_are_compressed_at_canarm_level_and_mcap_is_left_as_it_was() -> None:
+    """While run.mcap is written, mcap's writer compresses at ZSTD_LEVEL (its own default is
+    zstd's 3); afterwards its module is its own again, and the level's chunks decompress."""
+    import mcap.writer as mcap_writer
+    import zstandard
+
+    from host.run import runlog
+
+    chunk = b"".join(b'{"t":%d,"q1":0.%09d}' % (i, i * 7919 % 10**9) for i in range(20_000))
+    with runlog._zstd_level(runlog.ZSTD_LEVEL):
+        at_level = mcap_writer.zstandard.compress(chunk)
+    assert mcap_writer.zstandard is zstandard
+    assert zstandard.decompress(at_level) == chunk
+    assert len(at_level) < len(zstandard.compress(chunk))  # level 9 against the default 3

@@ -20,6 +20,7 @@ the cycles' wall clocks (``RunRecord.wall_t``): in cycle k, t_k + min(wall - wal
 
 from __future__ import annotations
 
+import contextlib
 import heapq
 import json
 import math
@@ -32,6 +33,7 @@ from pathlib import Path
 from typing import Any
 
 import can
+import mcap.writer as mcap_writer
 import numpy as np
 from mcap.writer import CompressionType, IndexType, Writer
 
@@ -62,6 +64,9 @@ RUN_INFO_TOPIC = "/run/info"
 _CHUNK_BYTES = 256 * 1024
 """Uncompressed chunk size: zstd's default level compressed a 60 s run's file 1.3 % smaller
 in 256 KiB chunks than in the writer's default 1 MiB (and larger in 4 MiB ones)."""
+ZSTD_LEVEL = 9
+"""zstd level of run.mcap's chunks: a 60 s run's file 9 % smaller than at zstd's default 3
+for about 5 s more of writing (docs/run-logs.md)."""
 _INDEXES = IndexType.ALL & ~IndexType.MESSAGE
 """No Message Index records (optional in MCAP): 16 uncompressed bytes a message would make
 them the file's largest part; readers find messages through the chunk indexes."""
@@ -152,7 +157,9 @@ def write_run_mcap(
                 fh, _CHUNK_BYTES, compression=CompressionType.ZSTD, index_types=_INDEXES
             )
             writer.start(profile="", library=_library())
-            per_topic = _write_items(writer, heapq.merge(*sources, key=lambda x: (x[0], x[1])))
+            with _zstd_level(ZSTD_LEVEL):
+                items = heapq.merge(*sources, key=lambda x: (x[0], x[1]))
+                per_topic = _write_items(writer, items)
             counts.update(decoder.counts)
             counts["decoded_signals"] = decoder.signals
             counts["messages"] = sum(per_topic.values())
@@ -160,7 +167,8 @@ def write_run_mcap(
             for name, record in metadata.items():
                 writer.add_metadata(name, {str(k): _text(v) for k, v in record.items()})
             writer.add_metadata("run_mcap", {k: _text(v) for k, v in counts.items()})
-            writer.finish()
+            with _zstd_level(ZSTD_LEVEL):
+                writer.finish()
         os.replace(part, path)
     except BaseException:
         part.unlink(missing_ok=True)
@@ -204,13 +212,36 @@ def _write_items(writer: Writer, items: Iterable[_Item]) -> dict[str, int]:
     return count
 
 
+@contextlib.contextmanager
+def _zstd_level(level: int) -> Iterator[None]:
+    """mcap's Writer compresses its chunks with ``zstandard.compress`` (zstd's default level)
+    and has no option for another: while this is open, the one function it calls is a
+    compressor at ``level`` (mcap's own module, this thread's write only: canarm writes
+    run.mcap in one thread). Where mcap's module differs, its own default stays."""
+    module = getattr(mcap_writer, "zstandard", None)
+    if module is None or not hasattr(module, "ZstdCompressor"):
+        yield
+        return
+    compressor = module.ZstdCompressor(level=level)
+
+    class _AtLevel:
+        compress = staticmethod(compressor.compress)
+
+    mcap_writer.zstandard = _AtLevel  # type: ignore[assignment]
+    try:
+        yield
+    finally:
+        mcap_writer.zstandard = module
+
+
 def _dumps(obj: Any) -> bytes:
     return json.dumps(obj, separators=(",", ":"), allow_nan=False).encode()
 
 
 def _dumps_short(obj: Mapping[str, Any]) -> bytes:
-    """A flat message with its floats (``t`` aside) to 9 significant digits: derived or
-    internal signals, where the 17 digits of an exact double would only fill the file."""
+    """A flat message with its floats (``t`` aside) to 9 significant digits (relative
+    error at most 5e-9: 1e-8 rad on an angle, far below any encoder's count), where the 17
+    digits of an exact double would only fill the file; trace.csv keeps them exact."""
     parts = []
     for key, v in obj.items():
         if v is None:
@@ -278,7 +309,7 @@ def _cycle_items(rec: RunRecord, line: Timeline, controller: str) -> Iterator[_I
         wall = float(rec.wall_t[k])
         pub_ns = _wall_ns(wall) if np.isfinite(wall) else log_ns
         for topic, msg in channels.cycle_messages(rec, k).items():
-            data = _dumps_short(msg) if topic == channels.TOPIC_ERROR else _dumps(msg)
+            data = _dumps_short(msg)
             yield log_ns, 1, pub_ns, topic, cycle_schemas[topic], data, 0
         for topic, (schema, rows, recorded, m) in groups.items():
             if k % m == 0 and recorded[k // m]:
