@@ -33,6 +33,7 @@ from dbc.transport.mcap import (
 )
 from drive_emulator.inprocess import EmulatedDrives
 from host.api import play
+from host.config import HostConfig
 from host.run import channels
 from host.run.can_topics import DecodedTopics
 from host.run.loop import RunRecord
@@ -228,6 +229,8 @@ def test_the_metadata_is_there(run_dir: Path) -> None:
     assert meta["run"]["seed"] == "0" and meta["run"]["preset"] == "paper"
     for name in ("canarm", "python-can", "numpy", "pymunk"):
         assert meta["versions"][name]
+    assert float(meta["arm"]["l1_m"]) == HostConfig().arm.l1_m  # the arm the host ran with
+    assert float(meta["arm"]["m2_kg"]) == HostConfig().arm.m2_kg
     metrics = json.loads((run_dir / "metrics.json").read_text(encoding="utf-8"))
     assert float(meta["metrics"]["rms_cartesian_error_m"]) == metrics["rms_cartesian_error_m"]
     assert metrics["run_mcap"] == "run.mcap"

@@ -327,6 +327,7 @@ def test_view_of_a_real_lockstep_run(tmp_path: Path) -> None:
     _assert_no_empty_axes(
         page, {"joint 1", "joint 2 error", "end effector", "Cartesian error", "joint 1 torque"}
     )
+    assert "the arm the run recorded (run.mcap: links 1 m and 1 m)" in page
     metrics = json.loads((run / "metrics.json").read_text())
     for key in ("rms_cartesian_error_m", "max_joint_error_rad", "frames_sent"):
         value = metrics[key]

@@ -8,6 +8,7 @@ and the pytest plugin (host/testing) both write here, so a test's run directory 
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import sys
 import time
 from collections.abc import Mapping, Sequence
@@ -77,7 +78,7 @@ def write_run_results(
         title = f"{controller} ({preset}) on '{trajectory}', {where}"
         plot_tracking(out / "tracking.png", rec, arm, title)
     if mcap:
-        _write_mcap(result, out, metrics, gains, node_ids, bus_log)
+        _write_mcap(result, out, arm, metrics, gains, node_ids, bus_log)
         write_metrics(out / "metrics.json", metrics)
     return metrics
 
@@ -85,6 +86,7 @@ def write_run_results(
 def _write_mcap(
     result: SessionResult,
     out: Path,
+    arm: ArmParams,
     metrics: dict[str, Any],
     gains: Mapping[str, Any] | None,
     node_ids: Sequence[int] | None,
@@ -101,6 +103,7 @@ def _write_mcap(
     metadata = {
         "run": {k: metrics.get(k) for k in run_keys},
         "gains": dict(gains if gains is not None else rec.gains),
+        "arm": {f.name: getattr(arm, f.name) for f in dataclasses.fields(arm) if f.init},
         "versions": library_versions(),
         "metrics": {k: v for k, v in metrics.items() if not isinstance(v, dict)},
     }

@@ -160,7 +160,11 @@ def load_run_dir(run_dir: Path, host_config: Path | None = None) -> RunView:
         notes.append("no metrics.json in the run directory: no metrics table")
     except (OSError, ValueError) as exc:
         notes.append(f"metrics.json cannot be read ({exc}): no metrics table")
-    arm, arm_note = _arm_of(host_config, "the run directory does not record the arm")
+    recorded = _recorded_arm(run_dir / "run.mcap") if host_config is None else None
+    if recorded is not None:
+        arm, arm_note = recorded
+    else:
+        arm, arm_note = _arm_of(host_config, "the run directory does not record the arm")
 
     def pair(a: str, b: str) -> np.ndarray:
         return np.column_stack([cols[a], cols[b]])
@@ -224,6 +228,27 @@ def study_run_ids(study: Path) -> list[str]:
             )
         raise ViewError(f"{study}: no finished run in {runs}")
     return ids
+
+
+def _recorded_arm(log: Path) -> tuple[ArmParams, str] | None:
+    """The arm a run's run.mcap recorded (its ``arm`` metadata), or None (no such file, no
+    such record, or one that is not an arm)."""
+    if not log.is_file():
+        return None
+    try:
+        from mcap.reader import make_reader
+
+        with open(log, "rb") as fh:
+            record = next(
+                (m.metadata for m in make_reader(fh).iter_metadata() if m.name == "arm"), None
+            )
+        if record is None:
+            return None
+        names = [f.name for f in dataclasses.fields(ArmParams) if f.init]
+        arm = ArmParams(**{k: float(record[k]) for k in names if k in record})
+    except Exception:  # a damaged or foreign file: the default arm, said
+        return None
+    return arm, f"the arm the run recorded (run.mcap: links {arm.l1_m:g} m and {arm.l2_m:g} m)"
 
 
 def _arm_from_record(record: Mapping[str, Any]) -> tuple[ArmParams, str]:
