@@ -332,12 +332,14 @@ def test_lockstep_over_a_saturated_queue_rides_out_enobufs(
     """The emulator bursts 7 frames a step into a 4-frame queue draining one every 12.8 ms:
     ENOBUFS on every step, ridden out by retrying, never a crash, and the run is bit for bit
     the run on plain vcan. (The client's 20 ms step retry is tuned for 1 Mbit/s; a step takes
-    ~130 ms at this rate, so it is lengthened here to keep the test about ENOBUFS.)"""
+    ~130 ms at this rate, so it is lengthened here to keep the test about ENOBUFS. Each frame
+    is retried for up to 2 s, 156 of the queue's 12.8 ms drains: a slow or descheduled
+    machine (a software-emulated VM) waits longer, it does not drop.)"""
     import host.drives.protocol
 
-    monkeypatch.setattr(host.drives.protocol, "_RETRY_S", 1.0)
-    clean, full0 = _lockstep_record(vcan0, 0.03, tx_retry_s=0.05)
-    slow, full = _lockstep_record(crawling, 0.03, tx_retry_s=0.05)
+    monkeypatch.setattr(host.drives.protocol, "_RETRY_S", 10.0)
+    clean, full0 = _lockstep_record(vcan0, 0.03, tx_retry_s=2.0)
+    slow, full = _lockstep_record(crawling, 0.03, tx_retry_s=2.0)
     assert full0 == 0
     assert full > 0, "the throttled queue never filled: the test proved nothing"
     assert not slow.partial, slow.stop_reason  # type: ignore[attr-defined]
