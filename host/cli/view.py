@@ -56,8 +56,8 @@ def _size(text: str) -> tuple[int, int]:
 @click.option(
     "--host-config",
     type=click.Path(dir_okay=False, path_type=Path),
-    help="The host config the run used, for its arm's links (a run directory does not "
-    "record them; default: the default host config's arm).",
+    help="A host config whose arm's links draw the arm (default: the arm the run recorded "
+    "in run.mcap, else the default host config's).",
 )
 def view_cmd(
     run_dir: Path,

@@ -14,7 +14,7 @@ from __future__ import annotations
 import json
 import threading
 from collections.abc import MutableMapping, Sequence
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from importlib import resources
 from typing import TYPE_CHECKING, Any
 
@@ -74,14 +74,7 @@ class LiveStats:
         return f"canarm: live view: {self.sent} updates sent, {self.dropped} dropped{failed}"
 
     def as_metrics(self) -> dict[str, Any]:
-        return {
-            "sent": self.sent,
-            "dropped": self.dropped,
-            "failed": self.failed,
-            "period_s": self.period_s,
-            "ws_url": self.ws_url,
-            "page_url": self.page_url,
-        }
+        return asdict(self)
 
 
 class LiveView:
