@@ -3,14 +3,15 @@
 the live view, A/B, interleaved.
 
 Usage: .venv/bin/python scripts/bench_live.py [--pairs 3] [--duration 20] [--out DIR]
-       [--no-browser | --browser-nice N]
+       [--no-browser | --ws-client | --browser-nice N]
 
 Each pair is one ``canarm play`` run without ``--live`` (A) and one with it (B), their order
 alternating from pair to pair (so a drift of the machine's load falls on both). For the B
 runs a headless Chromium (Debian's, through chromium-driver, started once) has the live page
 open: the page is loaded as soon as the run prints its address, before its loop starts
-(``--no-browser``: no client at all, the view's own cost in canarm's process;
-``--browser-nice N``: the browser's processes at that nice value, re-applied before each
+(``--no-browser``: no client at all; ``--ws-client``: a minimal Foxglove client in its own
+Python process, subscribed to what the page draws, so canarm encodes and sends all it would
+for the page without a browser's CPU beside the run; ``--browser-nice N``: the browser's processes at that nice value, re-applied before each
 page load to its new processes). The
 figure is each run's metrics.json ``real_time_factor`` (simulated s / wall s of the control
 loop); the cost is 1 - median(B) / median(A). Prints a table and one JSON line.
@@ -33,7 +34,29 @@ from typing import Any
 
 ROOT = Path(__file__).resolve().parents[1]
 ENTRY = "import sys; sys.argv[0] = 'canarm'; from host.program import entry; entry()"
-LIVE_LINE = re.compile(r"^canarm: live view at (\S+) ")
+LIVE_LINE = re.compile(r"^canarm: live view at (\S+) \(Foxglove: (\S+)\)")
+WS_CLIENT = r"""
+import json, sys, websocket
+DRAWN = {"/arm/state", "/arm/reference", "/arm/torque", "/drives/state"}
+ws = websocket.create_connection(sys.argv[1], subprotocols=["foxglove.sdk.v1"])
+count = 0
+while True:
+    try:
+        op, data = ws.recv_data()
+    except Exception:
+        break
+    if op == websocket.ABNF.OPCODE_TEXT:
+        m = json.loads(data)
+        if m.get("op") == "advertise":
+            subs = [{"id": i, "channelId": c["id"]} for i, c in enumerate(m["channels"], 1)
+                    if c["topic"] in DRAWN]
+            ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
+    elif op == websocket.ABNF.OPCODE_BINARY and data[:1] == b"\x01":
+        count += 1
+    elif op == websocket.ABNF.OPCODE_CLOSE:
+        break
+print(count)
+"""
 
 
 def _browser() -> Any:
@@ -68,7 +91,12 @@ def _renice_browser(driver: Any, nice: int) -> None:
 
 
 def _run(
-    out: Path, duration: float, live: bool, driver: Any | None, nice: int | None
+    out: Path,
+    duration: float,
+    live: bool,
+    driver: Any | None,
+    nice: int | None,
+    ws_client: bool = False,
 ) -> dict[str, Any]:
     args = [sys.executable, "-c", ENTRY, "play", "--out", str(out), "--duration", str(duration)]
     args += ["--quiet"] + (["--live", "--live-port", "0"] if live else [])
@@ -77,18 +105,26 @@ def _run(
     )
     assert proc.stderr is not None
     page_updates = None
-    if driver is not None:
+    client = None
+    if driver is not None or (live and ws_client):
         line = proc.stderr.readline()
         m = LIVE_LINE.match(line)
         if not m:
             proc.kill()
             raise SystemExit(f"bench_live: no live view line: {line!r}")
-        if nice is not None:
-            _renice_browser(driver, nice)
-        driver.get(m.group(1))
+        if driver is not None:
+            if nice is not None:
+                _renice_browser(driver, nice)
+            driver.get(m.group(1))
+        else:
+            client = subprocess.Popen(
+                [sys.executable, "-c", WS_CLIENT, m.group(2)], stdout=subprocess.PIPE, text=True
+            )
     rest = proc.stderr.read()
     if proc.wait() != 0:
         raise SystemExit(f"bench_live: canarm play failed:\n{rest}")
+    if client is not None:
+        page_updates = int(client.communicate(timeout=60)[0] or 0)
     if driver is not None:
         page_updates = len(driver.execute_script("return window.canarmUpdates"))
         driver.get("about:blank")
@@ -108,11 +144,12 @@ def main() -> None:
     ap.add_argument("--duration", type=float, default=20.0)
     ap.add_argument("--out", type=Path, default=None)
     ap.add_argument("--no-browser", action="store_true", help="B runs with no page open")
+    ap.add_argument("--ws-client", action="store_true", help="B runs with a Python client")
     ap.add_argument("--browser-nice", type=int, default=None, help="the browser's nice value")
     a = ap.parse_args()
     base = a.out or Path(tempfile.mkdtemp(prefix="bench-live-"))
     load_before = os.getloadavg()
-    driver = None if a.no_browser else _browser()
+    driver = None if a.no_browser or a.ws_client else _browser()
     runs: list[dict[str, Any]] = []
     started = time.time()
     try:
@@ -120,7 +157,9 @@ def main() -> None:
             order = (False, True) if i % 2 == 0 else (True, False)
             for live in order:
                 out = base / f"pair{i}-{'B-live' if live else 'A-plain'}"
-                r = _run(out, a.duration, live, driver if live else None, a.browser_nice)
+                r = _run(
+                    out, a.duration, live, driver if live else None, a.browser_nice, a.ws_client
+                )
                 r["pair"] = i
                 runs.append(r)
                 print(
@@ -130,6 +169,9 @@ def main() -> None:
                         f", {r['live_view']['sent']} sent, {r['live_view']['dropped']} dropped, "
                         f"{r['page_updates']} on the page"
                         if live and driver is not None
+                        else f", {r['live_view']['sent']} sent, {r['page_updates']} messages to "
+                        "the Python client"
+                        if live and a.ws_client
                         else f", {r['live_view']['sent']} sent (no page)"
                         if live
                         else ""
@@ -151,7 +193,13 @@ def main() -> None:
         "method": (
             f"{a.pairs} interleaved pairs of lockstep `canarm play --duration {a.duration:g}` "
             "(circle, ctpd, default scenario), A without --live, B with --live and "
-            + ("no client connected" if a.no_browser else "the page open in headless Chromium")
+            + (
+                "no client connected"
+                if a.no_browser
+                else "a minimal Python Foxglove client subscribed to the page's topics"
+                if a.ws_client
+                else "the page open in headless Chromium"
+            )
             + (f" at nice {a.browser_nice}" if a.browser_nice is not None else "")
             + "; RTF = metrics.json real_time_factor"
         ),

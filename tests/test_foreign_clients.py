@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import asyncio
 import importlib.util
+import itertools
 import json
 import math
 import os
@@ -42,6 +43,13 @@ START_S = 60.0
 ODRIVE_CAN_PORT = 43113
 """odrive-can's CLI opens ``UdpMulticastBus(CAN_CHANNEL)``: python-can's default port only."""
 
+ODRIVE_CAN_CLI = (
+    "import runpy, signal, sys; signal.signal(signal.SIGINT, signal.default_int_handler); "
+    "sys.argv[0] = 'odrive_can'; runpy.run_module('odrive_can.cli', run_name='__main__')"
+)
+"""``python -m odrive_can.cli`` as a terminal starts it: Ctrl-C raising KeyboardInterrupt (a
+process started in the background by a shell inherits SIGINT ignored, and Python then keeps
+it ignored, so the demo's Ctrl-C path would never run)."""
 VEL_TOL = 0.05
 """turn/s per encoder sample at steady velocity: the 16-bit encoder's count (1/65536 turn)
 through the 1000 rad/s PLL jitters the estimate by about 1.5e-5 * 1000 = 0.015 turn/s."""
@@ -239,6 +247,24 @@ def _lines_of(proc: subprocess.Popen[str]) -> list[str]:
     return lines
 
 
+def _heard(watch: can.BusABC, log: Path) -> str:
+    """For a failure message: the first 50 frames ``watch`` hears, the emulator's log."""
+    ids = [m.arbitration_id for m in itertools.islice(iter(lambda: watch.recv(0.2), None), 50)]
+    return f"\n-- the bench heard {[hex(i) for i in ids]}; emulator.log:\n{log.read_text()}"
+
+
+def _exit_or_dump(proc: subprocess.Popen[str], lines: list[str], timeout: float) -> None:
+    """Wait for ``proc`` to exit; if it has not within ``timeout`` s (a start timeout), fail
+    with what it printed and its threads' stacks (PYTHONFAULTHANDLER: SIGABRT dumps them)."""
+    try:
+        proc.wait(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        proc.send_signal(signal.SIGABRT)
+        proc.wait(timeout=timeout)
+        time.sleep(0.5)  # the reader thread takes the last lines
+        pytest.fail(f"{proc.args!r} did not exit:\n" + "".join(lines))
+
+
 def _wait_for_line(lines: list[str], text: str, timeout: float) -> bool:
     """Whether a line containing ``text`` arrives within ``timeout`` s (a start timeout)."""
     deadline = time.monotonic() + timeout
@@ -297,9 +323,13 @@ def test_odrive_can_cli_position_demo_and_inspect(tmp_path: Path) -> None:
     axis to its amplitude and holds it; Ctrl-C stops it in IDLE; inspect decodes the
     emulator's heartbeats and estimates."""
     local = LocalBusSettings(group=fresh_local_bus().group, port=ODRIVE_CAN_PORT)
-    env = {**os.environ, "CAN_INTERFACE": "udp_multicast", "CAN_CHANNEL": local.group,
-           "UDP_DATA_DEST": "127.0.0.1", "PYTHONPATH": str(ROOT)}  # fmt: skip
-    cli = [sys.executable, "-m", "odrive_can.cli"]
+    # Without CI: odrive-can's get_can_bus() takes CI=true (as CI services set it) for "use
+    # 224.0.0.1" and ignores CAN_CHANNEL, an IPv4 group this bench never uses.
+    env = {key: value for key, value in os.environ.items() if key != "CI"}
+    env |= {"CAN_INTERFACE": "udp_multicast", "CAN_CHANNEL": local.group,
+            "UDP_DATA_DEST": "127.0.0.1", "PYTHONPATH": str(ROOT),
+            "PYTHONFAULTHANDLER": "1"}  # fmt: skip
+    cli = [sys.executable, "-c", ODRIVE_CAN_CLI]
     with emulator(tmp_path, local) as summary_path:
         watch = can.Bus(interface="canarm_udp", channel=local.group, port=local.port)
         demo = subprocess.Popen(
@@ -313,7 +343,7 @@ def test_odrive_can_cli_position_demo_and_inspect(tmp_path: Path) -> None:
         try:
             demo_lines = _lines_of(demo)
             running = _wait_for_line(demo_lines, "Running position control", START_S)
-            assert running, "".join(demo_lines)  # it never saw a heartbeat, or never armed
+            assert running, "".join(demo_lines) + _heard(watch, tmp_path / "emulator.log")
             positions = []
             until = time.monotonic() + 3.0  # its first setpoint holds 2 s + SETTLE_TIME 5 s
             while time.monotonic() < until:
@@ -323,8 +353,8 @@ def test_odrive_can_cli_position_demo_and_inspect(tmp_path: Path) -> None:
                     positions.append(struct.unpack("<f", msg.data[:4])[0])
             for proc in (demo, inspect):
                 proc.send_signal(signal.SIGINT)
-            demo.wait(timeout=60)
-            inspect_out, _ = inspect.communicate(timeout=60)
+            _exit_or_dump(demo, demo_lines, START_S)
+            inspect_out, _ = inspect.communicate(timeout=START_S)
             demo_out = "".join(demo_lines)
             state = _next_heartbeat_state(watch, after=time.time())
         finally:
