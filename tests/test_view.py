@@ -7,6 +7,7 @@ figures parsed out of its ``Plotly.newPlot`` calls, and its metrics table.
 from __future__ import annotations
 
 import base64
+import csv
 import json
 import math
 import shutil
@@ -392,3 +393,51 @@ def test_the_run_log_adds_the_held_feedback_and_the_diagnostics(tmp_path: Path) 
     assert "no finite data for ctpd.u_2 (left out)" in page
     held = next(d for data, _ in _plotly_figures(page) for d in data if d.get("name") == "joint 2")
     assert _decode(held["y"]).max() == 10 and np.count_nonzero(_decode(held["y"])) == 10
+
+
+SWEEP_SPEC = """[sweep]
+name = "two"
+metrics = ["rms_cartesian_error_full_m"]
+
+[fixed]
+controller = "ctpd"
+duration_s = 0.5
+
+[grid]
+model_error = [0.0, 0.1]
+"""
+
+
+@pytest.mark.crossprocess
+def test_a_sweeps_runs_keep_traces_that_its_table_links_to_their_views(tmp_path: Path) -> None:
+    spec = tmp_path / "two.toml"
+    spec.write_text(SWEEP_SPEC, encoding="utf-8")
+    out = tmp_path / "sweep"
+    res = _canarm("sweep", str(spec), "--out", str(out), "--workers", "1", "--quiet")
+    assert res.returncode == 0, res.stderr
+    assert f"canarm view {out}" in res.stdout
+    with open(out / "sweep.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    assert len(rows) == 2
+    for row in rows:
+        assert row["view"] == f"runs/{row['key']}/view/report.html"
+        with np.load(out / "runs" / f"{row['key']}.npz") as npz:
+            assert {"t", "q_ref", "q", "tau"} <= set(npz.files)
+            assert len(npz["t"]) == 500  # 0.5 s at 1 kHz
+    res = _canarm("view", str(out))
+    assert res.returncode == 0, res.stderr
+    assert res.stdout.count("10 frames") == 2  # 0.5 s x 20 fps, each run
+    page = (out / rows[1]["view"]).read_text(encoding="utf-8")
+    assert "the arm the run recorded (its record: links 1 m and 1 m)" in page
+    _assert_no_empty_axes(page, {"joint 1", "end effector", "joint 1 torque"})
+    assert "<th>model_error</th><td>0.1</td>" in page  # the run's own row
+
+    bare = tmp_path / "bare"
+    res = _canarm("sweep", str(spec), "--out", str(bare), "--workers", "1", "--no-traces", "-q")
+    assert res.returncode == 0, res.stderr
+    assert not list((bare / "runs").glob("*.npz"))
+    with open(bare / "sweep.csv", newline="") as fh:
+        assert [r["view"] for r in csv.DictReader(fh)] == ["", ""]
+    res = _canarm("view", str(bare))
+    assert res.returncode == 2 and "--no-traces" in res.stderr and "\n" == res.stderr[-1:]
+    assert res.stderr.count("\n") == 1

@@ -22,7 +22,9 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -137,6 +139,17 @@ class ArmParams:
         object.__setattr__(self, "_g2", m2e * lc2e * self.g_m_s2)
 
     # ------------------------------------------------------------------ parameters
+
+    def as_record(self) -> dict[str, float]:
+        """The parameters by field name, as a run's record keeps them (run.mcap, sweeps)."""
+        return {f.name: getattr(self, f.name) for f in dataclasses.fields(self) if f.init}
+
+    @classmethod
+    def from_record(cls, record: Mapping[str, Any]) -> ArmParams:
+        """The arm of a record :meth:`as_record` wrote (fields it lacks: their defaults);
+        TypeError, ValueError or ConfigError for one that holds no valid arm."""
+        names = [f.name for f in dataclasses.fields(cls) if f.init]
+        return cls(**{k: float(record[k]) for k in names if k in record})
 
     @classmethod
     def rod(cls) -> ArmParams:

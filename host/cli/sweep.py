@@ -41,6 +41,12 @@ Tick = Callable[[int, int, "SweepRun", dict[str, Any]], None]
     "--workers", type=click.IntRange(1, 256), default=None, help="Local workers (default: cores)."
 )
 @click.option("--scheduler", default=None, help="An existing Dask scheduler, tcp://HOST:PORT.")
+@click.option(
+    "--traces/--no-traces",
+    default=True,
+    show_default=True,
+    help="Keep each run's trace (runs/<key>.npz, for `canarm view OUT`).",
+)
 @click.option("--dry-run", is_flag=True, help="Check the spec, count the runs; run nothing.")
 @click.option("--quiet", "-q", is_flag=True, help="No progress output.")
 def sweep_cmd(**options: Any) -> None:
@@ -121,6 +127,7 @@ def sweep_command(
     scheduler: str | None,
     dry_run: bool,
     quiet: bool,
+    traces: bool = True,
 ) -> int:
     """Check, plan or run the sweep ``spec`` into ``out``; the exit code (0, 1 if any run
     could not run, 130 if interrupted)."""
@@ -140,7 +147,9 @@ def sweep_command(
         return 0
     _prepare(out)
     with _progress(quiet) as (tick, start):
-        result = run_sweep(sweep, out, workers, scheduler, progress=tick, on_start=start)
+        result = run_sweep(
+            sweep, out, workers, scheduler, progress=tick, on_start=start, keep_traces=traces
+        )
     return _report(sweep.name, out, result)
 
 
@@ -152,6 +161,8 @@ def _report(name: str, out: Path, r: SweepResult) -> int:
         + (f", {r.parquet_path.name}" if r.parquet_path else "")
         + (f", {len(r.plots)} plots in {out / 'plots'}" if r.plots else "")
     )
+    if any(row.get("view") for row in r.rows):
+        click.echo(f"canarm: each run's view (sweep.csv's view column): canarm view {out}")
     if r.interrupted:
         click.echo(
             f"canarm: sweep interrupted: {missing} runs missing; run the same command again "

@@ -8,7 +8,6 @@ and the pytest plugin (host/testing) both write here, so a test's run directory 
 from __future__ import annotations
 
 import contextlib
-import dataclasses
 import sys
 import time
 from collections.abc import Mapping, Sequence
@@ -103,7 +102,7 @@ def _write_mcap(
     metadata = {
         "run": {k: metrics.get(k) for k in run_keys},
         "gains": dict(gains if gains is not None else rec.gains),
-        "arm": {f.name: getattr(arm, f.name) for f in dataclasses.fields(arm) if f.init},
+        "arm": arm.as_record(),
         "versions": library_versions(),
         "metrics": {k: v for k, v in metrics.items() if not isinstance(v, dict)},
     }

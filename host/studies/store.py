@@ -14,18 +14,22 @@ import math
 import os
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from host.run.output import replace_atomically, to_json, write_json
 from host.studies.identity import source_commit
 
+if TYPE_CHECKING:
+    from host.run.record import RunRecord
+
 __all__ = [
     "RUNS_DIR",
     "as_stored",
     "forget_run",
     "save_trace",
+    "trace_arrays",
     "store_row",
     "stored_row",
     "write_csv",
@@ -45,6 +49,23 @@ def write_csv(path: Path, rows: Iterable[dict[str, Any]], columns: Sequence[str]
 
 def _empty(value: object) -> bool:
     return value is None or (isinstance(value, float) and math.isnan(value))
+
+
+def trace_arrays(rec: RunRecord) -> dict[str, np.ndarray]:
+    """What a study keeps of a run to view it later: time, reference, joint angles and
+    torques, and the controller's per-cycle diagnostics (``diag_<key>``; angles, torques and
+    diagnostics as float32: a tenth of a microradian at a joint's range)."""
+    arrays = {
+        "t": rec.t,
+        "q_ref": rec.q_ref.astype(np.float32),
+        "q": rec.q.astype(np.float32),
+        "tau": rec.tau.astype(np.float32),
+    }
+    arrays.update(
+        {f"diag_{k}": v.astype(np.float32) for k, v in rec.diagnostics.items()
+         if k not in rec.diagnostics_every}  # the per-cycle ones (not the sparse fuzzy/...)
+    )  # fmt: skip
+    return arrays
 
 
 def save_trace(path: Path, arrays: Mapping[str, np.ndarray]) -> None:

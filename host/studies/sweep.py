@@ -35,7 +35,7 @@ from host.run.loop import RunSettings
 from host.run.output import jsonable, write_json
 from host.run.rtsched import throughput_worker
 from host.studies.runner import UNSTABLE_ERROR_M, record_metrics, run_through_bench
-from host.studies.store import RUNS_DIR, as_stored, write_csv
+from host.studies.store import RUNS_DIR, as_stored, save_trace, trace_arrays, write_csv
 from host.studies.sweep_check import check_runs
 from host.studies.sweep_runs import (
     controller_spec,
@@ -48,8 +48,10 @@ from host.studies.sweep_runs import (
     world_toml,
 )
 from host.studies.sweep_spec import METRIC_COLUMNS, SweepRun, SweepSpec
+from host.studies.view_links import view_link
 
 __all__ = [
+    "TRACE",
     "RunTask",
     "SweepResult",
     "execute_task",
@@ -58,6 +60,10 @@ __all__ = [
     "plan",
     "run_sweep",
 ]
+
+
+TRACE = "trace"
+"""The key of a worker's row that carries the run's trace to the client (never stored)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -72,6 +78,9 @@ class RunTask:
     """The controller as resolved (a file's path made absolute); "": ``params``' own."""
     host: HostConfig | None = None
     """The host config of ``params``' ``host_config`` (None: the defaults)."""
+    keep_trace: bool = True
+    """Return the run's trace (:func:`~host.studies.store.trace_arrays`) with its row, for
+    ``runs/<key>.npz`` and ``canarm view``."""
 
 
 @dataclass(slots=True)
@@ -129,6 +138,9 @@ def execute_task(task: RunTask) -> dict[str, Any]:
             unstable_m = UNSTABLE_ERROR_M * reach_scale(host.arm)
             row = record_metrics(result.record, host.arm, result.wall_total_s, window, unstable_m)
             row["step_retries"] = result.stats.step_retries
+            row["arm"] = host.arm.as_record()
+            if task.keep_trace:
+                row[TRACE] = trace_arrays(result.record)
     row["worker_host"] = platform.node()
     return row
 
@@ -142,6 +154,13 @@ def _store(
     """Record a finished run: its key, parameters and row (NaN as null: an empty CSV cell),
     and the user's files it read (``inputs``, if any)."""
     extra = {"inputs": dict(inputs)} if inputs else {}
+    row = dict(row)
+    arrays = row.pop(TRACE, None)
+    trace = out / RUNS_DIR / f"{run.key}.npz"
+    if arrays is not None:  # the trace first: a row on disk has its trace beside it
+        save_trace(trace, arrays)
+    else:
+        trace.unlink(missing_ok=True)  # an earlier invocation's: not this row's
     record: dict[str, Any] = jsonable(
         {"key": run.key, **run.params, **row, **extra}, keep_infinity=True
     )
@@ -242,6 +261,7 @@ def _execute(
     pending: Sequence[SweepRun],
     client: Any,
     on_row: Callable[[SweepRun, dict[str, Any]], None],
+    keep_traces: bool = True,
 ) -> None:
     from dask.distributed import as_completed
 
@@ -258,6 +278,7 @@ def _execute(
             resolve_path(run.params["trajectory"], spec.folder, ".csv"),
             controller_spec(run.params, spec.folder),
             host_of(run.params, spec.folder, hosts) if "host_config" in run.params else None,
+            keep_traces,
         )
         (out / "scenarios" / f"{run.key}.toml").write_text(task.scenario_text, encoding="utf-8")
         future = client.submit(execute_task, task, key=f"canarm-{run.key}-{token}", pure=False)
@@ -284,6 +305,7 @@ def columns(spec: SweepSpec, runs: Sequence[SweepRun]) -> list[str]:
         *METRIC_COLUMNS,
         "worker_host",
         "stop_reason",
+        "view",
     ]
 
 
@@ -318,6 +340,8 @@ def assemble(
         except (OSError, ValueError):
             continue
     cols = columns(spec, runs)
+    for r in stored:
+        r["view"] = view_link(out, str(r.get("key")))  # None: the run kept no trace
     flat = [
         {k: (json.dumps(v) if isinstance(v, list) else v) for k, v in r.items()} for r in stored
     ]
@@ -335,8 +359,10 @@ def run_sweep(
     scheduler: str | None = None,
     progress: Callable[[int, int, SweepRun, dict[str, Any]], None] | None = None,
     on_start: Callable[[int, int], None] | None = None,
+    keep_traces: bool = True,
 ) -> SweepResult:
-    """Run every run of ``spec`` not yet finished in ``out``, then assemble the results.
+    """Run every run of ``spec`` not yet finished in ``out``, then assemble the results;
+    each run's trace kept as ``runs/<key>.npz`` unless not ``keep_traces``.
     A KeyboardInterrupt stops it: what finished is kept and assembled, ``interrupted`` set."""
     started = time.monotonic()
     runs, pending = plan(spec, out)  # a bad spec stops here, before anything is written
@@ -360,7 +386,7 @@ def run_sweep(
             with dask_client(workers, scheduler) as client:
                 ready = time.monotonic()
                 try:
-                    _execute(out, spec, pending, client, on_row)
+                    _execute(out, spec, pending, client, on_row, keep_traces)
                 finally:
                     run_phase_s = time.monotonic() - ready
         except KeyboardInterrupt:

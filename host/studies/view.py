@@ -214,7 +214,7 @@ def _with_log(view: RunView, log: Path, notes: list[str]) -> RunView:
 
 def study_run_ids(study: Path) -> list[str]:
     """The runs of a study folder that have a trace to view (``runs/<id>.npz`` with its
-    record). Raises ViewError if it is no study, or keeps no per-run trace (a sweep)."""
+    record). Raises ViewError if it is no study, or keeps no per-run trace."""
     runs = study / "runs"
     if not runs.is_dir():
         raise ViewError(
@@ -224,7 +224,8 @@ def study_run_ids(study: Path) -> list[str]:
     if not ids:
         if any(runs.glob("*.json")):
             raise ViewError(
-                f"{study}: its runs keep no trace (runs/*.json only, as a sweep's): nothing to view"
+                f"{study}: its runs keep no trace (runs/*.json only: a sweep run with "
+                "--no-traces): nothing to view"
             )
         raise ViewError(f"{study}: no finished run in {runs}")
     return ids
@@ -244,24 +245,27 @@ def _recorded_arm(log: Path) -> tuple[ArmParams, str] | None:
             )
         if record is None:
             return None
-        names = [f.name for f in dataclasses.fields(ArmParams) if f.init]
-        arm = ArmParams(**{k: float(record[k]) for k in names if k in record})
+        arm = ArmParams.from_record(record)
     except Exception:  # a damaged or foreign file: the default arm, said
         return None
     return arm, f"the arm the run recorded (run.mcap: links {arm.l1_m:g} m and {arm.l2_m:g} m)"
 
 
 def _arm_from_record(record: Mapping[str, Any]) -> tuple[ArmParams, str]:
+    """A compare or faults run's arm (its spec's host inputs), or a sweep run's (``arm``)."""
     inputs = (record.get("spec") or {}).get("inputs") or {}
     arm = ((inputs.get("host") or {}).get("arm")) if isinstance(inputs, dict) else None
+    where = (inputs.get("host_config") if isinstance(inputs, dict) else None) or (
+        "the default host config"
+    )
+    if not isinstance(arm, dict):
+        arm, where = record.get("arm"), "its record"
     if isinstance(arm, dict):
-        names = [f.name for f in dataclasses.fields(ArmParams) if f.init]
         try:
-            params = ArmParams(**{k: float(arm[k]) for k in names if k in arm})
+            params = ArmParams.from_record(arm)
         except (TypeError, ValueError, CanarmError):
             pass
         else:
-            where = inputs.get("host_config") or "the default host config"
             return params, (
                 f"the arm the run recorded ({where}: links {params.l1_m:g} m and {params.l2_m:g} m)"
             )
@@ -269,7 +273,7 @@ def _arm_from_record(record: Mapping[str, Any]) -> tuple[ArmParams, str]:
 
 
 def load_study_run(study: Path, run_id: str) -> RunView:
-    """Run ``run_id`` of a ``compare`` or ``faults`` folder: its trace ``runs/<id>.npz``
+    """Run ``run_id`` of a ``compare``, ``faults`` or ``sweep`` folder: its trace ``runs/<id>.npz``
     (t, q_ref, q, and tau, held, diag_* where the study keeps them) and its record."""
     runs = study / "runs"
     try:
@@ -281,6 +285,8 @@ def load_study_run(study: Path, run_id: str) -> RunView:
     if not {"t", "q_ref", "q"} <= set(arrays) or len(arrays["t"]) == 0:
         raise ViewError(f"{runs / run_id}.npz: no trace of t, q_ref and q in it")
     row = record.get("row") if isinstance(record, dict) else None
+    if row is None and isinstance(record, dict) and record.get("key") == run_id:
+        row = record  # a sweep's record: its parameters and row in one flat table
     metrics: dict[str, Any] = dict(row) if isinstance(row, dict) else {}
     arm, arm_note = _arm_from_record(record if isinstance(record, dict) else {})
     t = arrays["t"].astype(float)

@@ -18,8 +18,6 @@ from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from host.arm.model import ArmParams
 from host.errors import CanarmError
 from host.run.loop import RunRecord, RunSettings
@@ -39,7 +37,14 @@ from host.studies.identity import code_identity, controller_config, resolved_sce
 from host.studies.inputs import PAPER, StudyInputs
 from host.studies.precheck import PlannedReference, check_references, check_scenario
 from host.studies.runner import UNSTABLE_ERROR_M, record_metrics, run_through_bench
-from host.studies.store import RUNS_DIR, save_trace, store_row, stored_row, write_csv
+from host.studies.store import (
+    RUNS_DIR,
+    save_trace,
+    store_row,
+    stored_row,
+    trace_arrays,
+    write_csv,
+)
 
 __all__ = ["execute", "run_compare", "summarise", "write_results"]
 
@@ -110,17 +115,7 @@ def execute(spec: RunSpec, out: Path) -> dict[str, Any]:
     rec = result.record
     if rec.stop_kind == "interrupted":
         raise KeyboardInterrupt  # stopped half way by a Ctrl-C: not a result (run_in_workers)
-    arrays: dict[str, np.ndarray] = {
-        "t": rec.t,
-        "q_ref": rec.q_ref.astype(np.float32),
-        "q": rec.q.astype(np.float32),
-        "tau": rec.tau.astype(np.float32),
-    }
-    arrays.update(
-        {f"diag_{k}": v.astype(np.float32) for k, v in rec.diagnostics.items()
-         if k not in rec.diagnostics_every}  # the per-cycle ones (not the sparse fuzzy/...)
-    )  # fmt: skip
-    save_trace(runs / f"{spec.run_id}.npz", arrays)
+    save_trace(runs / f"{spec.run_id}.npz", trace_arrays(rec))
     row = summarise(spec, rec, host.arm, result.wall_total_s)
     if spec.kind == "closed":
         m = compute_metrics(
