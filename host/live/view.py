@@ -26,6 +26,9 @@ from host.errors import CanarmError
 from host.live.mailbox import VIEW_PERIOD_S, ViewFrame, ViewObserver
 from host.run.channels import (
     CYCLE_TOPICS,
+    TOPIC_REFERENCE,
+    TOPIC_STATE,
+    TOPIC_TORQUE,
     controller_message,
     controller_schema,
     controller_topic,
@@ -50,6 +53,9 @@ DEFAULT_WS_PORT = 8765
 TOPIC_DRIVES = "/drives/state"
 DRIVES_EVERY_S = 1.0
 """The drives' states are sent when they change, else once per simulated second."""
+TOPIC_PAGE = "/live/page"
+"""What the page draws of an update, in one message: a message costs a browser more than its
+bytes (measured in docs/live-view.md), and the page's CPU is what a lockstep run pays."""
 _PAGE_FILES = {
     "/": ("index.html", "text/html; charset=utf-8"),
     "/index.html": ("index.html", "text/html; charset=utf-8"),
@@ -120,11 +126,17 @@ class LiveView:
                 message_encoding="json",
                 context=self._context,
             )
+            self._channels[TOPIC_PAGE] = foxglove.Channel(
+                TOPIC_PAGE,
+                schema=page_schema(self._node_ids),
+                message_encoding="json",
+                context=self._context,
+            )
             info = {
                 "l1_m": arm.l1_m,
                 "l2_m": arm.l2_m,
                 "ws_url": self.ws_url,
-                "topics": [*CYCLE_TOPICS, TOPIC_DRIVES],
+                "topics": [*CYCLE_TOPICS, TOPIC_DRIVES, TOPIC_PAGE],
                 "controller_topic": controller_topic(controller),
                 "nodes": self._node_ids,
             }
@@ -205,15 +217,25 @@ class LiveView:
     def _publish(self, frame: ViewFrame) -> None:
         rec, k = frame.rec, frame.k
         log_time_ns = int(float(rec.wall_t[k]) * 1e9)
-        for topic, msg in cycle_messages(rec, k).items():
+        messages = cycle_messages(rec, k)
+        for topic, msg in messages.items():
             self._channels[topic].log(msg, log_time=log_time_ns)
         states = {
             node: None if s is None else _axis_state(s[0]) for node, s in frame.states.items()
         }
         t = float(rec.t[k])
+        drives = drives_message(t, states)
         if states != self._drives_sent or t - self._drives_sent_t >= DRIVES_EVERY_S:
-            self._channels[TOPIC_DRIVES].log(drives_message(t, states), log_time=log_time_ns)
+            self._channels[TOPIC_DRIVES].log(drives, log_time=log_time_ns)
             self._drives_sent, self._drives_sent_t = states, t
+        page = {
+            "t": t,
+            "state": messages[TOPIC_STATE],
+            "reference": messages[TOPIC_REFERENCE],
+            "torque": messages[TOPIC_TORQUE],
+            "drives": drives,
+        }
+        self._channels[TOPIC_PAGE].log(page, log_time=log_time_ns)
         diagnostics = dict(rec.diagnostics)  # the loop may add a signal at its first cycle
         if diagnostics:
             if self._controller_channel is None:
@@ -240,6 +262,22 @@ def live_view(
         return None
     nodes = [j.node_id for j in config.joints]
     return LiveView(config.arm, nodes, controller_name(controller), ws_port)
+
+
+def page_schema(node_ids: Sequence[int]) -> dict[str, Any]:
+    """The schema of :data:`TOPIC_PAGE`: one update's state, reference, torques and drives,
+    each as its own topic's message."""
+    return {
+        "title": "canarm.live.page",
+        "type": "object",
+        "properties": {
+            "t": {"type": "number", "description": "simulated time of the cycle (s)"},
+            "state": schema(TOPIC_STATE),
+            "reference": schema(TOPIC_REFERENCE),
+            "torque": schema(TOPIC_TORQUE),
+            "drives": drives_schema(node_ids),
+        },
+    }
 
 
 def _axis_state(value: int) -> AxisState | int:

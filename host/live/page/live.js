@@ -3,7 +3,7 @@
 // the arm, its paths, torques, errors and the drives' states, <= 15 redraws/s. Three stacked
 // canvases keep a redraw cheap: the static frame drawn once, the paths only by their new
 // segments, and only the arm, the strip charts and the states redrawn whole.
-// Every /arm/state update received is kept in window.canarmUpdates (for tests).
+// Every update received (/live/page) is kept in window.canarmUpdates (for tests).
 "use strict";
 
 window.canarmUpdates = [];
@@ -13,8 +13,9 @@ window.canarmUpdates = [];
   const OP_MESSAGE_DATA = 0x01;
   const REDRAW_MS = 1000 / 15; // the browser's work is what a lockstep run pays (docs/live-view.md)
   const WINDOW_S = 10; // the strip charts' span of simulated time
-  // /arm/error is q_meas - q_ref of the other two: drawn from them, one message fewer per update
-  const DRAWN = new Set(["/arm/state", "/arm/reference", "/arm/torque", "/drives/state"]);
+  // One message per update: the state, reference, torques and drives of /live/page (the other
+  // topics are Foxglove's); the errors are q_meas - q_ref, drawn from them.
+  const PAGE_TOPIC = "/live/page";
   const decoder = new TextDecoder();
 
   const canvas = document.getElementById("view");
@@ -54,28 +55,21 @@ window.canarmUpdates = [];
   }
 
 
-  function onMessage(topic, msg) {
+  function onMessage(msg) {
     const wall = performance.timeOrigin + performance.now();
-    if (topic === "/arm/state") {
-      window.canarmUpdates.push({ t: msg.t, q1_meas: msg.q1_meas, q2_meas: msg.q2_meas, wall_ms: wall });
-      st.state = msg;
-      if (msg.q1_meas !== null && msg.q2_meas !== null) st.newMeas.push(tip(msg.q1_meas, msg.q2_meas));
-    } else if (topic === "/arm/reference") {
-      st.reference = msg;
-      if (msg.q1 !== null && msg.q2 !== null) st.newRef.push(tip(msg.q1, msg.q2));
-    } else if (topic === "/arm/torque") {
-      st.torque = msg;
-    } else if (topic === "/drives/state") {
-      st.drives = msg;
-    }
-    const a = st.state, r = st.reference, tq = st.torque;
-    if (a && r && tq && a.t === r.t && a.t === tq.t) {
-      const s = st.series;
-      if (!s.length || s[s.length - 1].t !== a.t) {
-        const e = (m, ref) => (m === null || ref === null ? null : m - ref);
-        s.push({ t: a.t, tau1: tq.tau1, tau2: tq.tau2, e1: e(a.q1_meas, r.q1), e2: e(a.q2_meas, r.q2) });
-        while (s.length && s[0].t < a.t - WINDOW_S) s.shift();
-      }
+    const a = msg.state, r = msg.reference, tq = msg.torque;
+    window.canarmUpdates.push({ t: a.t, q1_meas: a.q1_meas, q2_meas: a.q2_meas, wall_ms: wall });
+    st.state = a;
+    st.reference = r;
+    st.torque = tq;
+    st.drives = msg.drives;
+    if (a.q1_meas !== null && a.q2_meas !== null) st.newMeas.push(tip(a.q1_meas, a.q2_meas));
+    if (r.q1 !== null && r.q2 !== null) st.newRef.push(tip(r.q1, r.q2));
+    const s = st.series;
+    if (!s.length || s[s.length - 1].t !== a.t) {
+      const e = (m, ref) => (m === null || ref === null ? null : m - ref);
+      s.push({ t: a.t, tau1: tq.tau1, tau2: tq.tau2, e1: e(a.q1_meas, r.q1), e2: e(a.q2_meas, r.q2) });
+      while (s.length && s[0].t < a.t - WINDOW_S) s.shift();
     }
     schedule();
   }
@@ -92,7 +86,7 @@ window.canarmUpdates = [];
         if (m.op === "advertise") {
           const subs = [];
           for (const ch of m.channels) {
-            if (ch.encoding !== "json" || !DRAWN.has(ch.topic)) continue; // only what is drawn
+            if (ch.encoding !== "json" || ch.topic !== PAGE_TOPIC) continue; // only what is drawn
             const id = nextSub++;
             topicsBySub.set(id, ch.topic);
             subs.push({ id: id, channelId: ch.id });
@@ -103,11 +97,10 @@ window.canarmUpdates = [];
       }
       const view = new DataView(ev.data);
       if (view.byteLength < 13 || view.getUint8(0) !== OP_MESSAGE_DATA) return;
-      const topic = topicsBySub.get(view.getUint32(1, true));
-      if (topic === undefined) return;
+      if (!topicsBySub.has(view.getUint32(1, true))) return;
       // bytes 5..12: the log time (uint64 ns, the cycle's wall clock); the payload follows
       const text = decoder.decode(new Uint8Array(ev.data, 13));
-      onMessage(topic, JSON.parse(text));
+      onMessage(JSON.parse(text));
     };
   }
 
