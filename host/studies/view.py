@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import shutil
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -354,18 +353,23 @@ def _limits(points: Sequence[np.ndarray], reach: float) -> tuple[tuple[float, fl
     return (centre[0] - half, centre[0] + half), (centre[1] - half, centre[1] + half)
 
 
-def write_animation(view: RunView, path: Path, options: ViewOptions) -> tuple[FramePlan, Path]:
-    """The arm's motion as ``path`` (GIF by Pillow, MP4 by matplotlib's ffmpeg writer): both
-    links from the drawn angles, the reference path, the end effector's path so far, the
-    Cartesian error and the simulated time of each frame."""
+def write_animation(
+    view: RunView, path: Path, options: ViewOptions
+) -> tuple[FramePlan, int, tuple[int, int]]:
+    """The arm's motion as ``path`` (GIF by Pillow, MP4 by ffmpeg: host.studies.view_video):
+    both links from the drawn angles, the reference path, the end effector's path so far, the
+    Cartesian error and the simulated time of each frame. Returns the plan, the frames
+    written and their size in pixels."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from matplotlib.animation import FFMpegWriter
 
-    if options.fmt == "mp4" and shutil.which("ffmpeg") is None:
-        raise ViewError("--format mp4 needs an ffmpeg program on PATH; none found (use gif)")
+    gif = options.fmt == "gif"  # drawn over a saved background: only what moves, each frame
+    if not gif:
+        from host.studies.view_video import ffmpeg_exe, write_mp4
+
+        exe = ffmpeg_exe()  # before any drawing: no ffmpeg is a ViewError
     plan = frame_plan(view, options)
     arm = view.arm
     q, measured = view.drawn_q_rad()
@@ -380,7 +384,6 @@ def write_animation(view: RunView, path: Path, options: ViewOptions) -> tuple[Fr
     ax.set(xlim=xlim, ylim=ylim, xlabel="x [m]", ylabel="y [m]", aspect="equal")
     ax.set_title(f"{view.name}: {view.metrics.get('controller', '')}", fontsize=10)
     ax.plot(ref[:, 0], ref[:, 1], "-", color="tab:red", lw=4, alpha=0.3, label="reference")
-    gif = options.fmt == "gif"  # drawn over a saved background: only what moves, each frame
     (trail,) = ax.plot([], [], "-", color="tab:blue", lw=1.0, label="end effector", animated=gif)
     (links,) = ax.plot([], [], "-o", color="0.2", lw=3, ms=5, label="arm", animated=gif)
     text = ax.text(0.02, 0.97, "", transform=ax.transAxes, va="top", fontsize=9, family="monospace")
@@ -396,22 +399,17 @@ def write_animation(view: RunView, path: Path, options: ViewOptions) -> tuple[Fr
 
     try:
         if gif:
-            _write_gif(fig, (trail, links, text), show, plan, path)
+            frames, size = _write_gif(fig, (trail, links, text), show, plan, path)
         else:
-            # matplotlib's writers take a float fps (1000 / fps ms a frame); its stubs say int
-            writer = FFMpegWriter(fps=plan.fps)  # type: ignore[arg-type]
-            with writer.saving(fig, str(path), dpi=100):
-                for k in plan.indices:
-                    show(int(k))
-                    writer.grab_frame()
+            frames, size = write_mp4(fig, show, plan.indices, plan.fps, path, exe)
     finally:
         plt.close(fig)
-    return plan, path
+    return plan, frames, size
 
 
 def _write_gif(
     fig: Any, moving: Sequence[Any], show: Callable[[int], None], plan: FramePlan, path: Path
-) -> None:
+) -> tuple[int, tuple[int, int]]:
     """The frames as a GIF: the still figure drawn once, each frame only its ``moving``
     artists over it; every frame on one 64-colour palette (that of the last frame, whose
     trail is the whole path), so colours do not flicker and no frame is held as RGBA."""
@@ -441,6 +439,7 @@ def _write_gif(
         duration=round(1000 / plan.fps),
         loop=0,
     )
+    return len(frames), size
 
 
 # --- everything ---------------------------------------------------------------------------
@@ -457,20 +456,19 @@ def write_view(view: RunView, out: Path, options: ViewOptions) -> list[Written]:
 
     out.mkdir(parents=True, exist_ok=True)
     anim = out / f"arm.{options.fmt}"
-    plan, _ = write_animation(view, anim, options)
+    plan, frames, (w, h) = write_animation(view, anim, options)
     thinned = (
         f"; thinned to {options.max_frames} frames at {plan.fps:.3g} fps (asked "
         f"{options.fps:g} fps)"
         if plan.thinned
         else ""
     )
-    w, h = options.size_px
     fallback = int(view.drawn_q_rad()[1].sum())
     measured = f"; {fallback} cycles drawn from the measured angles" if fallback else ""
     written = [
         Written(
             anim,
-            f"{anim}: {len(plan.indices)} frames, {w}x{h}, {plan.fps:.3g} fps, "
+            f"{anim}: {frames} frames, {w}x{h}, {plan.fps:.3g} fps, "
             f"{view.duration_s:g} s simulated at {options.speed:g}x{thinned}{measured} "
             f"({_size(anim)})",
         )
