@@ -40,7 +40,7 @@ def _size(text: str) -> tuple[int, int]:
     type=click.Choice(["gif", "mp4"]),
     default="gif",
     show_default=True,
-    help="The animation's format (mp4 needs ffmpeg on PATH).",
+    help="The animation's format (mp4: an ffmpeg on PATH, else imageio-ffmpeg's).",
 )
 @click.option(
     "--fps", type=FloatRange(1, 60), default=20.0, show_default=True, help="Frames per second."
@@ -68,11 +68,12 @@ def view_cmd(
     size: str,
     host_config: Path | None,
 ) -> None:
-    """Animate a run's arm (arm.gif) and write its report.html with interactive plots.
+    """Animate a run's arm (arm.gif or arm.mp4) and write its report.html with interactive
+    plots.
 
-    RUN_DIR: a directory of canarm play (trace.csv), or a compare or faults folder: then
-    every run it kept a trace of, each into its runs/<id>/view/, where the study's
-    report.md links.
+    RUN_DIR: a directory of canarm play (trace.csv), or a compare, faults or sweep folder:
+    then every run it kept a trace of, each into its runs/<id>/view/, where the study's
+    report.md (sweep.csv's view column) links.
     """
     from host.studies.view import (
         ViewOptions,
