@@ -1,8 +1,8 @@
 """``canarm``: the click group, its commands registered, and the program's entry.
 
 Each command (or group of like commands) lives in its own module under host/cli/; what they
-share is in host/cli/options.py. The studies behind bench, compare, faults, sweep, replay
-and view are imported only when those commands run, so ``canarm --help`` stays quick.
+share is in host/cli/options.py. The studies behind bench, compare, faults, sweep, tune,
+replay and view are imported only when those commands run, so ``canarm --help`` stays quick.
 """
 
 from __future__ import annotations
@@ -23,6 +23,7 @@ from host.cli.options import Finished, OneLineErrors
 from host.cli.play import play_cmd
 from host.cli.replay import replay_cmd
 from host.cli.sweep import sweep_cmd
+from host.cli.tune import tune_cmd
 from host.cli.view import view_cmd
 
 __all__ = ["entry", "main"]
@@ -45,6 +46,7 @@ for _command in (
     compare_cmd,
     faults_cmd,
     sweep_cmd,
+    tune_cmd,
     play_cmd,
     commission_cmd,
     view_cmd,

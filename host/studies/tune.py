@@ -368,6 +368,10 @@ def _tune_one(ctx: _Context, controller: str, trials: int, study: Any) -> None:
                 population_size=ctx.population, seed=_seed(ctx.seed, gen, in_gen + i)
             )
             trial = study.ask(dists)
+            if GENERATION_KEY not in study._storage.get_trial_system_attrs(trial._trial_id):
+                # a trial asked again (enqueued) skips NSGA-II's relative sampling, which
+                # would have recorded its generation: without it, it would not count
+                study._storage.set_trial_system_attr(trial._trial_id, GENERATION_KEY, gen)
             batch.trials.append(trial)
             batch.runs.append(expand(ctx.spec.cells(controller, space.gains(trial.params))))
         _evaluate_batch(ctx, controller, batch)

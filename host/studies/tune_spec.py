@@ -182,6 +182,8 @@ QUICK_TRAINING: Mapping[str, Any] = {
 }
 """``--quick``: one cell of 3 s (metrics on 1-3 s), for a look or a test."""
 
+DEFAULTS = "the built-in tune spec"
+"""The source of a spec made without a file."""
 TV_BUDGET = 5000.0
 """The chosen point's budget on the second objective (the torque TV rate, N·m/s): the tuned
 presets' budget (scripts/tune.py)."""
@@ -199,7 +201,7 @@ class TuneSpec:
     """How a trial's objective comes from its cells' values: their mean or their worst."""
     max_torque_limited_share: float = MAX_TORQUE_LIMITED_SHARE
     tv_budget: float = TV_BUDGET
-    source: str = "defaults"
+    source: str = DEFAULTS
     folder: Path = dataclasses.field(default_factory=Path.cwd)
 
     def cells(self, controller: str, gains: Mapping[str, Any]) -> SweepSpec:
@@ -349,8 +351,9 @@ def _space(
             else:
                 fixed[name] = got
     if not dims:
+        where = "" if source == DEFAULTS else f"{source}: "
         raise TuneSpecError(
-            f"{source}: nothing to search for {controller}: give [params.{controller}] "
+            f"{where}nothing to search for {controller}: give a --spec with [params.{controller}] "
             "NAME = {low = L, high = H} (docs/tune.md)"
         )
     space = ControllerSpace(controller, preset, tuple(dims.values()), fixed)
@@ -393,7 +396,7 @@ TABLES: Mapping[str, tuple[str, ...] | None] = {
 def parse_tune_spec(
     data: Mapping[str, Any],
     controllers: Sequence[str],
-    source: str = "spec",
+    source: str = DEFAULTS,
     folder: Path | None = None,
     quick: bool = False,
 ) -> TuneSpec:
