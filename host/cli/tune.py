@@ -175,7 +175,9 @@ def _report(out: Path, r: TuneResult) -> int:
     click.echo(
         f"canarm: tune: complete trials: {done}; {r.told} finished now"
         + (f" ({r.rerun} asked again after an interruption)" if r.rerun else "")
-        + f" in {r.wall_s:.1f} s; {r.outputs.trials_csv}, {r.outputs.pareto_csv.name}"
+        + f" in {r.wall_s:.1f} s"
+        + (f" ({r.run_phase_s:.1f} s once the cluster was up)" if r.run_phase_s else "")
+        + f"; {r.outputs.trials_csv}, {r.outputs.pareto_csv.name}"
         + (f", {r.outputs.front_png.name}" if r.outputs.front_png else "")
     )
     for c, path in r.outputs.chosen.items():

@@ -166,7 +166,7 @@ def _chosen_text(controller: str, row: Mapping[str, Any], spec: TuneSpec) -> str
         "# rule: " + RULE.format(first, second, spec.tv_budget),
         f"# {spec.aggregate} over the training cells: {first} = {row[first]:.6g}, "
         f"{second} = {row[second]:.6g}",
-        f"# the same run by hand: canarm play circle --controller {controller} "
+        f"# these gains in canarm play: canarm play circle --controller {controller} "
         f"--preset {space.preset} {sets}",
         "# run it with `canarm sweep FILE` (one run, the sweep's defaults) or read it with",
         "# host.studies.tune_output.load_chosen",
