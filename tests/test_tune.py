@@ -21,8 +21,8 @@ from host.controllers import resolve_controller
 from host.studies.compare.matrix import AMPLITUDES
 from host.studies.sweep_runs import expand, gain_overrides
 from host.studies.sweep_spec import load_spec
-from host.studies.tune import evaluate
 from host.studies.tune_output import choose, load_chosen, pareto_front, write_outputs
+from host.studies.tune_runs import evaluate
 from host.studies.tune_spec import (
     DEFAULT_SPACES,
     TuneSpecError,
@@ -96,6 +96,13 @@ def test_training_cells_default_quick_and_pairs() -> None:
     assert all(r.params["duration_s"] == 10.0 and r.params["window_s"] == [8.0, 10.0] for r in runs)
     (quick,) = expand(default_spec(["smc"], quick=True).cells("smc", {}))
     assert (quick.params["duration_s"], quick.params["window_s"]) == (3.0, [1.0, 3.0])
+    # the held-out cell: compare's headline cell (case 2, a2, model error 0.1), 10 s
+    (held,) = expand(default_spec(["smc"]).cells("smc", {}, holdout=True))
+    headline = (2, AMPLITUDES["a2"], 0.1, 10.0)
+    assert (held.params["case"], held.params["amplitude"], held.params["model_error"],
+            held.params["duration_s"]) == headline  # fmt: skip
+    (held,) = expand(default_spec(["smc"], quick=True).cells("smc", {}, holdout=True))
+    assert (held.params["case"], held.params["duration_s"]) == (2, 3.0)
     # a pair parameter's list of numbers is one value; a list of pairs is a grid axis
     fixed = parse_tune_spec({"training": {"initial_error_rad": [0.1, 0.0]}}, ["smc"])
     assert [r.params["initial_error_rad"] for r in expand(fixed.cells("smc", {}))] == [[0.1, 0.0]]
@@ -117,6 +124,8 @@ def test_training_cells_default_quick_and_pairs() -> None:
         ({"training": {"case": 3}}, ["smc"], "[training]: fixed.case: case must be one of"),
         ({"training": {"controller": "ctpd"}}, ["smc"], "training.controller"),
         ({"training": {"gain.kv_per_s": 3}}, ["smc"], "gains go in [params]"),
+        ({"holdout": {"preset": "paper"}}, ["smc"], "holdout.preset"),
+        ({"holdout": {"amplitude": "a9"}}, ["smc"], "[holdout]: fixed.amplitude"),
         ({"objectives": {"metrics": [ERROR]}}, ["smc"], "a list of two metric names"),
         ({"objectives": {"metrics": [ERROR, "speed"]}}, ["smc"], "unknown metric 'speed'"),
         ({"objectives": {"aggregate": "median"}}, ["smc"], "'mean' or 'worst'"),
@@ -222,7 +231,9 @@ def test_outputs_front_and_chosen_preset_file(tmp_path: Path) -> None:
         _trial(i, (e, tv), ok, {"omega_n_rad_s": 10.0 + i, "integral_factor": 0.5})
         for i, (e, tv, ok) in enumerate(points)
     ]
-    outputs = write_outputs(tmp_path, spec, {"ctpd": trials})
+    held = {"ctpd": {"values": (2.5e-3, 3100.0), "feasible": True, "statuses": "ok=1",
+                     "cells": [["ok", 2.5e-3, 3100.0, 0.0]]}}  # fmt: skip
+    outputs = write_outputs(tmp_path, spec, {"ctpd": trials}, held)
     with open(outputs.pareto_csv, newline="") as fh:
         front = list(csv.DictReader(fh))
     assert [int(r["trial"]) for r in front] == [0, 1, 4]
@@ -241,6 +252,14 @@ def test_outputs_front_and_chosen_preset_file(tmp_path: Path) -> None:
     assert (config.kp_per_s2, config.kd_per_s) == (121.0, 22.0)  # type: ignore[attr-defined]
     (run,) = expand(load_spec(chosen))  # and `canarm sweep chosen.toml` runs it once
     assert run.params["gain.kp_per_s2"] == 121.0
+    assert "rms_cartesian_error_m = 0.0025, torque_tv_rate_nm_s = 3100" in chosen.read_text()
+    assert outputs.holdout_csv is not None
+    (row,) = _rows(outputs.holdout_csv)
+    assert (row["trial"], row["training_rms_cartesian_error_m"]) == ("1", "0.002")
+    assert (row["holdout_rms_cartesian_error_m"], row["holdout_feasible"]) == ("0.0025", "True")
+    # no held-out results (an interrupted tune): no holdout.csv of other points left behind
+    assert write_outputs(tmp_path, spec, {"ctpd": trials}).holdout_csv is None
+    assert not (tmp_path / "holdout.csv").exists()
 
 
 def test_a_file_that_is_no_preset_is_refused(tmp_path: Path) -> None:
@@ -310,6 +329,7 @@ def test_a_tiny_tune_resumes_to_more_trials_and_repeats_from_its_seed(tmp_path: 
     spec = tmp_path / "tiny.toml"
     spec.write_text(
         '[training]\ncase = 1\namplitude = "a2"\nmodel_error = 0.1\nseed = 1\nduration_s = 0.3\n'
+        '[holdout]\ncase = 2\namplitude = "a2"\nmodel_error = 0.1\nduration_s = 0.3\n'
     )
     out = tmp_path / "a"
     first = _tune(out, spec, 4)
@@ -331,6 +351,9 @@ def test_a_tiny_tune_resumes_to_more_trials_and_repeats_from_its_seed(tmp_path: 
         "kd_per_s",
         "ki_per_s3",
     }
+    (held,) = _rows(out / "holdout.csv")  # the chosen point on the held-out cell
+    assert held["holdout_statuses"] == "ok=1"
+    assert math.isfinite(float(held[f"holdout_{ERROR}"])) and float(held[f"holdout_{TV}"]) > 0
     before = (out / "trials.csv").read_text().splitlines()
     # a rerun asking 6 in all runs only the 2 missing: the first 4 rows stay as they were
     more = _tune(out, spec, 6)

@@ -19,7 +19,8 @@ from host.cli.progress import bar, line, on_terminal
 from host.errors import CanarmError
 
 if TYPE_CHECKING:
-    from host.studies.tune import OnTrial, TrialOutcome, TuneResult
+    from host.studies.tune import OnTrial, TuneResult
+    from host.studies.tune_runs import TrialOutcome
 
 __all__ = ["tune_cmd", "tune_command"]
 
@@ -76,9 +77,11 @@ def tune_cmd(**options: Any) -> None:
     sys.exit(code)
 
 
-def _summary(objectives: tuple[str, str], outcome: TrialOutcome) -> str:
+def _summary(objectives: tuple[str, str], outcome: TrialOutcome, short: bool = False) -> str:
     a, b = outcome.values
     first = f"{a * 1e3:.3f} mm" if objectives[0].endswith("_m") else f"{a:.4g}"
+    if short:  # a bar's description
+        return f"{first}, {b:.4g}" + ("" if outcome.feasible else " (x)")
     return f"{objectives[0]} {first}, {objectives[1]} {b:.4g}" + (
         "" if outcome.feasible else " (infeasible)"
     )
@@ -126,7 +129,7 @@ def _progress(
             shown.update(
                 total=total,
                 completed=counts[controller],
-                description=f"{controller} #{number}: " + _summary(objectives, outcome),
+                description=f"{controller} #{number}: " + _summary(objectives, outcome, True),
             )
 
         yield start, tick

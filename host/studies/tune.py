@@ -12,11 +12,8 @@ are told in trial-number order once their batch is done, whichever worker finish
 
 from __future__ import annotations
 
-import math
-import platform
-import tempfile
+import contextlib
 import time
-import uuid
 import warnings
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -25,34 +22,20 @@ from typing import Any
 
 import numpy as np
 
-from host.arm.trajectories.registry import reach_scale
-from host.config import HostConfig
 from host.errors import CanarmError
-from host.run.loop import RunRecord, RunSettings
-from host.run.output import jsonable, write_json
-from host.run.rtsched import throughput_worker
-from host.studies.runner import UNSTABLE_ERROR_M, record_metrics, run_through_bench
 from host.studies.store import RUNS_DIR
-from host.studies.sweep import RunTask, dask_client, finished_rows, inputs_of
-from host.studies.sweep_runs import (
-    controller_spec,
-    expand,
-    gain_overrides,
-    host_of,
-    resolve_path,
-    world_toml,
-)
+from host.studies.sweep import dask_client
+from host.studies.sweep_runs import expand
 from host.studies.sweep_spec import SweepRun
-from host.studies.tune_output import TuneOutputs, write_outputs
+from host.studies.tune_output import TuneOutputs, chosen_rows, write_outputs
+from host.studies.tune_runs import TrialOutcome, evaluate, run_all
 from host.studies.tune_spec import ControllerSpace, TuneSpec
 
 __all__ = [
     "GENERATION_KEY",
     "JOURNAL",
+    "OnTrial",
     "TuneResult",
-    "TrialOutcome",
-    "evaluate",
-    "run_cell",
     "run_tune",
     "study_name",
 ]
@@ -60,129 +43,13 @@ __all__ = [
 JOURNAL = "tune.journal"
 GENERATION_KEY = "NSGAIISampler:generation"
 """The system attribute in which Optuna's NSGA-II keeps a trial's generation."""
-NOT_OK = "runs_not_ok"
-OVER_LIMIT = "torque_limited_share_over"
 
-
-OnTrial = Callable[[str, int, Mapping[str, float], "TrialOutcome"], None]
+OnTrial = Callable[[str, int, Mapping[str, float], TrialOutcome], None]
 """Called as each trial is told: controller, trial number, its parameters, its outcome."""
 
 
 def study_name(controller: str) -> str:
     return f"tune-{controller}"
-
-
-# --- one run, in a worker ------------------------------------------------------------------
-
-
-def _limited_share(rec: RunRecord) -> float | None:
-    """The largest share of the run's cycles in which a drive limited the torque (the
-    emulator's own count); None when the emulator gave no counts."""
-    limits = (rec.emulator or {}).get("drive_limits")
-    if not isinstance(limits, Mapping) or not rec.cycles:
-        return None
-    got = [c.get("torque_limited_cycles") for c in limits.values() if isinstance(c, Mapping)]
-    counts = [float(c) for c in got if isinstance(c, int | float)]
-    return max(counts) / rec.cycles if counts else None
-
-
-def run_cell(task: RunTask) -> dict[str, Any]:
-    """One run of a trial through the bench, in a Dask worker: the sweep's row
-    (:func:`host.studies.sweep.execute_task`'s columns, no trace) plus
-    ``torque_limited_share``, which needs the run's record; never raises for a failed run."""
-    p = task.params
-    host = task.host or HostConfig()
-    started = time.monotonic()
-    throughput_worker()
-    with tempfile.TemporaryDirectory(prefix=f"canarm-tune-{task.key}-") as tmp:
-        work = Path(tmp)
-        scenario = work / "scenario.toml"
-        scenario.write_text(task.scenario_text, encoding="utf-8")
-        try:
-            result = run_through_bench(
-                task.controller or p["controller"],
-                p["preset"],
-                gain_overrides(p),
-                p["model_error"],
-                task.trajectory,
-                RunSettings(rate_hz=p["rate_hz"], duration_s=p["duration_s"]),
-                str(scenario),
-                work,
-                (p["initial_error_rad"][0], p["initial_error_rad"][1]),
-                seed=p["seed"],
-                host=host,
-                interpolation=p.get("interpolation"),
-            )
-        except CanarmError as exc:
-            row: dict[str, Any] = {
-                "status": "error",
-                "stop_reason": str(exc),
-                "wall_time_s": round(time.monotonic() - started, 3),
-            }
-        else:
-            window = (p["window_s"][0], p["window_s"][1])
-            unstable_m = UNSTABLE_ERROR_M * reach_scale(host.arm)
-            row = record_metrics(result.record, host.arm, result.wall_total_s, window, unstable_m)
-            row["step_retries"] = result.stats.step_retries
-            row["torque_limited_share"] = _limited_share(result.record)
-    row["worker_host"] = platform.node()
-    return row
-
-
-# --- a trial from its runs' rows -----------------------------------------------------------
-
-
-@dataclass(frozen=True, slots=True)
-class TrialOutcome:
-    """A trial's objectives (aggregated over its cells; inf where a cell has no value),
-    constraints (feasible when all are <= 0) and what trials.csv shows of its cells."""
-
-    values: tuple[float, float]
-    constraints: Mapping[str, float]
-    attrs: Mapping[str, Any]
-
-    @property
-    def feasible(self) -> bool:
-        return all(v <= 0 for v in self.constraints.values())
-
-
-def _number(value: Any) -> float | None:
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        return None
-    return float(value) if math.isfinite(value) else None
-
-
-def evaluate(rows: Sequence[Mapping[str, Any]], spec: TuneSpec) -> TrialOutcome:
-    """The outcome of a trial whose runs gave ``rows`` (in cell order)."""
-    attrs: dict[str, Any] = {}
-    values = []
-    for metric in spec.objectives:
-        got = [_number(r.get(metric)) for r in rows]
-        finite = [v for v in got if v is not None]
-        complete = bool(rows) and len(finite) == len(got)
-        mean = float(np.mean(finite)) if complete else math.inf
-        worst = max(finite) if complete else math.inf
-        attrs[f"mean_{metric}"] = mean
-        attrs[f"worst_{metric}"] = worst
-        values.append(mean if spec.aggregate == "mean" else worst)
-    shares = [_number(r.get("torque_limited_share")) for r in rows]
-    share = max((s for s in shares if s is not None), default=0.0)
-    not_ok = sum(r.get("status") != "ok" for r in rows)
-    statuses: dict[str, int] = {}
-    for r in rows:
-        statuses[str(r.get("status"))] = statuses.get(str(r.get("status")), 0) + 1
-    attrs["torque_limited_share_max"] = share
-    attrs["statuses"] = " ".join(f"{k}={n}" for k, n in sorted(statuses.items()))
-    attrs["cells"] = [
-        [
-            r.get("status"),
-            *(_number(r.get(m)) for m in spec.objectives),
-            _number(r.get("torque_limited_share")),
-        ]
-        for r in rows
-    ]
-    constraints = {OVER_LIMIT: share - spec.max_torque_limited_share, NOT_OK: float(not_ok)}
-    return TrialOutcome((values[0], values[1]), constraints, attrs)
 
 
 # --- the study -----------------------------------------------------------------------------
@@ -261,21 +128,11 @@ class _Batch:
         return all(r.key in self.rows for r in self.runs[i])
 
 
-def _store(
-    out: Path, run: SweepRun, row: Mapping[str, Any], inputs: Mapping[str, Any]
-) -> dict[str, Any]:
-    extra = {"inputs": dict(inputs)} if inputs else {}
-    record: dict[str, Any] = jsonable(
-        {"key": run.key, **run.params, **row, **extra}, keep_infinity=True
-    )
-    write_json(out / RUNS_DIR / f"{run.key}.json", record, indent=1, keep_infinity=True)
-    return record
-
-
 @dataclass(slots=True)
 class _Context:
     optuna: Any
-    client: Any
+    client: Callable[[], Any]
+    """The cluster's client, started when first asked for."""
     out: Path
     spec: TuneSpec
     population: int
@@ -289,50 +146,18 @@ def _evaluate_batch(ctx: _Context, controller: str, batch: _Batch) -> None:
     """Run what the batch's trials still miss, then tell them in trial-number order; on an
     interrupt, tell the finished ones up to the first unfinished (the rest stay for the
     rerun, their finished runs kept in runs/) and raise."""
-    from dask.distributed import as_completed
-
-    spec, out = ctx.spec, ctx.out
     every = [r for runs in batch.runs for r in runs]
-    cells = spec.cells(controller, {})
-    inputs = inputs_of(cells, every)
-    batch.rows.update(finished_rows(out, every, inputs))
-    ctx.reused += len(batch.rows)
-    token = uuid.uuid4().hex[:8]
-    futures: dict[str, tuple[Any, SweepRun]] = {}
-    hosts: dict[Path | None, HostConfig] = {}
-    for run in every:
-        if run.key in batch.rows or any(run.key == r.key for _, r in futures.values()):
-            continue
-        p = run.params
-        task = RunTask(
-            run.key,
-            p,
-            world_toml(p, spec.folder),
-            resolve_path(p["trajectory"], spec.folder, ".csv"),
-            controller_spec(p, spec.folder),
-            host_of(p, spec.folder, hosts) if "host_config" in p else None,
-            keep_trace=False,
-        )
-        future = ctx.client.submit(run_cell, task, key=f"canarm-tune-{run.key}-{token}", pure=False)
-        futures[future.key] = (future, run)
-    told = 0
     try:
-        for future in as_completed([f for f, _ in futures.values()]):
-            _, run = futures[future.key]
-            try:
-                row = future.result()
-            except Exception as exc:  # a worker died or the task broke: the run is an error
-                row = {"status": "error", "stop_reason": f"{type(exc).__name__}: {exc}"}
-            batch.rows[run.key] = _store(out, run, row, inputs.get(run.key, {}))
-            future.release()
+        ctx.reused += run_all(
+            ctx.client, ctx.out, ctx.spec.cells(controller, {}), every, batch.rows
+        )
     except KeyboardInterrupt:
+        told = 0
         while told < len(batch.trials) and batch.finished(told):
             _tell(ctx, controller, batch, told)
             told += 1
         raise
-    finally:
-        ctx.client.cancel([f for f, _ in futures.values() if not f.done()])
-    for i in range(told, len(batch.trials)):
+    for i in range(len(batch.trials)):
         _tell(ctx, controller, batch, i)
 
 
@@ -375,6 +200,50 @@ def _tune_one(ctx: _Context, controller: str, trials: int, study: Any) -> None:
             batch.trials.append(trial)
             batch.runs.append(expand(ctx.spec.cells(controller, space.gains(trial.params))))
         _evaluate_batch(ctx, controller, batch)
+
+
+class _Cluster:
+    """The Dask client, started on first use only (a tune with nothing left to run starts
+    no cluster)."""
+
+    def __init__(self, workers: int | None, scheduler: str | None) -> None:
+        self._stack = contextlib.ExitStack()
+        self._workers, self._scheduler = workers, scheduler
+        self._client: Any = None
+        self.ready: float | None = None
+        """When the cluster was up (None: never started)."""
+
+    def client(self) -> Any:
+        if self._client is None:
+            self._client = self._stack.enter_context(dask_client(self._workers, self._scheduler))
+            self.ready = time.monotonic()
+        return self._client
+
+    def close(self) -> None:
+        self._stack.close()
+
+
+def _holdout(ctx: _Context, trials: Mapping[str, Sequence[Any]]) -> dict[str, dict[str, Any]]:
+    """Each controller's chosen point run on the held-out cells: its values, feasibility,
+    statuses and cells (what holdout.csv shows)."""
+    held = {}
+    for c, row in chosen_rows(ctx.spec, trials).items():
+        if row is None:
+            continue
+        space = ctx.spec.spaces[c]
+        gains = space.gains({d.name: row[d.name] for d in space.dims})
+        cells = ctx.spec.cells(c, gains, holdout=True)
+        runs = expand(cells)
+        rows: dict[str, dict[str, Any]] = {}
+        run_all(ctx.client, ctx.out, cells, runs, rows)
+        outcome = evaluate([rows[r.key] for r in runs], ctx.spec)
+        held[c] = {
+            "values": outcome.values,
+            "feasible": outcome.feasible,
+            "statuses": outcome.attrs["statuses"],
+            "cells": outcome.attrs["cells"],
+        }
+    return held
 
 
 @dataclass(slots=True)
@@ -423,8 +292,6 @@ def run_tune(
         studies[c] = _open_study(optuna, out, c, record)
         rerun += _recover(optuna, studies[c])
     interrupted = False
-    run_phase_s = 0.0
-    ctx: _Context | None = None
     pending = {
         c: s for c, s in studies.items()
         if len(s.get_trials(deepcopy=False, states=(optuna.trial.TrialState.COMPLETE,))) < trials
@@ -433,30 +300,33 @@ def run_tune(
         if on_start is not None:
             done = len(s.get_trials(deepcopy=False, states=(optuna.trial.TrialState.COMPLETE,)))
             on_start(c, trials, done)
-    if pending:
+    held: dict[str, dict[str, Any]] = {}
+    cluster = _Cluster(workers, scheduler)
+    ctx = _Context(optuna, cluster.client, out, spec, population, seed, on_trial)
+    ended = time.monotonic()
+    try:
         try:
-            with dask_client(workers, scheduler) as client:
-                ready = time.monotonic()
-                ctx = _Context(optuna, client, out, spec, population, seed, on_trial)
-                try:
-                    for c, study in pending.items():
-                        _tune_one(ctx, c, trials, study)
-                finally:
-                    run_phase_s = time.monotonic() - ready
-        except KeyboardInterrupt:
-            interrupted = True
+            for c, study in pending.items():
+                _tune_one(ctx, c, trials, study)
+            held = _holdout(ctx, {c: s.get_trials(deepcopy=False) for c, s in studies.items()})
+        finally:
+            ended = time.monotonic()
+            cluster.close()
+    except KeyboardInterrupt:
+        interrupted = True
+    run_phase_s = ended - cluster.ready if cluster.ready is not None else 0.0
     complete = {
         c: len(s.get_trials(deepcopy=False, states=(optuna.trial.TrialState.COMPLETE,)))
         for c, s in studies.items()
     }
     outputs = write_outputs(
-        out, spec, {c: s.get_trials(deepcopy=False) for c, s in studies.items()}
+        out, spec, {c: s.get_trials(deepcopy=False) for c, s in studies.items()}, held
     )
     return TuneResult(
         controllers=list(spec.spaces),
         complete=complete,
-        told=ctx.told if ctx else 0,
-        reused_runs=ctx.reused if ctx else 0,
+        told=ctx.told,
+        reused_runs=ctx.reused,
         rerun=rerun,
         interrupted=interrupted,
         wall_s=time.monotonic() - started,

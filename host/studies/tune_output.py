@@ -27,6 +27,7 @@ __all__ = [
     "RULE",
     "TuneOutputs",
     "choose",
+    "chosen_rows",
     "load_chosen",
     "pareto_front",
     "trial_rows",
@@ -49,6 +50,8 @@ class TuneOutputs:
     chosen: Mapping[str, Path | None]
     """Per controller: its chosen point's preset file (None: no feasible trial)."""
     rows: Sequence[Mapping[str, Any]]
+    holdout_csv: Path | None = None
+    """The chosen points on the held-out cells (None: not run, e.g. after an interrupt)."""
 
 
 def pareto_front(points: Sequence[tuple[float, float]]) -> list[int]:
@@ -156,7 +159,9 @@ def _toml_value(value: Any) -> str:
     return repr(value)
 
 
-def _chosen_text(controller: str, row: Mapping[str, Any], spec: TuneSpec) -> str:
+def _chosen_text(
+    controller: str, row: Mapping[str, Any], spec: TuneSpec, held: Mapping[str, Any] | None
+) -> str:
     space = spec.spaces[controller]
     gains = space.gains({d.name: row[d.name] for d in space.dims})
     first, second = spec.objectives
@@ -166,6 +171,15 @@ def _chosen_text(controller: str, row: Mapping[str, Any], spec: TuneSpec) -> str
         "# rule: " + RULE.format(first, second, spec.tv_budget),
         f"# {spec.aggregate} over the training cells: {first} = {row[first]:.6g}, "
         f"{second} = {row[second]:.6g}",
+        *(
+            [
+                f"# held out ({json.dumps(dict(spec.holdout), separators=(',', '='))}): "
+                f"{first} = {held['values'][0]:.6g}, {second} = {held['values'][1]:.6g}"
+                + ("" if held["feasible"] else f" (infeasible: {held['statuses']})")
+            ]
+            if held
+            else []
+        ),
         f"# these gains in canarm play: canarm play circle --controller {controller} "
         f"--preset {space.preset} {sets}",
         "# run it with `canarm sweep FILE` (one run, the sweep's defaults) or read it with",
@@ -256,9 +270,43 @@ def _plot(path: Path, by_controller: Mapping[str, Sequence[Mapping[str, Any]]], 
     return path
 
 
-def write_outputs(out: Path, spec: TuneSpec, trials: Mapping[str, Sequence[Any]]) -> TuneOutputs:
+def chosen_rows(spec: TuneSpec, trials: Mapping[str, Sequence[Any]]) -> dict[str, Any]:
+    """Each controller's chosen trial's row (None: no feasible trial), by :data:`RULE`."""
+    out = {}
+    for c, ts in trials.items():
+        front = _front_rows(trial_rows(c, ts, spec), spec.objectives)
+        out[c] = choose(front, spec.objectives, spec.tv_budget)
+    return out
+
+
+def _holdout_rows(
+    spec: TuneSpec, chosen: Mapping[str, Any], holdout: Mapping[str, Mapping[str, Any]]
+) -> list[dict[str, Any]]:
+    rows = []
+    for c, got in holdout.items():
+        row = chosen[c]
+        out: dict[str, Any] = {"controller": c, "trial": row["trial"], "gains": row["gains"]}
+        for i, m in enumerate(spec.objectives):
+            out[f"training_{m}"] = row[m]
+            out[f"holdout_{m}"] = got["values"][i]
+        out["holdout_feasible"] = got["feasible"]
+        out["holdout_statuses"] = got["statuses"]
+        out["holdout_cells"] = json.dumps(got["cells"], separators=(",", ":"))
+        rows.append(out)
+    return rows
+
+
+def write_outputs(
+    out: Path,
+    spec: TuneSpec,
+    trials: Mapping[str, Sequence[Any]],
+    holdout: Mapping[str, Mapping[str, Any]] | None = None,
+) -> TuneOutputs:
     """trials.csv, pareto.csv, front.png and the chosen points' files, from each
-    controller's trials (Optuna FrozenTrials)."""
+    controller's trials (Optuna FrozenTrials); holdout.csv from ``holdout`` (per controller:
+    its chosen trial's ``values``, ``feasible``, ``statuses`` and ``cells`` on the held-out
+    cells), which the chosen points' files quote too."""
+    holdout = holdout or {}
     by_controller = {c: trial_rows(c, ts, spec) for c, ts in trials.items()}
     rows = [r for rs in by_controller.values() for r in rs]
     cols = _columns(spec, rows)
@@ -278,7 +326,17 @@ def write_outputs(out: Path, spec: TuneSpec, trials: Mapping[str, Sequence[Any]]
             path.unlink(missing_ok=True)
             chosen[c] = None
             continue
-        write_atomic(path, _chosen_text(c, row, spec))
+        write_atomic(path, _chosen_text(c, row, spec, holdout.get(c)))
         chosen[c] = path
+    held = _holdout_rows(spec, chosen_rows, {c: h for c, h in holdout.items() if chosen_rows[c]})
+    held_csv = out / "holdout.csv"
+    if held:
+        first = [f"{k}_{m}" for m in spec.objectives for k in ("training", "holdout")]
+        tail = ["holdout_feasible", "holdout_statuses", "holdout_cells"]
+        write_csv(held_csv, held, ["controller", "trial", "gains", *first, *tail])
+    else:
+        held_csv.unlink(missing_ok=True)  # an earlier invocation's: not these points'
     front = _plot(out / "front.png", by_controller, spec, chosen_rows)
-    return TuneOutputs(out / "trials.csv", out / "pareto.csv", front, chosen, rows)
+    return TuneOutputs(
+        out / "trials.csv", out / "pareto.csv", front, chosen, rows, held_csv if held else None
+    )

@@ -1,7 +1,6 @@
-"""What ``canarm tune`` searches: each controller's gain space, the training cells a trial runs,
-the objectives, constraints and the rule that picks the chosen point.
-
-Built-in defaults per controller (:data:`DEFAULT_SPACES`), overridable by a TOML spec file
+"""A ``canarm tune`` spec: the controllers' gain spaces (host.studies.tune_spaces), the training
+cells a trial runs, the held-out cells the chosen points are judged on, the objectives,
+constraints and the budget of the choice rule: built-in defaults, overridden by a TOML file
 (:func:`load_tune_spec`, docs/tune.md); bad input is a one-line :class:`TuneSpecError`.
 """
 
@@ -20,11 +19,21 @@ from host.controllers import resolve_controller
 from host.errors import CanarmError
 from host.studies.sweep_runs import expand, gain_overrides
 from host.studies.sweep_spec import PARAMS, SweepSpec, SweepSpecError, parse_spec
+from host.studies.tune_spaces import (
+    DEFAULT_SPACES,
+    ControllerSpace,
+    Dimension,
+    TuneSpecError,
+    check_name,
+    is_number,
+)
 
 __all__ = [
+    "DEFAULT_HOLDOUT",
     "DEFAULT_SPACES",
     "DEFAULT_TRAINING",
     "OBJECTIVE_METRICS",
+    "QUICK_HOLDOUT",
     "QUICK_TRAINING",
     "ControllerSpace",
     "Dimension",
@@ -35,122 +44,6 @@ __all__ = [
     "parse_tune_spec",
 ]
 
-
-class TuneSpecError(CanarmError):
-    """A tune spec is malformed, or names a gain or controller that has no search space."""
-
-
-@dataclass(frozen=True, slots=True)
-class Dimension:
-    """One searched value: a preset field (both joints alike) or a derived one (ctpd's
-    ``omega_n_rad_s``, fpid's ``kp_factor``), in [low, high], log-scale or linear."""
-
-    name: str
-    low: float
-    high: float
-    log: bool = False
-
-
-@dataclass(frozen=True, slots=True)
-class ControllerSpace:
-    """A controller's search: its base preset (every field not searched), the dimensions and
-    the values held fixed (not searched)."""
-
-    controller: str
-    preset: str
-    dims: tuple[Dimension, ...]
-    fixed: Mapping[str, float] = dataclasses.field(default_factory=dict)
-
-    def gains(self, values: Mapping[str, float]) -> dict[str, Any]:
-        """The ``gain.<field>`` parameters of a trial's runs for its sampled ``values``."""
-        values = {**self.fixed, **values}
-        config = resolve_controller(self.controller).presets[self.preset]
-        derived = DERIVED.get(self.controller, {})
-        out: dict[str, Any] = {}
-        for name, v in values.items():
-            if name in derived:
-                continue
-            current = _field(config, name)
-            out[f"gain.{name}"] = [float(v)] * len(current) if isinstance(current, tuple) else v
-        if derived:
-            out.update(_derived_gains(self.controller, values, config))
-        return out
-
-    def as_record(self) -> dict[str, Any]:
-        return {
-            "controller": self.controller,
-            "preset": self.preset,
-            "dims": [dataclasses.asdict(d) for d in self.dims],
-            "fixed": dict(self.fixed),
-        }
-
-
-LOG_RATE = (2.0, 80.0)
-"""Sliding-surface slope Λ and linear gain k_v, s⁻¹ (log-scale): scripts/tune.py's grid
-{5..40} widened by 2.5x each way."""
-
-DEFAULT_SPACES: Mapping[str, tuple[str, tuple[Dimension, ...]]] = {
-    "at2fsmc": (
-        "tuned",
-        (
-            Dimension("lambda_per_s", *LOG_RATE, log=True),
-            Dimension("kv_per_s", *LOG_RATE, log=True),
-            Dimension("b_psi_per_s", 5.0, 100.0, log=True),  # ψ0 = A_ψ k_μ / B_ψ
-        ),
-    ),
-    "smc": (
-        "tuned",
-        (
-            Dimension("lambda_per_s", *LOG_RATE, log=True),
-            Dimension("kv_per_s", *LOG_RATE, log=True),
-            Dimension("k_mu_rad_s2", 0.5, 20.0, log=True),
-        ),
-    ),
-    "smc-sat": (
-        "tuned",
-        (
-            Dimension("lambda_per_s", *LOG_RATE, log=True),
-            Dimension("kv_per_s", *LOG_RATE, log=True),
-            Dimension("psi_rad_s", 0.005, 0.5, log=True),
-        ),
-    ),
-    "nns-smc": (
-        "tuned",
-        (
-            Dimension("lambda_per_s", *LOG_RATE, log=True),
-            Dimension("kv_per_s", *LOG_RATE, log=True),
-            Dimension("k_mu_rad_s2", 0.5, 20.0, log=True),
-        ),
-    ),
-    "ctpd": (
-        "tuned",
-        (
-            Dimension("omega_n_rad_s", 5.0, 120.0, log=True),
-            Dimension("integral_factor", 0.0, 2.0),
-        ),
-    ),
-    "fpid": (
-        "paper",
-        (
-            Dimension("kp_factor", 0.25, 8.0, log=True),
-            Dimension("kd_factor", 0.25, 8.0, log=True),
-        ),
-    ),
-}
-"""Per controller: the base preset and the searched dimensions."""
-
-DERIVED: Mapping[str, Mapping[str, str]] = {
-    "ctpd": {
-        "omega_n_rad_s": "kp = ω², kd = 2ω (ζ = 1)",
-        "integral_factor": "ki = factor·ω³/8 (below kp·kd = 2ω³ for factor < 16)",
-    },
-    "fpid": {
-        "kp_factor": "kp = factor x the base preset's (per joint)",
-        "ki_factor": "ki = factor x the base preset's",
-        "kd_factor": "kd = factor x the base preset's",
-    },
-}
-"""Dimensions that are no preset field but set several (scripts/tune.py's mappings)."""
 
 OBJECTIVE_METRICS = (
     "rms_cartesian_error_m",
@@ -182,6 +75,10 @@ QUICK_TRAINING: Mapping[str, Any] = {
 }
 """``--quick``: one cell of 3 s (metrics on 1-3 s), for a look or a test."""
 
+DEFAULT_HOLDOUT: Mapping[str, Any] = {"case": 2, "amplitude": "a2", "model_error": 0.1}
+"""The chosen points' held-out cell: ``canarm compare``'s headline cell, not trained on."""
+QUICK_HOLDOUT: Mapping[str, Any] = {**DEFAULT_HOLDOUT, "duration_s": 3.0, "window_s": [1.0, 3.0]}
+
 DEFAULTS = "the built-in tune spec"
 """The source of a spec made without a file."""
 TV_BUDGET = 5000.0
@@ -196,6 +93,8 @@ class TuneSpec:
     spaces: Mapping[str, ControllerSpace]
     training: Mapping[str, Any]
     """The training cells as [training] gives them: a list is a grid axis, a scalar fixed."""
+    holdout: Mapping[str, Any] = dataclasses.field(default_factory=lambda: dict(DEFAULT_HOLDOUT))
+    """The held-out cells ([holdout], the same form) each chosen point is run on."""
     objectives: tuple[str, str] = ("rms_cartesian_error_m", "torque_tv_rate_nm_s")
     aggregate: str = "mean"
     """How a trial's objective comes from its cells' values: their mean or their worst."""
@@ -204,15 +103,17 @@ class TuneSpec:
     source: str = DEFAULTS
     folder: Path = dataclasses.field(default_factory=Path.cwd)
 
-    def cells(self, controller: str, gains: Mapping[str, Any]) -> SweepSpec:
-        """The sweep spec of one trial's runs: the training cells with ``gains``."""
+    def cells(self, controller: str, gains: Mapping[str, Any], holdout: bool = False) -> SweepSpec:
+        """The sweep spec of one trial's runs: the training (or held-out) cells with ``gains``."""
         space = self.spaces[controller]
-        fixed = {k: v for k, v in self.training.items() if not _is_axis(k, v)}
-        grid = {k: v for k, v in self.training.items() if _is_axis(k, v)}
+        table = self.holdout if holdout else self.training
+        fixed = {k: v for k, v in table.items() if not _is_axis(k, v)}
+        grid = {k: v for k, v in table.items() if _is_axis(k, v)}
         fixed.update(controller=controller, preset=space.preset, **gains)
         data = {"sweep": {"name": f"tune-{controller}"}, "fixed": fixed, "grid": grid}
+        where = "[holdout]" if holdout else "[training]"
         try:
-            return parse_spec(data, f"{self.source}: [training]", self.folder)
+            return parse_spec(data, f"{self.source}: {where}", self.folder)
         except SweepSpecError as exc:
             raise TuneSpecError(str(exc)) from None
 
@@ -242,63 +143,8 @@ def _is_axis(name: str, value: Any) -> bool:
     return True
 
 
-def _field(config: object, name: str) -> Any:
-    if isinstance(config, Mapping):
-        return config[name]
-    return getattr(config, name)
-
-
-def _fields(config: object) -> dict[str, Any]:
-    if isinstance(config, Mapping):
-        return dict(config)
-    if dataclasses.is_dataclass(config):
-        return {f.name: getattr(config, f.name) for f in dataclasses.fields(config)}
-    return {}
-
-
-def _derived_gains(controller: str, v: Mapping[str, float], config: object) -> dict[str, Any]:
-    out: dict[str, Any] = {}
-    if controller == "ctpd":
-        w = float(v.get("omega_n_rad_s", math.sqrt(float(_field(config, "kp_per_s2")))))
-        if "omega_n_rad_s" in v:
-            out["gain.kp_per_s2"] = w * w
-            out["gain.kd_per_s"] = 2.0 * w
-        if "integral_factor" in v:
-            out["gain.ki_per_s3"] = float(v["integral_factor"]) * w**3 / 8.0
-    elif controller == "fpid":
-        for dim, name in (
-            ("kp_factor", "kp_nm_per_rad"),
-            ("ki_factor", "ki_nm_per_rad_s"),
-            ("kd_factor", "kd_nm_s_per_rad"),
-        ):
-            if dim in v:
-                out[f"gain.{name}"] = [float(g) * float(v[dim]) for g in _field(config, name)]
-    return out
-
-
-def _is_number(value: Any) -> bool:
-    return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
-
-
-def _check_name(controller: str, preset: str, name: str, where: str) -> None:
-    """That ``name`` is a derived dimension of the controller or a numeric field of its preset."""
-    if name in DERIVED.get(controller, {}):
-        return
-    fields = _fields(resolve_controller(controller).presets[preset])
-    current = fields.get(name)
-    numeric = _is_number(current) or (
-        isinstance(current, tuple) and bool(current) and all(map(_is_number, current))
-    )
-    if not numeric:
-        known = [k for k, f in fields.items() if _is_number(f) or isinstance(f, tuple)]
-        known += list(DERIVED.get(controller, {}))
-        raise TuneSpecError(
-            f"{where}: {controller} has no numeric gain {name!r} (known: {', '.join(known)})"
-        )
-
-
 def _dimension(name: str, value: Any, where: str) -> Dimension | float:
-    if _is_number(value):
+    if is_number(value):
         return float(value)  # held fixed
     if not isinstance(value, Mapping):
         raise TuneSpecError(f"{where}: give {{low = L, high = H, log = true}} or a number")
@@ -306,7 +152,7 @@ def _dimension(name: str, value: Any, where: str) -> Dimension | float:
     if extra:
         raise TuneSpecError(f"{where}: unknown key {sorted(extra)[0]!r} (allowed: low, high, log)")
     low, high, log = value.get("low"), value.get("high"), value.get("log", False)
-    if not (_is_number(low) and _is_number(high)):
+    if not (is_number(low) and is_number(high)):
         raise TuneSpecError(f"{where}: needs numbers low < high, got low={low!r} high={high!r}")
     low, high = float(low), float(high)  # type: ignore[arg-type]
     if not low < high:
@@ -342,7 +188,7 @@ def _space(
             if name == "preset" and table != "params":
                 continue
             where = f"{source}: {table}.{name}"
-            _check_name(controller, preset, name, where)
+            check_name(controller, preset, name, where)
             got = _dimension(name, value, where)
             dims.pop(name, None)
             fixed.pop(name, None)
@@ -387,6 +233,7 @@ def load_tune_spec(path: Path, controllers: Sequence[str], quick: bool = False) 
 TABLES: Mapping[str, tuple[str, ...] | None] = {
     "params": None,
     "training": None,
+    "holdout": None,
     "objectives": ("metrics", "aggregate"),
     "constraints": ("max_torque_limited_share",),
     "choose": ("tv_budget",),
@@ -428,12 +275,13 @@ def parse_tune_spec(
         spaces[c] = _space(c, shared, own, source)
 
     training = dict(data.get("training", QUICK_TRAINING if quick else DEFAULT_TRAINING))
-    for key in ("controller", "preset"):
-        if key in training:
-            raise TuneSpecError(f"{source}: training.{key}: the controller is the one tuned")
-    for key in training:
-        if key.startswith("gain."):
-            raise TuneSpecError(f"{source}: training.{key}: gains go in [params]")
+    holdout = dict(data.get("holdout", QUICK_HOLDOUT if quick else DEFAULT_HOLDOUT))
+    for name, table in (("training", training), ("holdout", holdout)):
+        for key in table:
+            if key in ("controller", "preset"):
+                raise TuneSpecError(f"{source}: {name}.{key}: the controller is the one tuned")
+            if key.startswith("gain."):
+                raise TuneSpecError(f"{source}: {name}.{key}: gains go in [params]")
 
     objectives = data.get("objectives", {})
     metrics = objectives.get("metrics", ["rms_cartesian_error_m", "torque_tv_rate_nm_s"])
@@ -449,16 +297,17 @@ def parse_tune_spec(
     if aggregate not in ("mean", "worst"):
         raise TuneSpecError(f"{source}: objectives.aggregate must be 'mean' or 'worst'")
     share = data.get("constraints", {}).get("max_torque_limited_share", MAX_TORQUE_LIMITED_SHARE)
-    if not _is_number(share) or not 0.0 <= share <= 1.0:
+    if not is_number(share) or not 0.0 <= share <= 1.0:
         raise TuneSpecError(
             f"{source}: constraints.max_torque_limited_share must be in [0, 1], got {share!r}"
         )
     budget = data.get("choose", {}).get("tv_budget", TV_BUDGET)
-    if not _is_number(budget) or budget < 0:
+    if not is_number(budget) or budget < 0:
         raise TuneSpecError(f"{source}: choose.tv_budget must be a number >= 0, got {budget!r}")
     spec = TuneSpec(
         spaces=spaces,
         training=training,
+        holdout=holdout,
         objectives=(metrics[0], metrics[1]),
         aggregate=aggregate,
         max_torque_limited_share=float(share),
@@ -466,10 +315,11 @@ def parse_tune_spec(
         source=source,
         folder=folder or Path.cwd(),
     )
-    for c, space in spaces.items():  # the training cells resolve (a bad key stops here)
-        mid = {d.name: d.low for d in space.dims}
+    for c, space in spaces.items():  # the cells resolve (a bad key stops here)
+        low = space.gains({d.name: d.low for d in space.dims})
         try:
-            expand(spec.cells(c, space.gains(mid)))
+            expand(spec.cells(c, low))
+            expand(spec.cells(c, low, holdout=True))
         except SweepSpecError as exc:
             raise TuneSpecError(str(exc)) from None
     return spec
