@@ -182,6 +182,7 @@ def _report(out: Path, r: TuneResult) -> int:
         + (f" ({r.run_phase_s:.1f} s once the cluster was up)" if r.run_phase_s else "")
         + f"; {r.outputs.trials_csv}, {r.outputs.pareto_csv.name}"
         + (f", {r.outputs.front_png.name}" if r.outputs.front_png else "")
+        + (f", {r.outputs.holdout_csv.name}" if r.outputs.holdout_csv else "")
     )
     for c, path in r.outputs.chosen.items():
         click.echo(
