@@ -1,6 +1,7 @@
 """canarm tune: the search spaces and spec files, the objectives and constraints of a trial,
-the Pareto filter and the choice rule, the chosen point's preset file, bad input, and a tiny
-real tune on a local Dask cluster extended by a rerun and repeated from its seed."""
+the Pareto filter and the choice rule, the chosen point's preset file, bad input, the search
+loop interrupted and killed (runs faked), and a tiny real tune on a local Dask cluster
+extended by a rerun and repeated from its seed."""
 
 from __future__ import annotations
 
@@ -369,3 +370,67 @@ def test_a_tiny_tune_resumes_to_more_trials_and_repeats_from_its_seed(tmp_path: 
     assert [[r[d] for d in dims] for r in _rows(tmp_path / "b" / "trials.csv")] == [
         [r[d] for d in dims] for r in rows
     ]
+
+
+# --- the search loop, with runs faked (no bench): resuming and repeating ---------------------
+
+
+class _Killed(BaseException):
+    """What a SIGKILL leaves: the tune stops where it is, nothing of it cleans up."""
+
+
+def _fake_runs(stop_at: int | None = None, how: type[BaseException] = KeyboardInterrupt) -> Any:
+    """A stand-in for tune_runs.run_all: every run ok, its metrics a function of its gains;
+    on the ``stop_at``-th call, only the first trial's runs finish, then ``how`` is raised."""
+    calls = [0]
+
+    def run_all(client: Any, out: Path, cells: Any, runs: Any, rows: dict[str, Any]) -> int:
+        calls[0] += 1
+        for i, run in enumerate(runs):
+            if stop_at is not None and calls[0] == stop_at and i == 1:
+                raise how()
+            p = run.params
+            kp, kd, ki = p["gain.kp_per_s2"], p["gain.kd_per_s"], p["gain.ki_per_s3"]
+            rows[run.key] = _row(error=1.0 / kp + ki * 1e-9, tv=kp * kd / 100.0, share=0.0)
+        return 0
+
+    return run_all
+
+
+def _params(out: Path) -> list[tuple[str, str, str]]:
+    rows = _rows(out / "trials.csv")
+    return [(r["state"], r["omega_n_rad_s"], r["integral_factor"]) for r in rows]
+
+
+def test_interrupted_and_killed_tunes_resume_to_the_trials_of_an_uninterrupted_one(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import host.studies.tune as tune
+
+    spec = default_spec(["ctpd"], quick=True)
+    monkeypatch.setattr(tune, "run_all", _fake_runs())
+    whole = tune.run_tune(spec, tmp_path / "whole", 8, population=2, seed=3)
+    assert whole.complete == {"ctpd": 8} and not whole.interrupted
+    reference = _params(tmp_path / "whole")
+    assert [s for s, _, _ in reference] == ["complete"] * 8
+    # Ctrl-C in the third generation, its first trial's runs done: that trial is told
+    out = tmp_path / "resumed"
+    monkeypatch.setattr(tune, "run_all", _fake_runs(stop_at=3))
+    stopped = tune.run_tune(spec, out, 8, population=2, seed=3)
+    assert stopped.interrupted and stopped.complete == {"ctpd": 5}
+    assert [s for s, _, _ in _params(out)] == ["complete"] * 5 + ["running"]
+    # killed in the next generation: both its trials left running
+    monkeypatch.setattr(tune, "run_all", _fake_runs(stop_at=2, how=_Killed))
+    with pytest.raises(_Killed):
+        tune.run_tune(spec, out, 8, population=2, seed=3)
+    monkeypatch.setattr(tune, "run_all", _fake_runs())
+    done = tune.run_tune(spec, out, 8, population=2, seed=3)
+    assert done.complete == {"ctpd": 8} and done.rerun == 2
+    got = _params(out)
+    assert [p for p in got if p[0] == "complete"] == reference  # the same trials, in order
+    assert [p[0] for p in got].count("fail") == 3  # the 3 asked again, each once
+    # a tune of other settings into the same folder is refused
+    with pytest.raises(Exception, match="another space"):
+        tune.run_tune(default_spec(["ctpd"]), out, 8, population=2, seed=3)
+    with pytest.raises(Exception, match="another space"):
+        tune.run_tune(spec, out, 8, population=2, seed=4)
