@@ -65,8 +65,9 @@ EXIT_INTERRUPTED = 130
 def tune_cmd(**options: Any) -> None:
     """Search CONTROLLERS' gains (at2fsmc, smc, smc-sat, nns-smc, fpid, ctpd, or any with a
     --spec space) for the front of RMS Cartesian error against torque variation, each trial
-    a set of lockstep runs on Dask; write trials.csv, pareto.csv, front.png and chosen.toml
-    to OUT. Resumable: a rerun into OUT finishes only the trials missing."""
+    a set of lockstep runs on Dask; write trials.csv, pareto.csv, front.png, chosen.toml and
+    holdout.csv (the chosen point on held-out cells) to OUT. Resumable: a rerun into OUT
+    finishes only the trials missing."""
     import host.studies.tune  # noqa: F401  (loaded before SIGTERM is taken over)
 
     with sigterm_interrupts():
