@@ -19,6 +19,7 @@ from click.testing import CliRunner
 
 from host.cli.main import main
 from host.controllers import resolve_controller
+from host.errors import CanarmError
 from host.studies.compare.matrix import AMPLITUDES
 from host.studies.sweep_runs import expand, gain_overrides
 from host.studies.sweep_spec import load_spec
@@ -266,7 +267,7 @@ def test_outputs_front_and_chosen_preset_file(tmp_path: Path) -> None:
 def test_a_file_that_is_no_preset_is_refused(tmp_path: Path) -> None:
     path = tmp_path / "x.toml"
     path.write_text("[fixed]\ncase = 1\n")
-    with pytest.raises(Exception, match="not a preset file"):
+    with pytest.raises(CanarmError, match=r"needs \[fixed\] controller and preset"):
         load_chosen(path)
     path.write_text('[fixed]\ncontroller = "ctpd"\npreset = "tuned"\n"gain.kd" = 3\n')
     with pytest.raises(Exception, match="unknown gain"):
@@ -434,3 +435,21 @@ def test_interrupted_and_killed_tunes_resume_to_the_trials_of_an_uninterrupted_o
         tune.run_tune(default_spec(["ctpd"]), out, 8, population=2, seed=3)
     with pytest.raises(Exception, match="another space"):
         tune.run_tune(spec, out, 8, population=2, seed=4)
+
+
+def test_canarm_play_takes_a_preset_file_for_its_controller(tmp_path: Path) -> None:
+    from host.config import HostConfig
+    from host.run.loop import RunSettings
+    from host.run.plan import plan_run
+
+    path = tmp_path / "chosen.toml"
+    path.write_text('[fixed]\ncontroller = "ctpd"\npreset = "tuned"\n"gain.kp_per_s2" = 121.0\n')
+    settings = RunSettings(rate_hz=1000.0, duration_s=0.01)
+    plan = plan_run(HostConfig(), settings, "ctpd", str(path), {"kd_per_s": "30"})
+    assert plan.preset == "tuned"
+    assert plan.controller.config.kp_per_s2 == 121.0  # the file's gain
+    assert plan.controller.config.kd_per_s == 30.0  # --set over the file
+    with pytest.raises(CanarmError, match="is a preset of ctpd: add --controller ctpd"):
+        plan_run(HostConfig(), settings, "smc", str(path))
+    with pytest.raises(CanarmError, match="preset file .*missing.toml"):
+        plan_run(HostConfig(), settings, "ctpd", str(tmp_path / "missing.toml"))

@@ -1,4 +1,5 @@
-"""Gain overrides by name: ``--set kv_per_s=20`` on the CLI, grids in the tuning script.
+"""Gain overrides by name: ``--set kv_per_s=20`` on the CLI, grids in the tuning script,
+``gain.*`` parameters of sweeps and of preset files (``canarm tune``'s ``chosen.toml``).
 
 A value is parsed against the type of the config field it replaces: numbers, booleans
 (true/false), strings, and pairs (``20`` sets both joints, ``20,10`` each). Unknown fields and
@@ -8,12 +9,20 @@ unparseable values are ConfigErrors naming the field.
 from __future__ import annotations
 
 import dataclasses
+import tomllib
 from collections.abc import Mapping
+from pathlib import Path
 from typing import Any, TypeVar
 
 from host.errors import ConfigError
 
-__all__ = ["apply_overrides", "parse_assignments"]
+__all__ = [
+    "PresetFile",
+    "apply_overrides",
+    "gain_overrides",
+    "load_preset_file",
+    "parse_assignments",
+]
 
 C = TypeVar("C")
 
@@ -74,3 +83,51 @@ def parse_assignments(items: tuple[str, ...] | list[str]) -> dict[str, str]:
             raise ConfigError(f"--set expects NAME=VALUE, got {item!r}")
         out[key.strip()] = value
     return out
+
+
+def gain_overrides(params: Mapping[str, Any]) -> dict[str, str]:
+    """The ``gain.*`` entries of ``params`` as ``--set`` style overrides."""
+    out: dict[str, str] = {}
+    for name, value in params.items():
+        if name.startswith("gain."):
+            if isinstance(value, bool):
+                text = "true" if value else "false"
+            elif isinstance(value, list):
+                text = ",".join(str(v) for v in value)
+            elif isinstance(value, float):
+                text = repr(value)
+            else:
+                text = str(value)
+            out[name.removeprefix("gain.")] = text
+    return out
+
+
+@dataclasses.dataclass(frozen=True, slots=True)
+class PresetFile:
+    """A controller's preset with gain overrides, from a TOML file: its ``[fixed]`` table's
+    ``controller``, ``preset`` and ``gain.<field>`` entries (a one-run sweep spec, as
+    ``canarm tune`` writes its chosen point)."""
+
+    controller: str
+    preset: str
+    overrides: dict[str, str]
+
+
+def load_preset_file(path: Path) -> PresetFile:
+    """The preset file at ``path``; ConfigError (one line) if it cannot be read or is none."""
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise ConfigError(f"preset file {path}: {exc.strerror or exc}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"preset file {path}: not TOML: {exc}") from None
+    fixed = data.get("fixed")
+    controller = fixed.get("controller") if isinstance(fixed, dict) else None
+    preset = fixed.get("preset") if isinstance(fixed, dict) else None
+    if not isinstance(controller, str) or not isinstance(preset, str):
+        raise ConfigError(
+            f"preset file {path}: needs [fixed] controller and preset (as canarm tune's "
+            "chosen.toml has)"
+        )
+    assert isinstance(fixed, dict)
+    return PresetFile(controller, preset, gain_overrides(fixed))

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -18,7 +19,7 @@ from host.config import HostConfig
 from host.controllers import make_controller, resolve_controller
 from host.controllers.base import Controller
 from host.controllers.guard import controller_name
-from host.controllers.overrides import parse_assignments
+from host.controllers.overrides import load_preset_file, parse_assignments
 from host.errors import ConfigError
 from host.run.loop import RunSettings
 
@@ -50,9 +51,18 @@ def plan_run(
 ) -> RunPlan:
     """The controller (its model the host's arm scaled by ``1 - model_error``) and the
     trajectory (on the host's true arm) of one run. ``preset`` None is the controller's
-    default; ``interpolation`` None is a CSV file's own (see ``load_trajectory``). Raises
-    ConfigError / TrajectoryError naming what is wrong."""
+    default; a path ending in ``.toml`` is a preset file (``load_preset_file``: its preset
+    and gains, ``overrides`` over them); ``interpolation`` None is a CSV file's own (see
+    ``load_trajectory``). Raises ConfigError / TrajectoryError naming what is wrong."""
     model = host.arm.scaled(1.0 - model_error) if model_error else host.arm
+    if preset is not None and preset.endswith(".toml"):  # a preset file (canarm tune's)
+        file = load_preset_file(Path(preset))
+        if file.controller != controller:
+            raise ConfigError(
+                f"--preset {preset} is a preset of {file.controller}: "
+                f"add --controller {file.controller}"
+            )
+        preset, overrides = file.preset, {**file.overrides, **(overrides or {})}
     chosen = preset or resolve_controller(controller).default_preset
     ctrl = make_controller(controller, chosen, model, dict(overrides or {}))
     traj = load_trajectory(trajectory, host.arm, elbow=elbow, interpolation=interpolation)

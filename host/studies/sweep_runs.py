@@ -26,6 +26,7 @@ import numpy as np
 from host.arm.trajectories import BUILTIN_TRAJECTORIES, file_duration_s
 from host.config import HostConfig, load_host_config
 from host.controllers import resolve_controller
+from host.controllers.overrides import gain_overrides
 from host.controllers.plugins import anchored
 from host.errors import CanarmError
 from host.studies.compare.matrix import AMPLITUDES, scenario_toml
@@ -199,23 +200,6 @@ def run_inputs(params: Mapping[str, Any], folder: Path) -> dict[str, Any]:
     if Path(scenario).is_absolute():
         text = f"base = {json.dumps(scenario)}\n"
         out["scenario"] = resolved_scenario(text, Path(scenario).parent)["bases"]
-    return out
-
-
-def gain_overrides(params: Mapping[str, Any]) -> dict[str, str]:
-    """The run's ``gain.*`` parameters as ``--set`` style overrides."""
-    out: dict[str, str] = {}
-    for name, value in params.items():
-        if name.startswith("gain."):
-            if isinstance(value, bool):
-                text = "true" if value else "false"
-            elif isinstance(value, list):
-                text = ",".join(str(v) for v in value)
-            elif isinstance(value, float):
-                text = repr(value)
-            else:
-                text = str(value)
-            out[name.removeprefix("gain.")] = text
     return out
 
 

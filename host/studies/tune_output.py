@@ -16,11 +16,10 @@ from pathlib import Path
 from typing import Any
 
 from host.controllers import resolve_controller
+from host.controllers.overrides import gain_overrides, load_preset_file
 from host.errors import CanarmError
 from host.run.output import write_atomic
 from host.studies.store import write_csv
-from host.studies.sweep_runs import gain_overrides
-from host.studies.sweep_spec import SweepSpecError, load_spec
 from host.studies.tune_spec import TuneSpec
 
 __all__ = [
@@ -180,10 +179,9 @@ def _chosen_text(
             if held
             else []
         ),
-        f"# these gains in canarm play: canarm play circle --controller {controller} "
-        f"--preset {space.preset} {sets}",
-        "# run it with `canarm sweep FILE` (one run, the sweep's defaults) or read it with",
-        "# host.studies.tune_output.load_chosen",
+        f"# play it: canarm play --controller {controller} --preset THIS_FILE.toml",
+        f"# (the same: --preset {space.preset} {sets})",
+        "# or run it with `canarm sweep THIS_FILE.toml` (one run, the sweep's defaults)",
         "",
         "[sweep]",
         f"name = {json.dumps(f'{controller}-chosen')}",
@@ -199,20 +197,12 @@ def _chosen_text(
 def load_chosen(path: Path) -> tuple[str, str, dict[str, str]]:
     """A chosen point's file as (controller, preset, ``--set`` overrides), checked: the
     controller builds its config from them (CanarmError, one line, if not)."""
-    try:
-        spec = load_spec(path)
-    except SweepSpecError as exc:
-        raise CanarmError(str(exc)) from None
-    fixed = spec.fixed
-    controller, preset = fixed.get("controller"), fixed.get("preset")
-    if not isinstance(controller, str) or not isinstance(preset, str):
-        raise CanarmError(f"{path}: [fixed] needs controller and preset: not a preset file")
-    overrides = gain_overrides(fixed)
-    entry = resolve_controller(controller)
-    if preset not in entry.presets:
-        raise CanarmError(f"{path}: controller {controller} has no preset {preset!r}")
-    entry.config(preset, overrides)
-    return controller, preset, overrides
+    file = load_preset_file(path)
+    entry = resolve_controller(file.controller)
+    if file.preset not in entry.presets:
+        raise CanarmError(f"{path}: controller {file.controller} has no preset {file.preset!r}")
+    entry.config(file.preset, file.overrides)
+    return file.controller, file.preset, file.overrides
 
 
 def _plot(path: Path, by_controller: Mapping[str, Sequence[Mapping[str, Any]]], spec: TuneSpec,
