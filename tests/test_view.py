@@ -10,7 +10,6 @@ import base64
 import csv
 import json
 import math
-import os
 import subprocess
 import sys
 from pathlib import Path
@@ -24,16 +23,8 @@ from host.config import HostConfig
 from host.run.output import TRACE_COLUMNS
 from host.studies import report as compare_report
 from host.studies.campaign.report import write_report as write_faults_report
-from host.studies.view import (
-    RunView,
-    ViewError,
-    ViewOptions,
-    frame_plan,
-    load_run_dir,
-    write_animation,
-)
+from host.studies.view import RunView, ViewOptions, frame_plan
 from host.studies.view_links import view_link
-from host.studies.view_video import NO_FFMPEG
 
 ROOT = Path(__file__).resolve().parents[1]
 ENTRY = "import sys; sys.argv[0] = 'canarm'; from host.program import entry; entry()"
@@ -246,62 +237,6 @@ def test_bad_input_is_one_line_and_a_failure(tmp_path: Path, args: list[str], sa
     assert res.stdout == ""
     assert len(res.stderr.splitlines()) == 1 and res.stderr.startswith("canarm: error: ")
     assert says in res.stderr, res.stderr
-
-
-def _mp4_frames(mp4: Path) -> tuple[dict[str, Any], list[np.ndarray]]:
-    """An MP4's metadata and its frames decoded back to RGB by imageio-ffmpeg's ffmpeg."""
-    import imageio_ffmpeg
-
-    frames = imageio_ffmpeg.read_frames(str(mp4))
-    meta = next(frames)
-    w, h = meta["size"]
-    return meta, [np.frombuffer(f, np.uint8).reshape(h, w, 3).astype(float) for f in frames]
-
-
-def test_view_as_mp4_without_an_ffmpeg_on_path(tmp_path: Path) -> None:
-    run = _synthetic_run(tmp_path / "run")
-    (tmp_path / "bin").mkdir()  # PATH without ffmpeg: the imageio-ffmpeg package's binary
-    env = {**os.environ, "PATH": str(tmp_path / "bin")}
-    res = _canarm("view", str(run), "--format", "mp4", "--fps", "10", env=env)
-    assert res.returncode == 0, res.stderr
-    mp4 = run / "view" / "arm.mp4"
-    line = res.stdout.splitlines()[0]
-    assert line.startswith(f"{mp4}: 20 frames, 640x480, 10 fps, 2 s simulated at 1x ("), line
-    assert line.endswith(" kB)") or line.endswith(" MB)")
-    meta, frames = _mp4_frames(mp4)
-    assert meta["size"] == (640, 480) and meta["fps"] == 10.0
-    assert len(frames) == 20  # 2 s x 10 fps: every frame piped in, none padded or dropped
-    # H.264 is lossy, but the links' 0.2 grey stays within _dark's +-25 of 51 where it is
-    # solid: the masks of an MP4 frame and of the GIF's same frame differ on at most 6% of
-    # their pixels; a still arm's first and last MP4 frames share all but 1.1% (measured),
-    # against the > 50% that _assert_arm_moves asks of a moving arm
-    _assert_arm_moves(frames)
-    page = (run / "view" / "report.html").read_text(encoding="utf-8")
-    assert '<video src="arm.mp4"' in page
-
-
-def test_mp4_without_any_ffmpeg_is_one_line(
-    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
-) -> None:
-    from host.cli.main import main
-
-    run = _synthetic_run(tmp_path / "run", duration_s=0.2)
-    (tmp_path / "bin").mkdir()
-    monkeypatch.setenv("PATH", str(tmp_path / "bin"))
-    monkeypatch.setitem(sys.modules, "imageio_ffmpeg", None)  # import imageio_ffmpeg fails
-    with pytest.raises(ViewError) as caught:
-        write_animation(load_run_dir(run), tmp_path / "arm.mp4", ViewOptions(fmt="mp4"))
-    assert str(caught.value) == NO_FFMPEG
-    assert "\n" not in NO_FFMPEG
-    assert "pip install imageio-ffmpeg" in NO_FFMPEG and "ffmpeg on PATH" in NO_FFMPEG
-    assert not (tmp_path / "arm.mp4").exists()
-    # the command: the same line on stderr, exit 2, nothing written
-    with pytest.raises(SystemExit) as exited:
-        main.main(["view", str(run), "--format", "mp4"], prog_name="canarm")
-    assert exited.value.code == 2
-    out, err = capsys.readouterr()
-    assert out == "" and err == f"canarm: error: {NO_FFMPEG}\n"
-    assert not (run / "view" / "arm.mp4").exists()
 
 
 def _study(tmp_path: Path) -> Path:

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Generator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -36,6 +36,7 @@ __all__ = [
     "frame_plan",
     "load_run_dir",
     "load_study_run",
+    "render_frames",
     "study_run_ids",
     "view_study",
     "write_animation",
@@ -353,83 +354,79 @@ def _limits(points: Sequence[np.ndarray], reach: float) -> tuple[tuple[float, fl
     return (centre[0] - half, centre[0] + half), (centre[1] - half, centre[1] + half)
 
 
-def write_animation(
-    view: RunView, path: Path, options: ViewOptions
-) -> tuple[FramePlan, int, tuple[int, int]]:
-    """The arm's motion as ``path`` (GIF by Pillow, MP4 by ffmpeg: host.studies.view_video):
-    both links from the drawn angles, the reference path, the end effector's path so far, the
-    Cartesian error and the simulated time of each frame. Returns the plan, the frames
-    written and their size in pixels."""
-    import matplotlib
+def render_frames(
+    view: RunView, indices: Sequence[int] | np.ndarray, size_px: tuple[int, int]
+) -> Generator[np.ndarray, None, None]:
+    """The arm's motion, one RGB frame ((height, width, 3) uint8, the caller's own) per cycle
+    of ``indices``: both links from the drawn angles, the reference path, the end effector's
+    path so far, the Cartesian error and the simulated time. The still figure is drawn once,
+    each frame only what moves over it. The GIF and the MP4 are both made of these frames."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    gif = options.fmt == "gif"  # drawn over a saved background: only what moves, each frame
-    if not gif:
-        from host.studies.view_video import ffmpeg_exe, write_mp4
-
-        exe = ffmpeg_exe()  # before any drawing: no ffmpeg is a ViewError
-    plan = frame_plan(view, options)
     arm = view.arm
     q, measured = view.drawn_q_rad()
     tip = arm.forward_kinematics(q)
     elbow = np.column_stack([arm.l1_m * np.cos(q[:, 0]), arm.l1_m * np.sin(q[:, 0])])
     ref = arm.forward_kinematics(view.q_ref_rad)
     err_mm = np.linalg.norm(tip - ref, axis=1) * 1e3
-    w, h = options.size_px
-    fig = plt.figure(figsize=(w / 100, h / 100), dpi=100)
+    w, h = size_px
+    fig = Figure(figsize=(w / 100, h / 100), dpi=100)  # no pyplot: nothing to close
+    canvas = FigureCanvasAgg(fig)
     ax = fig.add_axes((0.1, 0.1, 0.85, 0.8))
     xlim, ylim = _limits([tip, elbow, ref], arm.l1_m + arm.l2_m)
     ax.set(xlim=xlim, ylim=ylim, xlabel="x [m]", ylabel="y [m]", aspect="equal")
     ax.set_title(f"{view.name}: {view.metrics.get('controller', '')}", fontsize=10)
     ax.plot(ref[:, 0], ref[:, 1], "-", color="tab:red", lw=4, alpha=0.3, label="reference")
-    (trail,) = ax.plot([], [], "-", color="tab:blue", lw=1.0, label="end effector", animated=gif)
-    (links,) = ax.plot([], [], "-o", color="0.2", lw=3, ms=5, label="arm", animated=gif)
+    (trail,) = ax.plot([], [], "-", color="tab:blue", lw=1.0, label="end effector")
+    (links,) = ax.plot([], [], "-o", color="0.2", lw=3, ms=5, label="arm")
     text = ax.text(0.02, 0.97, "", transform=ax.transAxes, va="top", fontsize=9, family="monospace")
-    text.set_animated(gif)
+    moving = (trail, links, text)
+    for artist in moving:
+        artist.set_animated(True)
     ax.legend(loc="lower right", fontsize=8)
     stride = max(1, len(view.t_s) // 4000)  # the trail: at most ~4000 points drawn
-
-    def show(k: int) -> None:
+    canvas.draw()
+    still = canvas.copy_from_bbox(fig.bbox)
+    for k in (int(i) for i in indices):
         trail.set_data(tip[: k + 1 : stride, 0], tip[: k + 1 : stride, 1])
         links.set_data([0.0, elbow[k, 0], tip[k, 0]], [0.0, elbow[k, 1], tip[k, 1]])
         label = " (measured angles)" if measured[k] else ""
         text.set_text(f"t = {view.t_s[k]:6.2f} s\n|e| = {err_mm[k]:7.2f} mm{label}")
+        canvas.restore_region(still)
+        for artist in moving:
+            ax.draw_artist(artist)
+        yield np.asarray(canvas.buffer_rgba())[:, :, :3].copy()
 
-    try:
-        if gif:
-            frames, size = _write_gif(fig, (trail, links, text), show, plan, path)
-        else:
-            frames, size = write_mp4(fig, show, plan.indices, plan.fps, path, exe)
-    finally:
-        plt.close(fig)
-    return plan, frames, size
+
+def write_animation(
+    view: RunView, path: Path, options: ViewOptions
+) -> tuple[FramePlan, int, tuple[int, int]]:
+    """The frames of render_frames as ``path``: a GIF by Pillow, an MP4 by ffmpeg
+    (host.studies.view_video). Returns the plan, the frames written and their size in
+    pixels (width, height)."""
+    plan = frame_plan(view, options)
+    if options.fmt == "gif":
+        return (plan, *_write_gif(view, plan, options.size_px, path))
+    from host.studies.view_video import ffmpeg_exe, write_mp4
+
+    exe = ffmpeg_exe()  # before any drawing: no ffmpeg is a ViewError
+    frames = render_frames(view, plan.indices, options.size_px)
+    return (plan, *write_mp4(frames, plan.fps, path, exe))
 
 
 def _write_gif(
-    fig: Any, moving: Sequence[Any], show: Callable[[int], None], plan: FramePlan, path: Path
+    view: RunView, plan: FramePlan, size_px: tuple[int, int], path: Path
 ) -> tuple[int, tuple[int, int]]:
-    """The frames as a GIF: the still figure drawn once, each frame only its ``moving``
-    artists over it; every frame on one 64-colour palette (that of the last frame, whose
-    trail is the whole path), so colours do not flicker and no frame is held as RGBA."""
+    """The frames as a GIF, every one on one 64-colour palette (that of the last frame, whose
+    trail is the whole path, rendered first), so colours do not flicker; each frame is held
+    quantized (a byte a pixel) until the file is written."""
     from PIL import Image
 
-    canvas = fig.canvas
-    canvas.draw()
-    still = canvas.copy_from_bbox(fig.bbox)
-    size = canvas.get_width_height()
-
-    def render(k: int) -> Any:
-        show(k)
-        canvas.restore_region(still)
-        for artist in moving:
-            fig.axes[0].draw_artist(artist)
-        return Image.frombuffer("RGBA", size, canvas.buffer_rgba()).convert("RGB")
-
-    palette = render(int(plan.indices[-1])).quantize(colors=64)
+    rendered = render_frames(view, [plan.indices[-1], *plan.indices], size_px)
+    palette = Image.fromarray(next(rendered)).quantize(colors=64)
     frames = [
-        render(int(k)).quantize(palette=palette, dither=Image.Dither.NONE) for k in plan.indices
+        Image.fromarray(f).quantize(palette=palette, dither=Image.Dither.NONE) for f in rendered
     ]
     frames[0].save(
         path,
@@ -439,7 +436,7 @@ def _write_gif(
         duration=round(1000 / plan.fps),
         loop=0,
     )
-    return len(frames), size
+    return len(frames), frames[0].size
 
 
 # --- everything ---------------------------------------------------------------------------
