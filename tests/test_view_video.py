@@ -126,7 +126,9 @@ def test_mp4_without_any_ffmpeg_is_one_line(
     assert not (tmp_path / "arm.mp4").exists()
 
 
-def test_ffmpeg_failing_is_its_last_line_and_leaves_no_file(tmp_path: Path) -> None:
+def test_ffmpeg_failing_is_its_last_line_and_leaves_no_file(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     view = load_run_dir(_synthetic_run(tmp_path / "run", duration_s=0.2))
     options = ViewOptions(fmt="mp4")
     mp4 = tmp_path / "missing" / "arm.mp4"  # ffmpeg cannot open its output
@@ -136,6 +138,18 @@ def test_ffmpeg_failing_is_its_last_line_and_leaves_no_file(tmp_path: Path) -> N
     assert "\n" not in said and said.endswith("No such file or directory"), said
     assert f"could not write {mp4}: " in said
     assert not mp4.exists()
+
+    import imageio_ffmpeg
+
+    (tmp_path / "bin").mkdir()  # an ffmpeg on PATH is the one used (named in the error)
+    (tmp_path / "bin" / "ffmpeg").symlink_to(imageio_ffmpeg.get_ffmpeg_exe())
+    env = {k: os.environ.get(k) for k in ("IMAGEIO_FFMPEG_EXE", "FFREPORT")}
+    monkeypatch.setenv("PATH", str(tmp_path / "bin"))
+    with pytest.raises(ViewError) as caught:
+        write_animation(view, mp4, options)
+    assert str(caught.value).startswith(f"{tmp_path / 'bin' / 'ffmpeg'} could not write {mp4}: ")
+    assert str(caught.value).endswith("No such file or directory")
+    assert {k: os.environ.get(k) for k in env} == env  # scoped to the call
 
     exe = str(tmp_path / "no-ffmpeg")  # cannot be started at all
     with pytest.raises(ViewError) as caught:
