@@ -37,7 +37,7 @@ ENTRY = "import sys; sys.argv[0] = 'canarm'; from host.program import entry; ent
 LIVE_LINE = re.compile(r"^canarm: live view at (\S+) \(Foxglove: (\S+)\)")
 WS_CLIENT = r"""
 import json, sys, websocket
-DRAWN = {"/arm/state", "/arm/reference", "/arm/torque", "/drives/state"}
+DRAWN = {"/live/page"}  # what the page subscribes to
 ws = websocket.create_connection(sys.argv[1], subprotocols=["foxglove.sdk.v1"])
 count = 0
 while True:

@@ -31,7 +31,7 @@ from typing import Any
 from host.arm.trajectories.registry import reach_scale
 from host.config import HostConfig
 from host.errors import CanarmError
-from host.run.loop import RunSettings
+from host.run.loop import RunRecord, RunSettings
 from host.run.output import jsonable, write_json
 from host.run.rtsched import throughput_worker
 from host.studies.runner import UNSTABLE_ERROR_M, record_metrics, run_through_bench
@@ -101,6 +101,17 @@ class SweepResult:
     plots: list[Path]
 
 
+def _limited_share(rec: RunRecord) -> float | None:
+    """The largest share of the run's cycles in which a drive limited the torque (the
+    emulator's own count); None when the emulator gave no counts."""
+    limits = (rec.emulator or {}).get("drive_limits")
+    if not isinstance(limits, Mapping) or not rec.cycles:
+        return None
+    got = [c.get("torque_limited_cycles") for c in limits.values() if isinstance(c, Mapping)]
+    counts = [float(c) for c in got if isinstance(c, int | float)]
+    return max(counts) / rec.cycles if counts else None
+
+
 def execute_task(task: RunTask) -> dict[str, Any]:
     """One run through the bench, in a Dask worker; never raises for a run that fails."""
     p = task.params
@@ -138,6 +149,7 @@ def execute_task(task: RunTask) -> dict[str, Any]:
             unstable_m = UNSTABLE_ERROR_M * reach_scale(host.arm)
             row = record_metrics(result.record, host.arm, result.wall_total_s, window, unstable_m)
             row["step_retries"] = result.stats.step_retries
+            row["torque_limited_share"] = _limited_share(result.record)
             row["arm"] = host.arm.as_record()
             if task.keep_trace:
                 row[TRACE] = trace_arrays(result.record)

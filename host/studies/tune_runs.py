@@ -1,14 +1,11 @@
-"""The runs of ``canarm tune``'s trials: one run in a Dask worker (the sweep's row plus the
-drives' torque-limited share), every run of a set through the cluster, each finished row kept
-in ``OUT/runs/<key>.json``, and a trial's objectives and constraints from its rows.
+"""The runs of ``canarm tune``'s trials: every run of a set through the cluster (each the
+sweep's task, :func:`host.studies.sweep.execute_task`, without its trace), each finished row
+kept in ``OUT/runs/<key>.json``, and a trial's objectives and constraints from its rows.
 """
 
 from __future__ import annotations
 
 import math
-import platform
-import tempfile
-import time
 import uuid
 from collections.abc import Callable, Mapping, MutableMapping, Sequence
 from dataclasses import dataclass
@@ -17,18 +14,12 @@ from typing import Any
 
 import numpy as np
 
-from host.arm.trajectories.registry import reach_scale
 from host.config import HostConfig
-from host.errors import CanarmError
-from host.run.loop import RunRecord, RunSettings
 from host.run.output import jsonable, write_json
-from host.run.rtsched import throughput_worker
-from host.studies.runner import UNSTABLE_ERROR_M, record_metrics, run_through_bench
 from host.studies.store import RUNS_DIR
-from host.studies.sweep import RunTask, finished_rows, inputs_of
+from host.studies.sweep import RunTask, execute_task, finished_rows, inputs_of
 from host.studies.sweep_runs import (
     controller_spec,
-    gain_overrides,
     host_of,
     resolve_path,
     world_toml,
@@ -42,66 +33,11 @@ __all__ = [
     "TrialOutcome",
     "evaluate",
     "run_all",
-    "run_cell",
     "store_row",
 ]
 
 NOT_OK = "runs_not_ok"
 OVER_LIMIT = "torque_limited_share_over"
-
-
-def _limited_share(rec: RunRecord) -> float | None:
-    """The largest share of the run's cycles in which a drive limited the torque (the
-    emulator's own count); None when the emulator gave no counts."""
-    limits = (rec.emulator or {}).get("drive_limits")
-    if not isinstance(limits, Mapping) or not rec.cycles:
-        return None
-    got = [c.get("torque_limited_cycles") for c in limits.values() if isinstance(c, Mapping)]
-    counts = [float(c) for c in got if isinstance(c, int | float)]
-    return max(counts) / rec.cycles if counts else None
-
-
-def run_cell(task: RunTask) -> dict[str, Any]:
-    """One run of a trial through the bench, in a Dask worker: the sweep's row
-    (:func:`host.studies.sweep.execute_task`'s columns, no trace) plus
-    ``torque_limited_share``, which needs the run's record; never raises for a failed run."""
-    p = task.params
-    host = task.host or HostConfig()
-    started = time.monotonic()
-    throughput_worker()
-    with tempfile.TemporaryDirectory(prefix=f"canarm-tune-{task.key}-") as tmp:
-        work = Path(tmp)
-        scenario = work / "scenario.toml"
-        scenario.write_text(task.scenario_text, encoding="utf-8")
-        try:
-            result = run_through_bench(
-                task.controller or p["controller"],
-                p["preset"],
-                gain_overrides(p),
-                p["model_error"],
-                task.trajectory,
-                RunSettings(rate_hz=p["rate_hz"], duration_s=p["duration_s"]),
-                str(scenario),
-                work,
-                (p["initial_error_rad"][0], p["initial_error_rad"][1]),
-                seed=p["seed"],
-                host=host,
-                interpolation=p.get("interpolation"),
-            )
-        except CanarmError as exc:
-            row: dict[str, Any] = {
-                "status": "error",
-                "stop_reason": str(exc),
-                "wall_time_s": round(time.monotonic() - started, 3),
-            }
-        else:
-            window = (p["window_s"][0], p["window_s"][1])
-            unstable_m = UNSTABLE_ERROR_M * reach_scale(host.arm)
-            row = record_metrics(result.record, host.arm, result.wall_total_s, window, unstable_m)
-            row["step_retries"] = result.stats.step_retries
-            row["torque_limited_share"] = _limited_share(result.record)
-    row["worker_host"] = platform.node()
-    return row
 
 
 # --- a trial from its runs' rows -----------------------------------------------------------
@@ -206,7 +142,9 @@ def run_all(
             host_of(p, folder, hosts) if "host_config" in p else None,
             keep_trace=False,
         )
-        future = client().submit(run_cell, task, key=f"canarm-tune-{run.key}-{token}", pure=False)
+        future = client().submit(
+            execute_task, task, key=f"canarm-tune-{run.key}-{token}", pure=False
+        )
         futures[future.key] = (future, run)
     try:
         for future in as_completed([f for f, _ in futures.values()]):
