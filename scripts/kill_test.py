@@ -65,7 +65,7 @@ class Result:
     rep: int
     passed: bool
     after_s: float
-    """When the kill came, s after the run started moving."""
+    """When the kill came, s after the host asked both drives to arm."""
     figures: dict[str, float] = field(default_factory=dict)
     note: str = ""
     """What went wrong, or (when it passed) what disarmed the axes / what the host said."""
@@ -83,18 +83,28 @@ def _group_of(log: Path) -> str:
     return first.split(" on canarm_udp group ")[1].split()[0]
 
 
-def _wait_moving(out: Path, proc: subprocess.Popen[bytes], timeout: float = 30.0) -> float:
-    """Wait until the run's bus log grows (the control loop runs); return that moment."""
+ARM_REQUESTS = (
+    re.compile(rb" 007#08[0-9A-F]* T$", re.M),
+    re.compile(rb" 027#08[0-9A-F]* T$", re.M),
+)
+"""Set_Axis_State(CLOSED_LOOP_CONTROL) sent to node 0 and to node 1, in bus.log's lines."""
+
+
+def _wait_moving(out: Path, proc: subprocess.Popen[bytes], timeout: float = 60.0) -> float:
+    """Wait until the host has asked both drives to arm (bus.log; the emulator's frames fill
+    it before that, while the host starts up, and a kill then has nothing to disarm); return
+    that moment. ``timeout`` is a start timeout."""
     log = out / "bus.log"
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         if proc.poll() is not None:
             err = proc.stderr.read().decode(errors="replace").strip() if proc.stderr else ""
             raise RuntimeError(f"canarm exited early ({proc.returncode}): {err[-200:]}")
-        if log.exists() and log.stat().st_size > 20_000:
+        data = log.read_bytes() if log.exists() else b""
+        if all(p.search(data) for p in ARM_REQUESTS):
             return time.monotonic()
         time.sleep(0.01)
-    raise RuntimeError("the run did not start within 30 s")
+    raise RuntimeError(f"the run armed no drive within {timeout:g} s")
 
 
 def _disarms(text: str, after: float) -> dict[int, tuple[float, str]]:
@@ -108,9 +118,9 @@ def _disarms(text: str, after: float) -> dict[int, tuple[float, str]]:
 
 
 KILL_AFTER = [0.1, 3.0]
+"""The kill comes this long (uniform, s) after the host asked both drives to arm (--kill-after)."""
 TIME_LIMITS = [True]
 """Whether a disarm or stop later than its limit fails the repetition (--no-time-limits)."""
-"""The kill comes this long (uniform, s) after the run started moving (--kill-after)."""
 RT_PRIORITY: list[str] = []
 """``--rt-priority N`` for every real-time process (set from the command line)."""
 
